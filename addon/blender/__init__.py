@@ -1,0 +1,1 @@
+"""Blender glue: everything here may import bpy."""

@@ -1,0 +1,1 @@
+"""Pure numpy physics, colour and geometry.  Never imports bpy."""

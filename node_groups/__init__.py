@@ -1,0 +1,1 @@
+"""Builders of Starbow's compositor node groups."""
