@@ -15,9 +15,9 @@ Numerical stability
 -------------------
 The only dangerous quantities are ``1 - beta * mu`` and ``mu - beta`` (``mu = d . u_hat``) as
 ``|beta| -> 1`` and ``mu -> 1``: both are differences of numbers close to 1.  They are formed from
-``1 - |beta|`` (computed from the norm, exact to one rounding) and ``1 - mu``, which is computed
-as ``|d_perp|^2 / (1 + mu)`` for ``mu > 0`` (no cancellation), so both stay accurate to a few ulp
-*relative* to their own size even at ``|beta| = 1 - 1e-9``.  ``gamma`` comes from
+``1 - |beta|`` (computed from the norm, exact to one rounding) and ``1 - mu``, so both stay accurate to a few ulp
+*relative* to their own size even at ``|beta| = 1 - 1e-9``.  For unit vectors ``d`` and ``w``,
+``1 - d.w = |d - w|^2 / 2`` is used, which has no cancellation anywhere.  ``gamma`` comes from
 ``(1 - b)(1 + b)``, never from ``1 - b**2``.
 """
 
@@ -34,6 +34,7 @@ __all__ = [
     "rest_to_obs",
     "doppler_factor",
     "doppler_factor_rest",
+    "observer_to_rest",
     "rapidity",
     "add_velocities",
 ]
@@ -78,20 +79,27 @@ def _validate_dirs(d, name):
     v = np.asarray(d, dtype=np.float64)
     if v.ndim == 0 or v.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
+    n2 = np.einsum("...i,...i->...", v, v)
+    if not np.all(np.isfinite(n2)) or not np.all(np.isfinite(v)):
         raise ValueError(f"{name} has NaN or infinite components")
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    if np.any(n == 0.0):
+    if np.any(n2 == 0.0):
         raise ValueError(f"{name} contains zero-length directions")
-    # Directions already unit to a few ulp are used as given, so that beta = 0 is bit-exact.
-    n = np.where(np.abs(n - 1.0) <= 4 * _EPS, 1.0, n)
-    return v / n
+    # Directions already unit to a few ulp are used as given (so that beta = 0 is bit-exact,
+    # and the common case skips a division).
+    off = np.abs(n2 - 1.0) > 8 * _EPS
+    if np.any(off):
+        v = v / np.sqrt(np.where(off, n2, 1.0))[..., None]
+    return v
 
 
 def _speed_parts(b):
     """Return (|beta|, 1 - |beta|, u_hat) with u_hat = 0 where beta = 0."""
-    speed = np.linalg.norm(b, axis=-1, keepdims=True)
-    u = np.divide(b, speed, out=np.zeros_like(b), where=speed > 0)
+    # Scale by the largest component first so that tiny speeds (1e-200) do not underflow.
+    m = np.max(np.abs(b), axis=-1, keepdims=True)
+    bs = np.divide(b, m, out=np.zeros_like(b), where=m > 0)
+    ns = np.sqrt(np.einsum("...i,...i->...", bs, bs))[..., None]
+    u = np.divide(bs, ns, out=np.zeros_like(b), where=ns > 0)
+    speed = m * ns
     return speed, 1.0 - speed, u
 
 
@@ -113,12 +121,72 @@ def gamma(beta):
     return 1.0 / np.sqrt((1.0 - s) * (1.0 + s))
 
 
-def _one_minus_mu(d, u, mu):
-    """``1 - d.u`` for unit d and u, without cancellation when mu -> 1."""
-    perp = d - mu * u
-    perp2 = np.sum(perp * perp, axis=-1, keepdims=True)
-    safe = np.divide(perp2, 1.0 + mu, out=np.zeros_like(mu), where=mu > 0.0)
-    return np.where(mu > 0.0, safe, 1.0 - mu), perp
+def _mu_parts(v, u, sign=1.0):
+    """``mu = d.u`` and ``1 - sign*mu`` without cancellation: ``1 - d.w = |d - w|^2 / 2``."""
+    mu = np.einsum("...i,...i->...", v, u)[..., None]
+    diff = v - sign * u
+    return mu, 0.5 * np.einsum("...i,...i->...", diff, diff)[..., None]
+
+
+def _kernel(v, b, *, want_dir=True, want_doppler=True):
+    """Shared core of aberration and Doppler factor for validated ``v`` and ``b``.
+
+    The image-sized case (one velocity for many directions) runs on contiguous component planes
+    with in-place arithmetic; that is what makes a 1920×1080 view cost tens of milliseconds.
+    """
+    if b.shape != (3,):
+        return _kernel_broadcast(v, b, want_dir, want_doppler)
+    speed, one_minus_b, u = _speed_parts(b)
+    s, omb = float(speed[0]), float(one_minus_b[0])
+    shape = v.shape[:-1]
+    vt = np.ascontiguousarray(v.reshape(-1, 3).T)  # (3, N) planes
+    # 1 - mu = |d - u|^2 / 2 (no cancellation anywhere on the sphere).
+    omm = np.zeros(vt.shape[1])
+    for k in range(3):
+        t = vt[k] - u[k]
+        t *= t
+        omm += t
+    omm *= 0.5
+    # 1 - beta*mu = (1 - beta) + beta*(1 - mu): a sum of non-negative terms.
+    den = omm * s
+    den += omb
+    inv_gamma = np.sqrt(omb * (1.0 + s))
+    out_dir = out_d = None
+    if want_dir:
+        # d' ∝ d_perp/gamma + (mu - beta) u = d/gamma + ((mu - beta) - mu/gamma) u, with
+        # mu - beta = (1 - beta) - (1 - mu); the common positive factor 1/(1 - beta mu) drops
+        # out in the normalisation.
+        a = omb - omm
+        a -= (1.0 - omm) * inv_gamma
+        out = vt * inv_gamma
+        for k in range(3):
+            out[k] += a * u[k]
+        n2 = out[0] * out[0]
+        n2 += out[1] * out[1]
+        n2 += out[2] * out[2]
+        out *= 1.0 / np.sqrt(n2)
+        out_dir = out.T.reshape(shape + (3,))
+    if want_doppler:
+        den *= 1.0 / inv_gamma
+        out_d = den.reshape(shape)
+    return out_dir, out_d
+
+
+def _kernel_broadcast(v, b, want_dir, want_doppler):
+    """:func:`_kernel` for velocities of shape ``(..., 3)`` broadcast against the directions."""
+    speed, one_minus_b, u = _speed_parts(b)
+    mu, one_minus_mu = _mu_parts(v, u)
+    inv_gamma = np.sqrt(one_minus_b * (1.0 + speed))
+    den = one_minus_b + speed * one_minus_mu
+    out_dir = out_d = None
+    if want_dir:
+        a = (one_minus_b - one_minus_mu) - mu * inv_gamma
+        out_dir = v * inv_gamma + a * u
+        out_dir /= np.sqrt(np.einsum("...i,...i->...", out_dir, out_dir))[..., None]
+        out_dir = np.where(speed > 0, out_dir, v)
+    if want_doppler:
+        out_d = np.where(speed[..., 0] > 0, (den / inv_gamma)[..., 0], 1.0)
+    return out_dir, out_d
 
 
 def aberrate(d, beta):
@@ -155,18 +223,9 @@ def aberrate(d, beta):
     """
     v = _validate_dirs(d, "d")
     b = validate_beta(beta)
-    speed, one_minus_b, u = _speed_parts(b)
-    if not np.any(speed):
+    if not np.any(b):
         return np.broadcast_to(v, np.broadcast_shapes(v.shape, b.shape)).copy()
-    mu = np.sum(v * u, axis=-1, keepdims=True)
-    one_minus_mu, perp = _one_minus_mu(v, u, mu)
-    inv_gamma = np.sqrt(one_minus_b * (1.0 + speed))
-    # mu - beta = (1 - beta) - (1 - mu); 1 - beta*mu = (1 - beta) + beta*(1 - mu).
-    num_par = one_minus_b - one_minus_mu
-    den = one_minus_b + speed * one_minus_mu
-    out = (perp * inv_gamma + num_par * u) / den
-    out /= np.linalg.norm(out, axis=-1, keepdims=True)
-    return np.where(speed > 0, out, v)
+    return _kernel(v, b, want_doppler=False)[0]
 
 
 def obs_to_rest(d_obs, beta):
@@ -198,15 +257,17 @@ def doppler_factor(d_obs, beta):
     numpy.ndarray
         Shape ``(...)``; exactly 1 for ``beta = 0``.
     """
+    return _kernel(_validate_dirs(d_obs, "d_obs"), validate_beta(beta), want_dir=False)[1]
+
+
+def observer_to_rest(d_obs, beta):
+    """``(obs_to_rest(d_obs, beta), doppler_factor(d_obs, beta))`` in one pass (the lens's need)."""
     v = _validate_dirs(d_obs, "d_obs")
     b = validate_beta(beta)
-    speed, one_minus_b, u = _speed_parts(b)
-    mu = np.sum(v * u, axis=-1, keepdims=True)
-    one_minus_mu, _ = _one_minus_mu(v, u, mu)
-    one_minus_bmu = one_minus_b + speed * one_minus_mu
-    g = 1.0 / np.sqrt(one_minus_b * (1.0 + speed))
-    out = (g * one_minus_bmu)[..., 0]
-    return np.where(speed[..., 0] > 0, out, 1.0)
+    if not np.any(b):
+        shape = np.broadcast_shapes(v.shape, b.shape)
+        return np.broadcast_to(v, shape).copy(), np.ones(shape[:-1])
+    return _kernel(v, b)
 
 
 def doppler_factor_rest(d_rest, beta):
@@ -214,17 +275,12 @@ def doppler_factor_rest(d_rest, beta):
 
     Equivalent to :func:`doppler_factor` at ``d_obs = rest_to_obs(d_rest, beta)``; with the
     photon's propagation angle :math:`\theta` in S this is DESIGN.md's
-    :math:`1/(\gamma(1-\beta\cos\theta))`.
+    :math:`1/(\gamma(1-\beta\cos\theta))`.  ``1 + mu = |d + u|^2 / 2`` avoids cancellation.
     """
     v = _validate_dirs(d_rest, "d_rest")
     b = validate_beta(beta)
     speed, one_minus_b, u = _speed_parts(b)
-    mu = np.sum(v * u, axis=-1, keepdims=True)
-    # 1 + beta*mu is only small for mu -> -1: use 1 + mu = |perp|^2/(1 - mu) there.
-    perp = v - mu * u
-    perp2 = np.sum(perp * perp, axis=-1, keepdims=True)
-    safe = np.divide(perp2, 1.0 - mu, out=np.zeros_like(mu), where=mu < 0.0)
-    one_plus_mu = np.where(mu < 0.0, safe, 1.0 + mu)
+    _, one_plus_mu = _mu_parts(v, u, sign=-1.0)
     one_plus_bmu = one_minus_b + speed * one_plus_mu
     g = 1.0 / np.sqrt(one_minus_b * (1.0 + speed))
     out = (1.0 / (g * one_plus_bmu))[..., 0]
