@@ -1,0 +1,126 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Starbow's settings on camera objects: ``cam.starbow`` (saved in the .blend, keyframeable)."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
+                       IntProperty, PointerProperty, StringProperty)
+
+from ..core import velocity as vel
+
+LIMIT = vel.BETA_LIMIT
+
+
+class StarbowCameraSettings(bpy.types.PropertyGroup):
+    """Relativistic camera settings (``Object.starbow``)."""
+
+    velocity_mode: EnumProperty(
+        name="Velocity",
+        items=(
+            ("WORLD", "World Vector", "The world-frame velocity over c, β, as a vector"),
+            ("VIEW", "Along View", "A speed β along the camera's view direction"),
+            ("MOTION", "Camera Motion",
+             "β from the camera's own animated motion, with a (slower) speed of light"),
+        ),
+        default="WORLD",
+    )
+    velocity: FloatVectorProperty(
+        name="β", description="World-frame velocity over the speed of light (keyframeable)",
+        size=3, subtype="XYZ", default=(0.0, 0.0, 0.0), min=-LIMIT, max=LIMIT, step=1,
+        precision=4,
+    )
+    speed: FloatProperty(
+        name="Speed β", description="Speed over c along the camera's view (negative: backward)",
+        default=0.0, min=-LIMIT, max=LIMIT, step=1, precision=4,
+    )
+    light_speed: FloatProperty(
+        name="Speed of Light", description="c in scene units per second (Camera Motion mode)",
+        default=10.0, min=1e-6, soft_max=1e4, unit="VELOCITY",
+    )
+    effects: EnumProperty(
+        name="Effects",
+        items=(
+            ("geometry", "Geometry", "Aberration of light only"),
+            ("doppler", "+ Doppler", "Aberration and the Doppler shift of colour"),
+            ("all", "+ Searchlight", "Aberration, Doppler shift and the searchlight effect"),
+        ),
+        default="all",
+    )
+    exposure: FloatProperty(name="Exposure", description="Exposure in stops", default=0.0,
+                            soft_min=-20, soft_max=20)
+    default_temperature: FloatProperty(
+        name="Default Temperature",
+        description="Planck temperature of the basis for content without a temperature "
+                    "(RGB emission, HDRIs, textures)",
+        default=6504.0, min=1000.0, max=40000.0, subtype="TEMPERATURE",
+    )
+    extra_temperatures: StringProperty(
+        name="Extra Temperatures",
+        description="Comma-separated extra basis temperatures in K (found ones are added "
+                    "automatically)",
+        default="",
+    )
+    method: EnumProperty(
+        name="Method",
+        items=(("cubemap", "Radiance Map", "Six cube faces and a compositor lens (any engine)"),
+               ("direct", "Direct (Cycles)", "Exact: an aberrating OSL camera in Cycles")),
+        default="cubemap",
+    )
+    capture: EnumProperty(
+        name="Capture",
+        items=(("full", "Full", "Six full cube faces (the seed's method)"),
+               ("adaptive", "Adaptive", "Only the region and resolution the view needs")),
+        default="full",
+    )
+    face_size: IntProperty(name="Face Size", description="Cube-face size in pixels (0: automatic)",
+                           default=0, min=0, soft_max=4096)
+    samples: IntProperty(name="Samples", description="Capture samples (0: the scene's own)",
+                         default=0, min=0)
+    interpolation: EnumProperty(
+        name="Interpolation",
+        items=(("Bilinear", "Bilinear", ""), ("Bicubic", "Bicubic", ""),
+               ("Anisotropic", "Anisotropic", "")),
+        default="Bilinear",
+    )
+    show_overlay: BoolProperty(name="Overlay", default=False,
+                               description="Print β, γ and the frame time on rendered frames")
+
+
+CLASSES = (StarbowCameraSettings,)
+
+
+def register():
+    for c in CLASSES:
+        bpy.utils.register_class(c)
+    bpy.types.Object.starbow = PointerProperty(type=StarbowCameraSettings)
+
+
+def unregister():
+    del bpy.types.Object.starbow
+    for c in reversed(CLASSES):
+        bpy.utils.unregister_class(c)
+
+
+def evaluate_velocity(scene, cam, frame=None):
+    """The world-frame β of ``cam`` at ``frame`` (default: the current frame).
+
+    ``MOTION`` differentiates the camera's world position over ±half a frame.
+    """
+    s = cam.starbow
+    if frame is not None and frame != scene.frame_current:
+        scene.frame_set(frame)
+    view = -cam.matrix_world.to_3x3().col[2]
+    cam_v = (0.0, 0.0, 0.0)
+    if s.velocity_mode == "MOTION":
+        f = scene.frame_current
+        fps = scene.render.fps / scene.render.fps_base
+        scene.frame_set(f - 1, subframe=0.5)
+        p0 = cam.matrix_world.translation.copy()
+        scene.frame_set(f, subframe=0.5)
+        p1 = cam.matrix_world.translation.copy()
+        scene.frame_set(f)
+        cam_v = tuple((p1 - p0) * fps)
+    return vel.evaluate(s.velocity_mode, velocity=tuple(s.velocity), speed=s.speed,
+                        view_direction=tuple(view), camera_velocity=cam_v,
+                        light_speed=s.light_speed)

@@ -1,0 +1,66 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The Starbow panel in the camera's Object Data properties."""
+
+import bpy
+
+
+class STARBOW_PT_camera(bpy.types.Panel):
+    bl_label = "Starbow Relativity"
+    bl_idname = "STARBOW_PT_camera"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "data"
+
+    @classmethod
+    def poll(cls, context):
+        return context.camera is not None and context.object is not None and hasattr(
+            context.object, "starbow")
+
+    def draw(self, context):
+        from ..blender import props
+        from ..core.errors import StarbowError
+
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = True
+        obj = context.object
+        s = obj.starbow
+        layout.prop(s, "velocity_mode")
+        if s.velocity_mode == "WORLD":
+            layout.prop(s, "velocity")
+        elif s.velocity_mode == "VIEW":
+            layout.prop(s, "speed")
+        else:
+            layout.prop(s, "light_speed")
+        try:
+            v = props.evaluate_velocity(context.scene, obj)
+            box = layout.box()
+            row = box.row()
+            row.label(text=f"|β| = {v.speed:.6f}   γ = {v.gamma:.4f}")
+            if v.limited:
+                box.label(text=f"Limited to |β| = {props.LIMIT} at this frame", icon="ERROR")
+        except StarbowError as e:
+            layout.label(text=str(e), icon="ERROR")
+        layout.prop(s, "effects")
+        layout.prop(s, "exposure")
+
+        col = layout.column(heading="Spectrum")
+        col.prop(s, "default_temperature")
+        col.prop(s, "extra_temperatures")
+
+        col = layout.column(heading="Capture")
+        col.prop(s, "method")
+        col.prop(s, "capture")
+        col.prop(s, "face_size")
+        col.prop(s, "samples")
+        col.prop(s, "interpolation")
+
+        col = layout.column(align=True)
+        col.operator("starbow.setup_compositor", icon="NODETREE")
+        col.operator("starbow.bake", icon="RENDER_STILL")
+        row = col.row(align=True)
+        row.operator("starbow.render_image", icon="RENDER_STILL")
+        row.operator("starbow.render_animation", icon="RENDER_ANIMATION")
+
+
+CLASSES = (STARBOW_PT_camera,)
