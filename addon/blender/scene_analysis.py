@@ -1,0 +1,580 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Which Planck basis temperatures a scene uses, and which emitter belongs to which basis.
+
+Starbow models the scene's light as a sum of Planck spectra (DESIGN.md, "The spectral model"):
+one basis channel per temperature that the scene actually uses, plus a *default basis* (a
+setting, 6504 K unless chosen otherwise) for everything that has no temperature.
+
+What counts as a temperature
+----------------------------
+* A **Blackbody** node (``ShaderNodeBlackbody``) whose *Temperature* is a constant (unlinked, or
+  fed by a Value node, through reroutes and node-group sockets) and whose colour reaches the
+  *Color* of an **Emission** or **Background** node or the *Emission Color* of a **Principled
+  BSDF** / **Principled Volume**.  The walk from the active Material/World Output follows Mix
+  Shader, Add Shader, reroutes, muted nodes (their internal links) and node groups (into the
+  group's active Group Output and back out through Group Input).  A Blackbody reached through
+  other colour nodes (Mix Color, Multiply, textures...) still sets the temperature: the result
+  is treated as a *tinted* Planck spectrum, which the Doppler LUT keeps (c' = c ⊙ X(D)/X(1)).
+* The **Principled Volume**'s own blackbody emission (*Blackbody Intensity* > 0, constant
+  *Temperature*).
+* A **light** with ``use_temperature`` (Blender 5.0: the emitted colour is
+  ``color × blackbody(temperature)``; the tint ``color`` is kept like a surface tint).  For
+  Cycles, a light's node tree (``use_nodes``) is searched like a material when
+  ``use_temperature`` is off.
+* The **World**'s Background colour fed by a Blackbody node.
+
+Everything else that emits (plain RGB emission, textures, HDRIs, RGB lights, a Blackbody whose
+temperature is driven by anything but a constant) belongs to the default basis; a non-constant
+temperature adds a warning.
+
+Mixed emitters
+--------------
+Cycles separates bases with light groups, which are per *object* (and per light, and the world).
+A material that mixes several temperatures (two Blackbody emissions in one Mix Shader), or an
+object whose material slots emit at different temperatures, cannot be split that way: it is
+assigned to its **dominant** temperature (largest constant emission strength, times face area for
+material slots) and a warning names it.  Its whole emission is then captured in that basis: the
+radiance is exact (the channels still add up to the normal image), only its Doppler colour shift
+is computed as if all of it had the dominant temperature.  (Eevee has no light groups; there
+Starbow separates first-hit emission per *material*, see :mod:`.capture`, so only the per-
+material rule applies.)
+
+Nothing here renders; :func:`analyse_scene` only reads the scene.
+"""
+
+from __future__ import annotations
+
+import warnings as _warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_TEMPERATURE",
+    "Emitter",
+    "BasisPlan",
+    "analyse_scene",
+    "basis_name",
+    "round_temperature",
+]
+
+#: Default basis temperature in kelvin: the Planckian temperature nearest D65.
+DEFAULT_TEMPERATURE = 6504.0
+
+_NON_CONSTANT = object()  # marker: a temperature that is not a constant
+
+
+def round_temperature(t):
+    """Temperatures are deduplicated to 1 K: round to the nearest kelvin (as a float)."""
+    return float(round(float(t)))
+
+
+def basis_name(t):
+    """Channel / pass name of a basis: ``'T5900'`` for 5900 K."""
+    return f"T{int(round_temperature(t))}"
+
+
+@dataclass(frozen=True)
+class Emitter:
+    """One emitting thing and the basis it belongs to.
+
+    Attributes
+    ----------
+    kind : {'OBJECT', 'LIGHT', 'WORLD'}
+    name : str
+        Object name (for lights too), or the World's name.
+    temperature : float
+        The basis temperature in K it is assigned to (the default temperature if it has none).
+    has_temperature : bool
+        False when it landed in the default basis for want of a temperature.
+    materials : dict
+        OBJECT only: emitting material name -> its basis temperature.
+    mixed : bool
+        Several temperatures were found; ``temperature`` is the dominant one.
+    """
+
+    kind: str
+    name: str
+    temperature: float
+    has_temperature: bool
+    materials: dict = field(default_factory=dict, hash=False, compare=True)
+    mixed: bool = False
+
+
+@dataclass(frozen=True)
+class BasisPlan:
+    """The result of :func:`analyse_scene`.
+
+    Attributes
+    ----------
+    temperatures : tuple of float
+        The basis temperatures, K, sorted, deduplicated to 1 K.  It contains the default
+        temperature only if something belongs to the default basis.
+    default_temperature : float
+        The default basis temperature (rounded to 1 K).
+    emitters : tuple of Emitter
+    material_temperatures : dict
+        Every emitting material's name -> its basis temperature (the per-material rule).
+    warnings : tuple of str
+        One line each: non-constant temperatures, mixed emitters, unreadable node trees.
+    """
+
+    temperatures: tuple
+    default_temperature: float
+    emitters: tuple
+    material_temperatures: dict
+    warnings: tuple = ()
+
+    @property
+    def uses_default(self):
+        return self.default_temperature in self.temperatures
+
+    def names(self):
+        """Basis channel names, in the order of :attr:`temperatures`."""
+        return [basis_name(t) for t in self.temperatures]
+
+    def emitters_of(self, temperature):
+        t = round_temperature(temperature)
+        return [e for e in self.emitters if e.temperature == t]
+
+    def object_temperature(self, name):
+        """The basis of an object or light (``None`` when it is not an emitter)."""
+        for e in self.emitters:
+            if e.kind in ("OBJECT", "LIGHT") and e.name == name:
+                return e.temperature
+        return None
+
+    @property
+    def world_temperature(self):
+        for e in self.emitters:
+            if e.kind == "WORLD":
+                return e.temperature
+        return None
+
+
+# --------------------------------------------------------------------------------------------
+# Node-graph walking
+# --------------------------------------------------------------------------------------------
+
+class _Walker:
+    """Follows links backwards through reroutes, muted nodes and node groups."""
+
+    def __init__(self, where):
+        self.where = where  # for messages, e.g. "material 'Lamp'"
+        self.warnings = []
+
+    @staticmethod
+    def _link_into(socket):
+        for link in socket.links:
+            if link.is_valid and not link.is_muted:
+                return link
+        return None
+
+    def source(self, socket, stack):
+        """The (node, output socket, group stack) that really feeds input ``socket``.
+
+        Returns ``(None, socket, stack)`` when the chain ends at an unlinked input (its
+        ``default_value`` applies), ``None`` when it ends in nothing (a muted node without a
+        pass-through, a missing group socket, a cycle); otherwise the first node that is not a
+        reroute, muted node, group node or group input.  ``stack`` is
+        the tuple of group nodes we are inside (innermost last).
+        """
+        seen = 0
+        while True:
+            seen += 1
+            if seen > 10000:  # a cycle: give up
+                return None
+            link = self._link_into(socket)
+            if link is None:
+                return (None, socket, stack)
+            node, out = link.from_node, link.from_socket
+            if node.bl_idname == "NodeReroute":
+                socket = node.inputs[0]
+                continue
+            if node.mute:
+                inner = [lk.from_socket for lk in node.internal_links if lk.to_socket == out]
+                if not inner:
+                    return None  # a muted node without pass-through: outputs nothing
+                socket = inner[0]
+                continue
+            if node.bl_idname.endswith("NodeGroup") and node.node_tree is not None:
+                tree = node.node_tree
+                outputs = [n for n in tree.nodes if n.bl_idname == "NodeGroupOutput"]
+                active = [n for n in outputs if n.is_active_output] or outputs
+                if not active:
+                    return None
+                target = next((s for s in active[0].inputs if s.identifier == out.identifier),
+                              None)
+                if target is None:
+                    return None
+                socket = target
+                stack = stack + (node,)
+                continue
+            if node.bl_idname == "NodeGroupInput":
+                if not stack:
+                    return None
+                group = stack[-1]
+                target = next((s for s in group.inputs if s.identifier == out.identifier), None)
+                if target is None:
+                    return None
+                socket = target
+                stack = stack[:-1]
+                continue
+            return (node, out, stack)
+
+    def constant(self, socket, stack):
+        """The constant value of an input socket, or ``_NON_CONSTANT``."""
+        src = self.source(socket, stack)
+        if src is None:
+            return _NON_CONSTANT
+        node, out, _ = src
+        if node is None:
+            v = getattr(out, "default_value", None)
+            return _NON_CONSTANT if v is None else v
+        if node.bl_idname == "ShaderNodeValue":
+            return out.default_value
+        if node.bl_idname == "ShaderNodeRGB":
+            return tuple(out.default_value)
+        return _NON_CONSTANT
+
+    def blackbody_temperatures(self, node, stack, depth=0, seen=None):
+        """All Blackbody temperatures upstream of ``node`` (constants, or _NON_CONSTANT)."""
+        seen = set() if seen is None else seen
+        key = (node.as_pointer(), tuple(n.as_pointer() for n in stack))
+        if key in seen or depth > 200:
+            return []
+        seen.add(key)
+        if node.bl_idname == "ShaderNodeBlackbody":
+            t = self.constant(node.inputs["Temperature"], stack)
+            return [t if isinstance(t, (int, float)) else _NON_CONSTANT]
+        out = []
+        for inp in node.inputs:
+            src = self.source(inp, stack)
+            if src is None or src[0] is None:
+                continue
+            out += self.blackbody_temperatures(src[0], src[2], depth + 1, seen)
+        return out
+
+    def colour_terms(self, socket, stack, what):
+        """Basis of the colour arriving at an emission Color input.
+
+        Returns a list of temperatures (float), ``None`` for an RGB (no-temperature) colour,
+        or ``[]`` when the colour is a constant black (no emission).
+        """
+        src = self.source(socket, stack)
+        if src is None:
+            return []
+        node, out, inner = src
+        if node is None:
+            v = getattr(out, "default_value", None)
+            if v is not None and max(tuple(v)[:3]) <= 0.0:
+                return []
+            return [None]
+        if node.bl_idname == "ShaderNodeRGB":
+            return [] if max(tuple(out.default_value)[:3]) <= 0.0 else [None]
+        temps = self.blackbody_temperatures(node, inner)
+        if not temps:
+            return [None]  # a texture, attribute, ...: an RGB emitter
+        result = []
+        for t in temps:
+            if t is _NON_CONSTANT:
+                self.warnings.append(f"{self.where}: a Blackbody temperature is not a constant "
+                                     f"({what}); that emission goes to the default basis")
+                result.append(None)
+            else:
+                result.append(round_temperature(t))
+        return result
+
+    def strength(self, socket, stack):
+        """A constant strength, or 1.0 (unknown but assumed non-zero)."""
+        v = self.constant(socket, stack)
+        return float(v) if isinstance(v, (int, float)) else 1.0
+
+    def shader_terms(self, socket, stack, weight=1.0, depth=0):
+        """``[(temperature or None, weight), ...]`` for the shader arriving at ``socket``."""
+        if depth > 200 or weight <= 0.0:
+            return []
+        src = self.source(socket, stack)
+        if src is None or src[0] is None:
+            return []
+        node, out, inner = src
+        kind = node.bl_idname
+        if kind == "ShaderNodeMixShader":
+            fac = self.constant(node.inputs[0], inner)
+            f = float(fac) if isinstance(fac, (int, float)) else 0.5
+            f = min(max(f, 0.0), 1.0)
+            return (self.shader_terms(node.inputs[1], inner, weight * (1 - f), depth + 1)
+                    + self.shader_terms(node.inputs[2], inner, weight * f, depth + 1))
+        if kind == "ShaderNodeAddShader":
+            return (self.shader_terms(node.inputs[0], inner, weight, depth + 1)
+                    + self.shader_terms(node.inputs[1], inner, weight, depth + 1))
+        if kind in ("ShaderNodeEmission", "ShaderNodeBackground"):
+            return self._emission(node.inputs["Color"], node.inputs["Strength"], inner, weight,
+                                  node.name)
+        if kind == "ShaderNodeBsdfPrincipled":
+            return self._emission(node.inputs["Emission Color"], node.inputs["Emission Strength"],
+                                  inner, weight, node.name)
+        if kind == "ShaderNodeVolumePrincipled":
+            terms = self._emission(node.inputs["Emission Color"],
+                                   node.inputs["Emission Strength"], inner, weight, node.name)
+            bb = self.strength(node.inputs["Blackbody Intensity"], inner)
+            if bb > 0.0:
+                t = self.constant(node.inputs["Temperature"], inner)
+                attr = node.inputs.get("Temperature Attribute")
+                attr_name = getattr(attr, "default_value", "") if attr is not None else ""
+                if isinstance(t, (int, float)) and not attr_name:
+                    terms.append((round_temperature(t), weight * bb))
+                else:
+                    self.warnings.append(f"{self.where}: volume blackbody temperature of "
+                                         f"{node.name!r} is not a constant; default basis")
+                    terms.append((None, weight * bb))
+            return terms
+        if kind == "ShaderNodeEeveeSpecular":
+            return self._emission(node.inputs["Emissive Color"], None, inner, weight, node.name)
+        return []
+
+    def _emission(self, colour, strength, stack, weight, name):
+        s = 1.0 if strength is None else self.strength(strength, stack)
+        if s == 0.0:
+            return []
+        temps = self.colour_terms(colour, stack, f"node {name!r}")
+        if not temps:
+            return []
+        return [(t, weight * abs(s) / len(temps)) for t in temps]
+
+
+def _tree_terms(tree, where, engine_target):
+    """Emission terms of a material / world / light node tree from its active output."""
+    walker = _Walker(where)
+    if tree is None:
+        return [], walker.warnings
+    try:
+        output = tree.get_output_node(engine_target)
+    except (AttributeError, TypeError, RuntimeError):
+        output = None
+    if output is None:
+        outputs = [n for n in tree.nodes
+                   if n.bl_idname in ("ShaderNodeOutputMaterial", "ShaderNodeOutputWorld",
+                                      "ShaderNodeOutputLight")]
+        active = [n for n in outputs if getattr(n, "is_active_output", False)] or outputs
+        output = active[0] if active else None
+    if output is None:
+        return [], walker.warnings
+    terms = []
+    for name in ("Surface", "Volume"):
+        sock = output.inputs.get(name)
+        if sock is not None:
+            terms += walker.shader_terms(sock, ())
+    return terms, walker.warnings
+
+
+def _dominant(terms):
+    """Group terms by temperature; return (dominant temperature or None, {t: weight})."""
+    weights = {}
+    for t, w in terms:
+        weights[t] = weights.get(t, 0.0) + w
+    if not weights:
+        return None, weights
+    # Largest weight wins; ties go to a real temperature, then to the hotter one.
+    best = max(weights.items(), key=lambda kv: (kv[1], kv[0] is not None, kv[0] or 0.0))
+    return best[0], weights
+
+
+def _describe(weights, default):
+    parts = []
+    for t, w in sorted(weights.items(), key=lambda kv: -kv[1]):
+        parts.append(f"{basis_name(t if t is not None else default)}"
+                     f"{'' if t is not None else ' (no temperature)'}")
+    return ", ".join(parts)
+
+
+# --------------------------------------------------------------------------------------------
+# The scene
+# --------------------------------------------------------------------------------------------
+
+_GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META", "VOLUME", "POINTCLOUD",
+                   "CURVES", "GREASEPENCIL"}
+
+
+def _iter_scene_objects(scene, view_layer):
+    """Yield ``(original object, evaluated object)`` for what renders in ``view_layer``.
+
+    Walks the view layer's evaluated dependency graph (collection instances and geometry-node
+    instances included, with their evaluated materials); objects hidden in the viewport but
+    rendered come from ``scene.objects``.  ``hide_render`` objects are skipped.  An instance's
+    evaluated object is only valid until the next item: use it before advancing.
+    """
+    depsgraph = view_layer.depsgraph
+    depsgraph.update()  # objects added since the last evaluation
+    seen = set()
+    for inst in depsgraph.object_instances:
+        ob_eval = inst.object
+        orig = ob_eval.original
+        if orig.hide_render:
+            continue
+        seen.add(orig.name)
+        yield orig, ob_eval
+    for ob in scene.objects:
+        if ob.name not in seen and not ob.hide_render and ob.hide_viewport:
+            yield ob, ob
+
+
+def _material_weights(ob_eval, emitting_indices):
+    """Face area per material slot index (mesh objects), else 1 per slot."""
+    weights = {i: 1.0 for i in emitting_indices}
+    data = getattr(ob_eval, "data", None)
+    polys = getattr(data, "polygons", None)
+    if polys is None or len(polys) == 0:
+        return weights
+    n = len(polys)
+    area = np.empty(n, np.float32)
+    index = np.empty(n, np.int32)
+    polys.foreach_get("area", area)
+    polys.foreach_get("material_index", index)
+    for i in emitting_indices:
+        weights[i] = float(area[index == i].sum())
+    return weights
+
+
+def _quiet_getattr(obj, name, default):
+    """``getattr`` without Blender 5.0's DeprecationWarning (``World/Light.use_nodes``)."""
+    with _warnings.catch_warnings():
+        _warnings.simplefilter("ignore", DeprecationWarning)
+        return getattr(obj, name, default)
+
+
+def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERATURE,
+                  engine=None):
+    """Find the scene's Planck basis and assign every emitter to one basis temperature.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+        Evaluated at its current frame (call ``scene.frame_set`` first).
+    view_layer : bpy.types.ViewLayer, optional
+        Whose objects count; default: the scene's first view layer that is used for rendering.
+    default_temperature : float
+        Basis for everything without a temperature, K.
+    engine : str, optional
+        ``'CYCLES'`` or ``'BLENDER_EEVEE'`` (which output nodes and light node trees count);
+        default: the scene's engine.
+
+    Returns
+    -------
+    BasisPlan
+    """
+    if not np.isfinite(default_temperature) or default_temperature <= 0:
+        raise ValueError(f"default temperature must be a positive number of kelvin, got "
+                         f"{default_temperature!r}")
+    default = round_temperature(default_temperature)
+    engine = engine or scene.render.engine
+    target = "CYCLES" if engine == "CYCLES" else "EEVEE"
+    if view_layer is None:
+        view_layer = next((vl for vl in scene.view_layers if vl.use), scene.view_layers[0])
+    warnings = []
+    emitters = []
+    material_cache = {}
+
+    def material_terms(mat):
+        if mat.name not in material_cache:
+            tree = mat.node_tree
+            terms, warn = _tree_terms(tree, f"material {mat.name!r}", target)
+            warnings.extend(warn)
+            t, weights = _dominant(terms)
+            if len(weights) > 1:
+                warnings.append(f"material {mat.name!r} mixes temperatures "
+                                f"({_describe(weights, default)}): all of its emission is "
+                                f"assigned to {basis_name(t if t is not None else default)}")
+            material_cache[mat.name] = (t, sum(weights.values()), weights)
+        return material_cache[mat.name]
+
+    objects = {}  # name -> ("LIGHT", object) or ("OBJECT", {material: [t, strength, area]})
+    for orig, ob_eval in _iter_scene_objects(scene, view_layer):
+        if orig.type == "LIGHT":
+            objects.setdefault(orig.name, ("LIGHT", orig))
+            continue
+        if orig.type not in _GEOMETRY_TYPES:
+            continue
+        per_slot = {}
+        for i, slot in enumerate(ob_eval.material_slots):
+            mat = slot.material
+            if mat is None or mat.node_tree is None:
+                continue
+            t, w, weights = material_terms(mat)
+            if weights:
+                per_slot[i] = (mat.name, t, w)
+        if not per_slot:
+            continue
+        # Instances of one object (and geometry-node instances) share the original's light
+        # group: pool their emitting materials, by face area when temperatures differ.
+        area = (_material_weights(ob_eval, per_slot.keys())
+                if len({t for _, t, _ in per_slot.values()}) > 1 else
+                {i: 1.0 for i in per_slot})
+        pooled = objects.setdefault(orig.name, ("OBJECT", {}))[1]
+        for i, (mat_name, t, w) in per_slot.items():
+            pooled.setdefault(mat_name, [t, w, 0.0])[2] += area[i]
+
+    for name, entry in objects.items():
+        if entry[0] == "LIGHT":
+            orig = entry[1]
+            light = orig.data
+            if light.energy == 0.0 or max(light.color) <= 0.0:
+                continue
+            t = None
+            if light.use_temperature:
+                t = round_temperature(light.temperature)
+            if (engine == "CYCLES" and _quiet_getattr(light, "use_nodes", False)
+                    and light.node_tree):
+                terms, warn = _tree_terms(light.node_tree, f"light {name!r}", target)
+                warnings.extend(warn)
+                nt, weights = _dominant(terms)
+                if not weights:
+                    continue  # its node tree emits nothing
+                if nt is not None:
+                    if t is not None and nt != t:
+                        warnings.append(f"light {name!r}: both use_temperature "
+                                        f"({basis_name(t)}) and a Blackbody node "
+                                        f"({basis_name(nt)}); using {basis_name(t)}")
+                    t = t if t is not None else nt
+            emitters.append(Emitter("LIGHT", name, t if t is not None else default,
+                                    t is not None))
+            continue
+        pooled = entry[1]
+        mats = {m: (t if t is not None else default) for m, (t, _, _) in pooled.items()}
+        distinct = {t for t, _, _ in pooled.values()}
+        mixed = len(distinct) > 1
+        if mixed:
+            t, weights = _dominant([(t, w * a) for t, w, a in pooled.values()])
+            if engine == "CYCLES":
+                warnings.append(f"object {name!r} has materials at several temperatures "
+                                f"({_describe(weights, default)}): Cycles light groups are "
+                                f"per object, so all of its light goes to "
+                                f"{basis_name(t if t is not None else default)}")
+        else:
+            t = next(iter(distinct))
+        emitters.append(Emitter("OBJECT", name, t if t is not None else default,
+                                t is not None, mats, mixed))
+
+    world = scene.world
+    if world is not None:
+        if world.node_tree is not None and _quiet_getattr(world, "use_nodes", True):
+            terms, warn = _tree_terms(world.node_tree, f"world {world.name!r}", target)
+            warnings.extend(warn)
+        else:
+            terms = [(None, 1.0)] if max(world.color) > 0.0 else []
+        t, weights = _dominant(terms)
+        if len(weights) > 1:
+            warnings.append(f"world {world.name!r} mixes temperatures "
+                            f"({_describe(weights, default)}): assigned to "
+                            f"{basis_name(t if t is not None else default)}")
+        if weights:
+            emitters.append(Emitter("WORLD", world.name, t if t is not None else default,
+                                    t is not None, {}, len(weights) > 1))
+
+    material_temperatures = {name: (t if t is not None else default)
+                             for name, (t, _, weights) in material_cache.items() if weights}
+    temps = sorted({e.temperature for e in emitters} | set(material_temperatures.values()))
+    # Deduplicate warnings, keeping their order.
+    warnings = list(dict.fromkeys(warnings))
+    return BasisPlan(tuple(temps), default, tuple(emitters), material_temperatures,
+                     tuple(warnings))

@@ -1,0 +1,258 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The radiance map: what reaches the observer's position, per Planck basis (pure numpy).
+
+A :class:`RadianceMap` is a world-aligned equirectangular map (:mod:`.sphere`'s convention, which
+is Blender's World texture mapping: +X at the centre, +Z at the top row, ``H × 2H``) holding, per
+basis temperature ``T_j``, the scene-linear RGB radiance ``c_j`` that reaches the observer from
+the emitters of that basis, and the normal (combined) image.  The channels add up:
+``combined = Σ_j c_j`` (up to float rounding; :attr:`RadianceMap.residual` says how far the
+renderer's own passes were from it before Starbow closed the gap).
+
+File format (``.exr``)
+----------------------
+One single-part scan-line OpenEXR file, float32, ZIP, written by :func:`.exr.write_exr`.
+Channels use Blender's multilayer naming ``<layer>.<pass>.<channel>`` with the layer
+``Starbow``, so Blender opens it as a ``MULTILAYER`` image with one pass per basis:
+
+* ``Starbow.Combined.R/G/B``: the normal image;
+* ``Starbow.T<kelvin>.R/G/B``: one per basis, e.g. ``Starbow.T5900.R`` (temperatures are whole
+  kelvin).
+
+Header attributes (all written, all checked by :meth:`RadianceMap.load`):
+
+==================================  ===========  =============================================
+``starbow/format``                  int          file-format version (``FORMAT_VERSION``)
+``starbow/version``                 string       Starbow version that wrote it
+``starbow/temperatures``            floatvector  basis temperatures, K, ascending
+``starbow/default_temperature``     double       the default basis temperature, K
+``starbow/observer``                v3d          observer position, world coordinates
+``starbow/face_size``               int          cube face size N (the map is 4N × 2N)
+``starbow/frame``                   int          scene frame
+``starbow/engine``                  string       ``CYCLES`` or ``BLENDER_EEVEE``
+``starbow/method``                  string       ``cube`` or ``equirect``
+``starbow/residual``                double       max |combined − Σ passes| / max |combined|
+                                                 of the engine's passes before closing
+``starbow/warnings``                stringvector what the capture could not separate
+                                                 (optional; ``info['warnings']``)
+==================================  ===========  =============================================
+
+``starbow/extra/*`` attributes (e.g. the cache key) pass through to ``info['attributes']``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import exr
+
+__all__ = ["RadianceMap", "FORMAT_VERSION", "STARBOW_VERSION", "LAYER", "basis_channel"]
+
+FORMAT_VERSION = 1
+LAYER = "Starbow"
+
+
+def _read_version():
+    """Starbow's version from the extension manifest (two folders up), else ``'unknown'``."""
+    path = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "blender_manifest.toml")
+    try:
+        import tomllib
+
+        with open(path, "rb") as f:
+            return str(tomllib.load(f).get("version", "unknown"))
+    except (OSError, ValueError, ImportError):
+        return "unknown"
+
+
+STARBOW_VERSION = _read_version()
+
+
+def basis_channel(temperature):
+    """Pass name of a basis temperature: ``'T5900'``."""
+    return f"T{int(round(float(temperature)))}"
+
+
+@dataclass(eq=False)
+class RadianceMap:
+    """Per-basis radiance arriving at the observer, as world-aligned equirectangular maps.
+
+    Parameters
+    ----------
+    temperatures : sequence of float
+        Basis temperatures, K (whole kelvin, ascending, distinct).
+    basis : sequence of numpy.ndarray
+        One ``(H, W, 3)`` float32 array per temperature, top row first, ``W = 2 H``.
+    combined : numpy.ndarray
+        ``(H, W, 3)``: the normal image; equal to ``sum(basis)`` up to rounding.
+    default_temperature : float
+        The temperature of the default basis (content without one), K.
+    observer : sequence of 3 float
+        The capture position in world coordinates.
+    face_size : int
+        Cube face size ``N``; the map is ``4N × 2N``.
+    frame : int
+    engine : str
+    method : {'cube', 'equirect'}
+    residual : float
+        How far the renderer's passes were from adding up, relative to the brightest combined
+        value, before Starbow closed the gap (0 for an exact split).
+    version : str
+        Starbow version that made the map.
+    info : dict
+        Not stored in the file, except ``'warnings'`` (a list of str): timings, the basis plan,
+        cache details.
+    """
+
+    temperatures: tuple
+    basis: tuple
+    combined: np.ndarray
+    default_temperature: float
+    observer: tuple
+    face_size: int
+    frame: int = 1
+    engine: str = "CYCLES"
+    method: str = "cube"
+    residual: float = 0.0
+    version: str = STARBOW_VERSION
+    info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        temps = tuple(float(round(float(t))) for t in self.temperatures)
+        if any(not np.isfinite(t) or t <= 0 for t in temps):
+            raise ValueError(f"basis temperatures must be positive, got {temps}")
+        if list(temps) != sorted(set(temps)):
+            raise ValueError(f"basis temperatures must be distinct and ascending, got {temps}")
+        self.temperatures = temps
+        self.combined = np.ascontiguousarray(self.combined, dtype=np.float32)
+        self.basis = tuple(np.ascontiguousarray(b, dtype=np.float32) for b in self.basis)
+        if len(self.basis) != len(temps):
+            raise ValueError(f"{len(temps)} temperatures but {len(self.basis)} basis images")
+        shape = self.combined.shape
+        if len(shape) != 3 or shape[2] != 3 or shape[1] != 2 * shape[0]:
+            raise ValueError(f"combined must be (H, 2H, 3), got {shape}")
+        for t, b in zip(temps, self.basis):
+            if b.shape != shape:
+                raise ValueError(f"basis {basis_channel(t)} has shape {b.shape}, expected {shape}")
+        self.default_temperature = float(round(float(self.default_temperature)))
+        self.observer = tuple(float(x) for x in self.observer)
+        if len(self.observer) != 3:
+            raise ValueError("observer must be a 3-vector")
+        self.face_size = int(self.face_size)
+        self.frame = int(self.frame)
+        self.residual = float(self.residual)
+
+    # ----------------------------------------------------------------------------------------
+    @property
+    def height(self):
+        return self.combined.shape[0]
+
+    @property
+    def width(self):
+        return self.combined.shape[1]
+
+    def names(self):
+        """Basis pass names (``'T5900'``...) in the order of :attr:`temperatures`."""
+        return [basis_channel(t) for t in self.temperatures]
+
+    def basis_for(self, temperature):
+        """The basis image of one temperature (KeyError if the map has no such basis)."""
+        t = float(round(float(temperature)))
+        try:
+            return self.basis[self.temperatures.index(t)]
+        except ValueError:
+            raise KeyError(f"no basis at {t:g} K (have {self.names()})") from None
+
+    def basis_sum(self):
+        out = np.zeros_like(self.combined)
+        for b in self.basis:
+            out += b
+        return out
+
+    # ----------------------------------------------------------------------------------------
+    def attributes(self):
+        """The ``starbow/*`` header attributes of the map file."""
+        out = {
+            "starbow/format": FORMAT_VERSION,
+            "starbow/version": str(self.version),
+            "starbow/temperatures": exr.Attribute("floatvector", list(self.temperatures)),
+            "starbow/default_temperature": float(self.default_temperature),
+            "starbow/observer": exr.Attribute("v3d", list(self.observer)),
+            "starbow/face_size": self.face_size,
+            "starbow/frame": self.frame,
+            "starbow/engine": str(self.engine),
+            "starbow/method": str(self.method),
+            "starbow/residual": float(self.residual),
+        }
+        warnings = [str(w) for w in self.info.get("warnings", ())]
+        if warnings:
+            out["starbow/warnings"] = exr.Attribute("stringvector", warnings)
+        return out
+
+    def save(self, path, *, attributes=None):
+        """Write the map as a multilayer EXR (atomically; see the module docstring).
+
+        ``attributes``: extra header attributes (e.g. a cache key), names outside
+        ``starbow/`` or under ``starbow/extra/``.
+        """
+        passes = {f"{LAYER}.Combined": self.combined}
+        for name, b in zip(self.names(), self.basis):
+            passes[f"{LAYER}.{name}"] = b
+        attrs = self.attributes()
+        for k, v in (attributes or {}).items():
+            if k in attrs:
+                raise ValueError(f"attribute {k!r} is written by RadianceMap itself")
+            attrs[k] = v
+        exr.write_exr(os.fspath(path), exr.ungroup_passes(passes), attributes=attrs,
+                      compression="zip", pixel_type="float")
+
+    @classmethod
+    def load(cls, path):
+        """Read a map written by :meth:`save`.
+
+        Raises
+        ------
+        ValueError
+            One line naming the file: missing, not an EXR, not a Starbow radiance map, or an
+            inconsistent one.
+        """
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise ValueError(f"{path}: no such radiance map file")
+        try:
+            channels, attrs = exr.read_exr(path)
+        except (OSError, ValueError) as exc:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            if not msg.startswith(path):
+                msg = f"{path}: {msg}"
+            raise ValueError(msg) from None
+        need = ("starbow/format", "starbow/temperatures", "starbow/default_temperature",
+                "starbow/observer", "starbow/face_size", "starbow/frame", "starbow/engine")
+        missing = [k for k in need if k not in attrs]
+        if missing:
+            raise ValueError(f"{path}: not a Starbow radiance map (no {missing[0]!r} attribute)")
+        if attrs["starbow/format"] != FORMAT_VERSION:
+            raise ValueError(f"{path}: Starbow radiance map format {attrs['starbow/format']!r}, "
+                             f"this Starbow reads format {FORMAT_VERSION}")
+        passes = exr.group_passes(channels)
+        temps = list(attrs["starbow/temperatures"] or [])
+        try:
+            combined = passes[f"{LAYER}.Combined"]
+            basis = [passes[f"{LAYER}.{basis_channel(t)}"] for t in temps]
+        except KeyError as exc:
+            raise ValueError(f"{path}: Starbow radiance map without the pass {exc.args[0]!r}") \
+                from None
+        extra = {k: v for k, v in attrs.items() if k.startswith("starbow/extra/")}
+        try:
+            return cls(temperatures=temps, basis=basis, combined=combined,
+                       default_temperature=attrs["starbow/default_temperature"],
+                       observer=attrs["starbow/observer"], face_size=attrs["starbow/face_size"],
+                       frame=attrs["starbow/frame"], engine=attrs["starbow/engine"],
+                       method=attrs.get("starbow/method", "cube"),
+                       residual=attrs.get("starbow/residual", 0.0),
+                       version=attrs.get("starbow/version", "unknown"),
+                       info={"path": path, "attributes": extra,
+                             "warnings": list(attrs.get("starbow/warnings", []))})
+        except ValueError as exc:
+            raise ValueError(f"{path}: inconsistent Starbow radiance map ({exc})") from None
