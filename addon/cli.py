@@ -129,6 +129,20 @@ def check_velocity(v):
         raise StarbowError(str(e)) from None
 
 
+def check_method(method, capture):
+    """Refuse rendering methods this version cannot run, before anything is loaded."""
+    if method not in ("cubemap", "direct"):
+        raise StarbowError(f"unknown method {method!r}: use cubemap or direct")
+    if capture not in ("full", "adaptive"):
+        raise StarbowError(f"unknown capture {capture!r}: use full or adaptive")
+    if method == "direct":
+        raise StarbowError("--method direct (the exact Cycles OSL camera) is not available in "
+                           "this version; use --method cubemap")
+    if capture == "adaptive":
+        raise StarbowError("--capture adaptive is not available in this version; use "
+                           "--capture full")
+
+
 def check_blend(path):
     if not os.path.exists(path):
         raise StarbowError(f"no such .blend file: {path}")

@@ -46,9 +46,13 @@ def camera_model(scene, cam=None):
                            shift_x=data.shift_x, shift_y=data.shift_y, **common)
     if data.type == "PANO" and data.panorama_type == "EQUIRECTANGULAR":
         return CameraModel(projection="EQUIRECT", **common)
-    kind = data.type if data.type != "PANO" else f"panoramic {data.panorama_type.lower()}"
+    if data.type == "PANO":
+        kind = f"a {data.panorama_type.lower().replace('_', ' ')} panorama"
+    else:
+        kind = {"ORTHO": "orthographic", "CUSTOM": "a custom (OSL) camera"}.get(
+            data.type, data.type.lower())
     raise StarbowError(
-        f"camera {cam.name!r} is {kind.lower()}: Starbow renders perspective and "
+        f"camera {cam.name!r} is {kind}: Starbow renders perspective and "
         "equirectangular panoramic cameras")
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
-                       IntProperty, PointerProperty, StringProperty)
+                       IntProperty, PointerProperty)
 
 from ..core import velocity as vel
 
@@ -54,12 +54,6 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
         description="Planck temperature of the basis for content without a temperature "
                     "(RGB emission, HDRIs, textures)",
         default=6504.0, min=1000.0, max=40000.0, subtype="TEMPERATURE",
-    )
-    extra_temperatures: StringProperty(
-        name="Extra Temperatures",
-        description="Comma-separated extra basis temperatures in K (found ones are added "
-                    "automatically)",
-        default="",
     )
     method: EnumProperty(
         name="Method",

@@ -46,7 +46,6 @@ class STARBOW_PT_camera(bpy.types.Panel):
 
         col = layout.column(heading="Spectrum")
         col.prop(s, "default_temperature")
-        col.prop(s, "extra_temperatures")
 
         col = layout.column(heading="Capture")
         col.prop(s, "method")

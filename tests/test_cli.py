@@ -1,0 +1,130 @@
+"""The ``starbow`` command line: bad input gets one clear line, exit 2 and no file; good input
+renders."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def starbow(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    d = tmp_path_factory.mktemp("scenes")
+    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_scenes.py"), str(d)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return d
+
+
+def assert_clean_failure(p, pattern, out_dir):
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith("starbow: error: ")
+    assert pattern in lines[0], lines[0]
+    assert "Traceback" not in p.stderr + p.stdout
+    leftovers = [f for f in Path(out_dir).rglob("*") if f.is_file()] if Path(out_dir).exists() \
+        else []
+    assert leftovers == [], leftovers
+
+
+@pytest.mark.parametrize("velocity, pattern", [
+    (("0", "0", "1"), "below 1"),
+    (("0.8", "0.8", "0"), "below 1"),
+    (("0", "nan", "0"), "finite"),
+    (("0", "inf", "0"), "finite"),
+])
+def test_bad_velocity(scenes, tmp_path, velocity, pattern):
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
+                "--velocity", *velocity)
+    assert_clean_failure(p, pattern, tmp_path)
+
+
+def test_missing_and_bad_blend(tmp_path):
+    p = starbow("render", tmp_path / "missing.blend", "--output", tmp_path / "out" / "o.png")
+    assert_clean_failure(p, "no such .blend", tmp_path)
+    junk = tmp_path / "junk.blend"
+    junk.write_text("not a blend")
+    p = starbow("render", junk, "--output", tmp_path / "out" / "o.png")
+    assert p.returncode == 2 and "not a .blend" in p.stderr
+
+
+def test_unwritable_output(scenes, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    p = starbow("render", scenes / "sky.blend", "--output", blocker / "o.png")
+    assert p.returncode == 2 and "cannot write" in p.stderr
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.jpg")
+    assert p.returncode == 2 and ".png or .exr" in p.stderr
+
+
+def test_no_camera(scenes, tmp_path):
+    p = starbow("render", scenes / "nocam.blend", "--output", tmp_path / "o.png",
+                "--face-size", "16")
+    assert_clean_failure(p, "no camera", tmp_path)
+
+
+def test_unsupported_engine_and_camera(scenes, tmp_path):
+    p = starbow("render", scenes / "workbench.blend", "--output", tmp_path / "o.png")
+    assert_clean_failure(p, "not supported", tmp_path)
+    p = starbow("render", scenes / "ortho.blend", "--output", tmp_path / "o.png",
+                "--face-size", "16")
+    assert_clean_failure(p, "orthographic", tmp_path)
+
+
+def test_several_frames_need_numbering(scenes, tmp_path):
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
+                "--frames", "1-3")
+    assert_clean_failure(p, "####", tmp_path)
+
+
+def test_render_png_and_exr(scenes, tmp_path):
+    import OpenEXR
+
+    out = tmp_path / "r" / "frame_##.exr"
+    p = starbow("render", scenes / "sky.blend", "--output", out, "--velocity", "0.3", "0.5",
+                "0.1", "--face-size", "32", "--samples", "2")
+    assert p.returncode == 0, p.stderr
+    f = tmp_path / "r" / "frame_01.exr"
+    assert f.is_file()
+    with OpenEXR.File(str(f), separate_channels=True) as e:
+        ch = e.parts[0].channels
+        rgb = np.stack([ch[c].pixels for c in ("R", "G", "B")], axis=-1)
+    assert rgb.shape == (24, 32, 3)
+    assert np.isfinite(rgb).all() and rgb.max() > 0.05
+    assert "β = (0.3000, 0.5000, 0.1000)" in p.stderr  # the progress line reports the frame
+    png = tmp_path / "r.png"
+    p = starbow("render", scenes / "sky.blend", "--output", png, "--face-size", "32",
+                "--samples", "2", "--effects", "geometry")
+    assert p.returncode == 0, p.stderr
+    assert png.stat().st_size > 100
+    assert not [f for f in tmp_path.rglob(".starbow-*")], "temporary files left behind"
+
+
+def test_bake_writes_a_multilayer_map(scenes, tmp_path):
+    from starbow.addon.core.radiance_map import RadianceMap
+
+    out = tmp_path / "map.exr"
+    p = starbow("bake", scenes / "sky.blend", "--output", out, "--face-size", "16",
+                "--samples", "2")
+    assert p.returncode == 0, p.stderr
+    m = RadianceMap.load(str(out))
+    assert m.temperatures == (3500.0, 5900.0)
+    assert m.width == 64 and m.height == 32
+    assert np.allclose(m.basis_sum(), m.combined, atol=1e-4)
+
+
+def test_direct_and_adaptive_are_refused_for_now(scenes, tmp_path):
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
+                "--method", "direct")
+    assert_clean_failure(p, "direct", tmp_path)
