@@ -1,0 +1,24 @@
+"""Build ``anim.blend`` for the farm tests.  argv: OUTPUT_DIR.
+
+The ``sky.blend`` of :mod:`make_scenes` (also written to OUTPUT_DIR) with its 3 500 K box
+keyed to move across the view over frames 1–8, so that every frame is different.
+"""
+
+import os
+import runpy
+import sys
+
+import bpy
+
+out = sys.argv[1]
+runpy.run_path(os.path.join(os.path.dirname(os.path.abspath(__file__)), "make_scenes.py"),
+               run_name="__main__")
+bpy.ops.wm.open_mainfile(filepath=os.path.join(out, "sky.blend"))
+scene = bpy.context.scene
+box = next(o for o in scene.objects if o.type == "MESH" and o.dimensions.x < 10)
+scene.frame_start, scene.frame_end = 1, 8
+for frame, x in ((1, -4.0), (8, 4.0)):
+    box.location.x = x
+    box.keyframe_insert("location", index=0, frame=frame)
+bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "anim.blend"))
+print("made anim.blend in", out)

@@ -1,0 +1,258 @@
+"""``starbow render … --scheduler``: frames rendered on a Dask cluster (a scheduler and two
+single-threaded worker processes on 127.0.0.1) are the frames a local render makes, a worker
+killed mid-frame costs nothing but time, and failures are one clear line."""
+
+import contextlib
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+Image = pytest.importorskip("PIL.Image")
+psutil = pytest.importorskip("psutil")  # a dependency of distributed
+
+pytestmark = pytest.mark.blender
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAMES = 6
+RENDER = ["--frames", f"1-{FRAMES}", "--face-size", "16", "--samples", "1",
+          "--velocity", "0", "0.5", "0", "--exposure", "-4"]
+
+
+def starbow(*args, env=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, **(env or {})})
+
+
+def starbow_bg(*args):
+    return subprocess.Popen([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+class Cluster:
+    def __init__(self, address, client, workers, logs):
+        self.address, self.client, self.workers, self.logs = address, client, workers, logs
+
+    def log_tail(self):
+        return "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in self.logs)
+
+
+@contextlib.contextmanager
+def dask_cluster(folder, n_workers=2):
+    """``dask scheduler`` + ``n_workers`` × ``dask worker --nthreads 1 --no-nanny``.
+
+    No nanny, so that a killed worker stays dead and its frames must go to another one.
+    """
+    folder.mkdir(parents=True, exist_ok=True)
+    sched_file = folder / "scheduler.json"
+    procs, logs, client = [], [], None
+
+    def spawn(name, *args):
+        log = folder / f"{name}.log"
+        logs.append(log)
+        with open(log, "w") as f:
+            p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=folder,
+                                 stdout=f, stderr=subprocess.STDOUT)
+        procs.append(p)
+        return p
+
+    try:
+        spawn("scheduler", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+              "--scheduler-file", str(sched_file))
+        deadline = time.monotonic() + 60
+        while not sched_file.is_file() or not sched_file.read_text().strip():
+            assert time.monotonic() < deadline, "the Dask scheduler did not start"
+            assert procs[0].poll() is None, logs[0].read_text()
+            time.sleep(0.1)
+        time.sleep(0.1)  # the file is written in one go, but be sure it is complete
+        address = json.loads(sched_file.read_text())["address"]
+        workers = {}
+        for i in range(n_workers):
+            workers[f"w{i}"] = spawn(f"w{i}", "worker", address, "--name", f"w{i}",
+                                     "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                     "--host", "127.0.0.1", "--local-directory", str(folder))
+        client = distributed.Client(address, timeout=30, set_as_default=False)
+        client.wait_for_workers(n_workers, timeout=60)
+        yield Cluster(address, client, workers, logs)
+    finally:
+        if client is not None:
+            client.close()
+        # The workers first, then the scheduler (closing both at once races in Dask's
+        # shutdown and can leave a worker hanging).
+        for group in (procs[1:], procs[:1]):
+            for p in group:
+                if p.poll() is None:
+                    p.terminate()
+            for p in group:
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+
+def copy_scene(scenes, name, folder):
+    """A copy of a scene in its own folder, so that runs don't share the capture cache."""
+    folder.mkdir(parents=True, exist_ok=True)
+    return Path(shutil.copy(scenes / name, folder / name))
+
+
+def pixels(path):
+    return np.asarray(Image.open(path).convert("RGB")).astype(int)
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    d = tmp_path_factory.mktemp("farm_scenes")
+    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_farm_scene.py"), str(d)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return d
+
+
+@pytest.fixture(scope="module")
+def reference(scenes, tmp_path_factory):
+    """The frames rendered locally, without a scheduler."""
+    d = tmp_path_factory.mktemp("farm_local")
+    blend = copy_scene(scenes, "anim.blend", d / "scene")
+    p = starbow("render", blend, "--output", d / "out" / "f_####.png", *RENDER)
+    assert p.returncode == 0, p.stderr
+    frames = [pixels(d / "out" / f"f_{i:04d}.png") for i in range(1, FRAMES + 1)]
+    assert max(np.abs(a - b).max() for a, b in zip(frames, frames[1:])) > 16, \
+        "the test animation should change from frame to frame"
+    return frames
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    with dask_cluster(tmp_path_factory.mktemp("farm_cluster")) as c:
+        yield c
+
+
+def assert_frames(out_dir, reference):
+    for i, ref in enumerate(reference, start=1):
+        f = out_dir / f"f_{i:04d}.png"
+        assert f.is_file(), f"frame {i} missing"
+        diff = np.abs(pixels(f) - ref).max()
+        assert diff <= 1, f"frame {i} differs from the local render by {diff}/255"
+    assert not list(out_dir.glob(".starbow-*")), "temporary files left behind"
+
+
+def workers_of(stderr):
+    """{frame: worker address} from the progress lines ("… (0.3 s on tcp://…)")."""
+    out = {}
+    for line in stderr.splitlines():
+        if "] frame " in line and " on tcp://" in line:
+            frame = int(line.split("] frame ")[1].split(":")[0])
+            out[frame] = "tcp://" + line.split(" on tcp://")[1].split(")")[0].split(",")[0]
+    return out
+
+
+def test_frames_match_the_local_render(scenes, reference, cluster, tmp_path):
+    blend = copy_scene(scenes, "anim.blend", tmp_path / "scene")
+    t0 = time.perf_counter()
+    p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png", *RENDER,
+                "--scheduler", cluster.address)
+    elapsed = time.perf_counter() - t0
+    assert p.returncode == 0, p.stderr + cluster.log_tail()
+    assert f"{FRAMES} frames sent to {cluster.address} (2 workers)" in p.stderr
+    assert f"[{FRAMES}/{FRAMES}]" in p.stderr
+    assert "β = (0.0000, 0.5000, 0.0000)" in p.stderr
+    assert_frames(tmp_path / "out", reference)
+    used = workers_of(p.stderr)
+    assert sorted(used) == list(range(1, FRAMES + 1)), p.stderr
+    assert len(set(used.values())) == 2, f"both workers should have rendered frames: {used}"
+    print(f"farm render of {FRAMES} frames: {elapsed:.1f} s")
+
+
+def test_worker_killed_mid_frame(scenes, reference, tmp_path):
+    blend = copy_scene(scenes, "anim.blend", tmp_path / "scene")
+    out = tmp_path / "out"
+    with dask_cluster(tmp_path / "cluster") as c:
+        names = {a: w["name"] for a, w in c.client.scheduler_info(n_workers=-1)["workers"].items()}
+        t0 = time.perf_counter()
+        p = starbow_bg("render", blend, "--output", out / "f_####.png", *RENDER,
+                       "--scheduler", c.address)
+        victim = None
+        try:
+            while victim is None:  # the first worker seen *executing* a frame task
+                assert p.poll() is None, p.communicate()[1]
+                assert time.perf_counter() - t0 < 120, "no frame task ever started"
+                for addr, tasks in c.client.call_stack().items():
+                    keys = [str(k) for k in tasks if str(k).startswith("starbow-frame-")]
+                    if keys:
+                        victim = addr, keys
+                        break
+                else:
+                    time.sleep(0.02)
+            doomed = c.workers[names[victim[0]]]
+            blender = psutil.Process(doomed.pid).children()  # its Blender process
+            assert blender, "the worker renders in a Blender child process"
+            doomed.kill()  # SIGKILL, mid-frame
+            t_kill = time.perf_counter() - t0
+            _, stderr = p.communicate(timeout=180)
+        finally:
+            if p.poll() is None:
+                p.kill()
+                p.communicate()
+        elapsed = time.perf_counter() - t0
+        assert p.returncode == 0, stderr + c.log_tail()
+        killed_frame = int(victim[1][0].split("-")[2])
+        used = workers_of(stderr)
+        assert sorted(used) == list(range(1, FRAMES + 1)), stderr
+        assert used[killed_frame] != victim[0], (victim, used)  # retried on the survivor
+        assert f"[{FRAMES}/{FRAMES}]" in stderr
+        assert "Remove worker" in (tmp_path / "cluster" / "scheduler.log").read_text()
+        _, alive = psutil.wait_procs(blender, timeout=10)
+        assert not alive, "the killed worker's Blender should stop by itself"
+        # bpy lives in the main thread of the Blender child, so a worker exits cleanly (bpy
+        # used from a worker thread segfaults the process at exit).
+        survivor = next(p for p in c.workers.values() if p is not doomed)
+        survivor.terminate()
+        assert survivor.wait(timeout=30) == 0, c.log_tail()
+    assert_frames(out, reference)
+    print(f"killed {victim[0]} while it rendered frame {killed_frame} at {t_kill:.1f} s; "
+          f"all {FRAMES} frames done at {elapsed:.1f} s")
+
+
+def test_scene_errors_come_back_once_per_frame(scenes, cluster, tmp_path):
+    blend = copy_scene(scenes, "nocam.blend", tmp_path / "scene")
+    p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png",
+                "--frames", "1-3", "--face-size", "16", "--scheduler", cluster.address)
+    assert p.returncode == 2, p.stderr
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert lines[-1].startswith("starbow: error: 3 of 3 frames failed: frames 1-3: "), lines
+    assert "no camera" in lines[-1]
+    assert sum("failed: " in l and "no camera" in l for l in lines) == 4, lines  # 3 + summary
+    assert "Traceback" not in p.stderr
+    assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+
+
+def test_unreachable_scheduler(scenes, tmp_path):
+    with socket.socket() as s:  # a free port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    p = starbow("render", scenes / "anim.blend", "--output", tmp_path / "out" / "f_####.png",
+                "--frames", "1-2", "--scheduler", f"tcp://127.0.0.1:{port}",
+                env={"STARBOW_SCHEDULER_TIMEOUT": "2"})
+    assert time.perf_counter() - t0 < 30
+    assert p.returncode == 2, p.stderr
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, p.stderr
+    assert lines[0].startswith(
+        f"starbow: error: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}"), lines
+    assert not (tmp_path / "out").exists()
+    p = starbow("render", scenes / "anim.blend", "--output", tmp_path / "out" / "f.png",
+                "--scheduler", "no-port-here")
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert "cannot reach the Dask scheduler at no-port-here" in p.stderr
