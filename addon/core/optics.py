@@ -80,7 +80,7 @@ def _validate_dirs(d, name):
     if v.ndim == 0 or v.shape[-1] != 3:
         raise ValueError(f"{name} must have shape (..., 3), got shape {v.shape}")
     n2 = np.einsum("...i,...i->...", v, v)
-    if not np.all(np.isfinite(n2)) or not np.all(np.isfinite(v)):
+    if not np.all(np.isfinite(n2)):  # a NaN or infinite component makes |d|^2 non-finite
         raise ValueError(f"{name} has NaN or infinite components")
     if np.any(n2 == 0.0):
         raise ValueError(f"{name} contains zero-length directions")
