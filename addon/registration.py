@@ -6,6 +6,9 @@ import importlib
 # Modules with CLASSES tuples or register()/unregister(), in registration order.
 _MODULES = (
     ".blender.props",
+    ".ui.op_bake",
+    ".ui.op_setup_compositor",
+    ".ui.op_render",
     ".ui.panel",
 )
 

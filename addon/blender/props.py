@@ -12,6 +12,12 @@ from ..core import velocity as vel
 LIMIT = vel.BETA_LIMIT
 
 
+def _sync(self, context):
+    """Tag the camera for the depsgraph: Blender 5.0 does not re-sync an object's evaluated copy
+    when a Python-defined property changes, and the compositor's drivers read that copy."""
+    self.id_data.update_tag()
+
+
 class StarbowCameraSettings(bpy.types.PropertyGroup):
     """Relativistic camera settings (``Object.starbow``)."""
 
@@ -28,11 +34,11 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
     velocity: FloatVectorProperty(
         name="β", description="World-frame velocity over the speed of light (keyframeable)",
         size=3, subtype="XYZ", default=(0.0, 0.0, 0.0), min=-LIMIT, max=LIMIT, step=1,
-        precision=4,
+        precision=4, update=_sync,
     )
     speed: FloatProperty(
         name="Speed β", description="Speed over c along the camera's view (negative: backward)",
-        default=0.0, min=-LIMIT, max=LIMIT, step=1, precision=4,
+        default=0.0, min=-LIMIT, max=LIMIT, step=1, precision=4, update=_sync,
     )
     light_speed: FloatProperty(
         name="Speed of Light", description="c in scene units per second (Camera Motion mode)",
@@ -48,7 +54,7 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
         default="all",
     )
     exposure: FloatProperty(name="Exposure", description="Exposure in stops", default=0.0,
-                            soft_min=-20, soft_max=20)
+                            soft_min=-20, soft_max=20, update=_sync)
     default_temperature: FloatProperty(
         name="Default Temperature",
         description="Planck temperature of the basis for content without a temperature "
@@ -79,6 +85,14 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
     )
     show_overlay: BoolProperty(name="Overlay", default=False,
                                description="Print β, γ and the frame time on rendered frames")
+    motion_velocity: FloatVectorProperty(
+        name="Baked Motion β",
+        description="β of the camera's own motion, keyframed on every frame of the scene range "
+                    "by Set Up Relativistic Compositor in Camera Motion mode; it drives the "
+                    "compositor (set-up overwrites it: do not edit)",
+        size=3, subtype="XYZ", default=(0.0, 0.0, 0.0), min=-LIMIT, max=LIMIT, precision=4,
+        update=_sync,
+    )
 
 
 CLASSES = (StarbowCameraSettings,)
@@ -96,16 +110,20 @@ def unregister():
         bpy.utils.unregister_class(c)
 
 
-def evaluate_velocity(scene, cam, frame=None):
+def evaluate_velocity(scene, cam, frame=None, *, differentiate=True):
     """The world-frame β of ``cam`` at ``frame`` (default: the current frame).
 
-    ``MOTION`` differentiates the camera's world position over ±half a frame.
+    ``MOTION`` differentiates the camera's world position over ±half a frame (which changes
+    the scene's frame and back); with ``differentiate=False`` (inside a panel's draw, where
+    changing frames is not allowed) it reports the baked ``motion_velocity`` instead.
     """
     s = cam.starbow
     if frame is not None and frame != scene.frame_current:
         scene.frame_set(frame)
     view = -cam.matrix_world.to_3x3().col[2]
     cam_v = (0.0, 0.0, 0.0)
+    if s.velocity_mode == "MOTION" and not differentiate:
+        return vel.evaluate("WORLD", velocity=tuple(s.motion_velocity))
     if s.velocity_mode == "MOTION":
         f = scene.frame_current
         fps = scene.render.fps / scene.render.fps_base

@@ -33,10 +33,12 @@ class STARBOW_PT_camera(bpy.types.Panel):
         else:
             layout.prop(s, "light_speed")
         try:
-            v = props.evaluate_velocity(context.scene, obj)
+            v = props.evaluate_velocity(context.scene, obj, differentiate=False)
             box = layout.box()
             row = box.row()
             row.label(text=f"|β| = {v.speed:.6f}   γ = {v.gamma:.4f}")
+            if s.velocity_mode == "MOTION":
+                box.label(text="Baked by Set Up Relativistic Compositor", icon="INFO")
             if v.limited:
                 box.label(text=f"Limited to |β| = {props.LIMIT} at this frame", icon="ERROR")
         except StarbowError as e:
@@ -56,6 +58,9 @@ class STARBOW_PT_camera(bpy.types.Panel):
 
         col = layout.column(align=True)
         col.operator("starbow.setup_compositor", icon="NODETREE")
+        tree = context.scene.compositing_node_group
+        if tree is not None and "starbow_compositor" in tree:
+            col.operator("starbow.remove_compositor", icon="X")
         col.operator("starbow.bake", icon="RENDER_STILL")
         row = col.row(align=True)
         row.operator("starbow.render_image", icon="RENDER_STILL")

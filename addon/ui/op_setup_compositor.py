@@ -1,0 +1,615 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Set Up Relativistic Compositor (``starbow.setup_compositor``) and its undo,
+Remove Relativistic Compositor (``starbow.remove_compositor``).
+
+Set-up bakes (or reuses) the radiance map of the current frame and makes the scene's compositor
+the relativistic lens: a node tree "Starbow Compositor" (``scene.compositing_node_group``) with
+
+* an Image node on the map file (multilayer EXR, layer ``Starbow``, one output per basis
+  ``T<kelvin>``), a copy of the cached map kept next to the .blend
+  (``//starbow_cache/<blend>/compositor_<scene>_<frame>_<key>.exr``; the newest few and those
+  in use are kept);
+* the Doppler–searchlight LUT image, packed into the .blend;
+* a blank canvas image of the render resolution (its size is the output's);
+* the lens group node, its inputs **driven** by the camera, with simple expressions only (no
+  Python, so they run without "Auto Run Python Scripts"):
+
+  ``Beta``
+      World Vector: the camera's ``starbow.velocity``; Along View: ``starbow.speed`` times the
+      view direction −(third column of Rz·Ry·Rx) from the camera's world rotation; Camera
+      Motion: ``starbow.motion_velocity``, which set-up keyframes on every frame of the scene
+      range with the β of the camera's animated motion.  Each limited to
+      ``|β| ≤ BETA_LIMIT`` like the renderer.
+  ``Rotation``
+      The camera's world rotation, Euler XYZ (``TRANSFORMS`` ``ROT_X/Y/Z``, world space).
+  ``Exposure``
+      The camera's ``starbow.exposure``.
+  ``Scale X/Y``, ``Offset X/Y`` (perspective)
+      The camera's focal length, sensor and lens shift (so zooms follow).
+
+Menus cannot be driven: Effects, Interpolation and Projection are copied from the camera when
+set-up runs.  The compositor precision is set to Full (the viewport compositor would otherwise
+work in half floats, which the searchlight effect overflows at high speed).  F12 then renders the composite without rendering the scene (the tree has no Render
+Layers node), and the viewport compositor shows it live, but always from the position of the
+baked frame.  The scene's previous compositor node group is kept (a custom property
+``starbow_previous_compositor`` on the scene points at it) and comes back with
+``starbow.remove_compositor``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import tempfile
+import uuid
+
+import bpy
+
+from ..core import velocity as vel
+from ..core.errors import StarbowError
+from .op_bake import Progress, bake_current_frame, busy, describe_map, one_line, run_reporting
+
+TREE_NAME = "Starbow Compositor"
+LENS_GROUP = "Starbow Compositor Lens"
+LENS_NODE = "Starbow Lens"
+#: Custom properties: on the scene, the compositor group set-up replaced; on every data-block
+#: set-up made, the name of its scene.
+PREVIOUS_KEY = "starbow_previous_compositor"
+PRECISION_KEY = "starbow_previous_compositor_precision"
+TAG = "starbow_compositor"  # on the tree
+PART_TAG = "starbow_compositor_part"  # on its images and lens group
+
+#: Drivers read the camera's settings with this value when they cannot (the extension is not
+#: enabled): β = 0 and exposure 0, i.e. the baked map seen at rest.
+FALLBACK = 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# Finding and removing what set-up made
+# --------------------------------------------------------------------------------------------
+
+def compositor_trees(scene):
+    """The node trees set-up made for ``scene`` (the active one first)."""
+    out = []
+    cur = scene.compositing_node_group
+    if cur is not None and TAG in cur:
+        out.append(cur)
+    out += [t for t in bpy.data.node_groups
+            if t not in out and t.get(TAG) == scene.name]
+    return out
+
+
+def _owned(tree):
+    """The data-blocks a set-up tree owns: its tagged images and its lens group."""
+    owned = []
+    for node in tree.nodes:
+        idb = getattr(node, "image", None) or getattr(node, "node_tree", None)
+        if idb is not None and PART_TAG in idb and idb not in owned:
+            owned.append(idb)
+    return owned
+
+
+def _remove_tree(tree):
+    owned = _owned(tree)
+    bpy.data.node_groups.remove(tree)
+    for idb in owned:
+        if isinstance(idb, bpy.types.Image):
+            bpy.data.images.remove(idb)
+        elif idb.users == 0:
+            bpy.data.node_groups.remove(idb)
+
+
+def remove_compositor(scene):
+    """Remove set-up's trees and give ``scene`` its previous compositor back.
+
+    Returns the restored node group (or None).
+    """
+    was_ours = scene.compositing_node_group is not None and TAG in scene.compositing_node_group
+    previous = scene.get(PREVIOUS_KEY)
+    for tree in compositor_trees(scene):
+        _remove_tree(tree)
+    if PREVIOUS_KEY in scene:
+        del scene[PREVIOUS_KEY]
+    if not isinstance(previous, bpy.types.NodeTree):
+        previous = None
+    if was_ours or scene.compositing_node_group is None:
+        scene.compositing_node_group = previous
+    if PRECISION_KEY in scene:
+        try:
+            scene.render.compositor_precision = scene[PRECISION_KEY]
+        except (TypeError, ValueError):
+            pass
+        del scene[PRECISION_KEY]
+    return previous
+
+
+# --------------------------------------------------------------------------------------------
+# Camera Motion: β per frame as keyframes
+# --------------------------------------------------------------------------------------------
+
+def _channelbag(obj):
+    from bpy_extras import anim_utils
+
+    ad = obj.animation_data
+    if ad is None or ad.action is None or ad.action_slot is None:
+        return None
+    return anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+
+
+def bake_motion_velocity(scene, cam, frames):
+    """Keyframe ``cam.starbow.motion_velocity`` on ``frames`` (linear in between) with the β
+    :func:`..blender.props.evaluate_velocity` gives there: the camera's world velocity from its
+    positions half a frame either side, over ``light_speed``, limited to ``|β| ≤ BETA_LIMIT``.
+
+    Earlier keys of ``motion_velocity`` are replaced.  Returns the list of β.
+    """
+    s = cam.starbow
+    frames = list(frames)
+    fps = scene.render.fps / scene.render.fps_base
+    keep = (scene.frame_current, scene.frame_subframe)
+    try:
+        pos = {}
+        for f in [frames[0] - 1] + frames:  # positions at f + 1/2
+            scene.frame_set(f, subframe=0.5)
+            pos[f] = cam.matrix_world.translation.copy()
+        betas = []
+        for f in frames:
+            prev = pos.get(f - 1)
+            if prev is None:  # a gap in the frames: position half a frame before
+                scene.frame_set(f - 1, subframe=0.5)
+                prev = cam.matrix_world.translation.copy()
+            v = vel.evaluate("MOTION", camera_velocity=tuple((pos[f] - prev) * fps),
+                             light_speed=s.light_speed)
+            betas.append(v.beta)
+    finally:
+        scene.frame_set(keep[0], subframe=keep[1])
+    bag = _channelbag(cam)
+    if bag is not None:
+        for i in range(3):
+            fc = bag.fcurves.find("starbow.motion_velocity", index=i)
+            if fc is not None:
+                bag.fcurves.remove(fc)
+    s.motion_velocity = betas[0]
+    if not cam.keyframe_insert("starbow.motion_velocity", frame=frames[0]):
+        raise StarbowError(f"cannot keyframe the camera {cam.name!r} (linked or locked?)")
+    bag = _channelbag(cam)
+    for i in range(3):
+        fc = bag.fcurves.find("starbow.motion_velocity", index=i)
+        kp = fc.keyframe_points
+        kp.clear()
+        kp.add(len(frames))
+        kp.foreach_set("co", [x for f, b in zip(frames, betas) for x in (f, b[i])])
+        for k in kp:
+            k.interpolation = "LINEAR"
+        fc.update()
+    return betas
+
+
+# --------------------------------------------------------------------------------------------
+# Drivers
+# --------------------------------------------------------------------------------------------
+
+def _prop_var(driver, name, id_type, idb, path):
+    v = driver.variables.new()
+    v.name = name
+    v.type = "SINGLE_PROP"
+    t = v.targets[0]
+    t.id_type = id_type
+    t.id = idb
+    t.data_path = path
+    t.use_fallback_value = True
+    t.fallback_value = FALLBACK
+    return v
+
+
+def _rot_var(driver, name, obj, axis):
+    v = driver.variables.new()
+    v.name = name
+    v.type = "TRANSFORMS"
+    t = v.targets[0]
+    t.id = obj
+    t.transform_type = f"ROT_{axis}"
+    t.transform_space = "WORLD_SPACE"
+    t.rotation_mode = "XYZ"
+    return v
+
+
+def _drive(socket, index, expression, variables):
+    """A simple-expression driver on ``socket.default_value[index]`` (``index=None``: a
+    scalar); ``variables``: callables ``(driver) -> variable``."""
+    fc = socket.driver_add("default_value") if index is None else \
+        socket.driver_add("default_value", index)
+    # Blender 5.0 gives a new driver F-curve two keys (0, 0) and (1, 1): an identity mapping
+    # that is off by float rounding between them.  Without keys or modifiers the F-curve passes
+    # the driver's value on exactly.
+    fc.keyframe_points.clear()
+    for m in list(fc.modifiers):
+        fc.modifiers.remove(m)
+    d = fc.driver
+    d.type = "SCRIPTED"
+    for v in list(d.variables):
+        d.variables.remove(v)
+    for make in variables:
+        make(d)
+    d.expression = expression
+    if not d.is_simple_expression:  # pragma: no cover - a programming error
+        raise StarbowError(f"internal: driver expression {expression!r} is not simple")
+    return fc
+
+
+def _num(x):
+    return repr(float(x))
+
+
+#: The third column of Rz·Ry·Rx (the camera's +Z; the view is its negative) from world Euler
+#: XYZ angles rx, ry, rz.
+CAMERA_Z_EXPRESSIONS = (
+    "cos(rz)*sin(ry)*cos(rx) + sin(rz)*sin(rx)",
+    "sin(rz)*sin(ry)*cos(rx) - cos(rz)*sin(rx)",
+    "cos(ry)*cos(rx)",
+)
+
+
+def beta_expressions(mode):
+    """The three driver expressions of ``Beta`` in a velocity mode (see the module docstring).
+
+    ``VIEW``: variables ``s`` (speed), ``rx``, ``ry``, ``rz``; else ``x``, ``y``, ``z``.
+    """
+    if mode == "VIEW":
+        return tuple(f"-s*({e})" for e in CAMERA_Z_EXPRESSIONS)
+    lim = _num(vel.BETA_LIMIT)
+    return tuple(f"{c}*min(1.0, {lim}/sqrt(x*x + y*y + z*z + 1e-30))" for c in "xyz")
+
+
+def add_drivers(node, cam, mode, model, scene):
+    """Drive the lens node's Beta, Rotation, Exposure and (perspective) image-plane inputs."""
+    rot = [lambda d, a=a: _rot_var(d, f"r{a.lower()}", cam, a) for a in "XYZ"]
+    if mode == "VIEW":
+        speed = [lambda d: _prop_var(d, "s", "OBJECT", cam, "starbow.speed")]
+        for i, e in enumerate(beta_expressions("VIEW")):
+            _drive(node.inputs["Beta"], i, e, speed + rot)
+    else:
+        path = "starbow.motion_velocity" if mode == "MOTION" else "starbow.velocity"
+        comps = [lambda d, i=i, n=n: _prop_var(d, n, "OBJECT", cam, f"{path}[{i}]")
+                 for i, n in enumerate("xyz")]
+        for i, e in enumerate(beta_expressions(mode)):
+            _drive(node.inputs["Beta"], i, e, comps)
+    for i, a in enumerate("XYZ"):
+        _drive(node.inputs["Rotation"], i, f"r{a.lower()}", [rot[i]])
+    _drive(node.inputs["Exposure"], None, "e",
+           [lambda d: _prop_var(d, "e", "OBJECT", cam, "starbow.exposure")])
+    if model.projection != "PERSP":
+        return
+    # CameraModel.plane_params with the camera's lens, sensor and shift as variables; the
+    # resolution and the sensor fit are fixed at set-up.
+    w, h = float(model.width), float(model.height)
+    a = model.pixel_aspect_y / model.pixel_aspect_x
+    fit = model.sensor_fit
+    if fit == "AUTO":
+        fit = "HORIZONTAL" if w >= h * a else "VERTICAL"
+        sensor = "sensor_width"
+    else:
+        sensor = "sensor_width" if fit == "HORIZONTAL" else "sensor_height"
+    f_dim = w if fit == "HORIZONTAL" else h * a
+    data = cam.data
+    lens_vars = [lambda d: _prop_var(d, "lens", "CAMERA", data, "lens"),
+                 lambda d: _prop_var(d, "sensor", "CAMERA", data, sensor)]
+    s = f"sensor/({_num(f_dim)}*lens)"
+    _drive(node.inputs["Scale X"], None, s, lens_vars)
+    _drive(node.inputs["Scale Y"], None, f"{s}*{_num(a)}", lens_vars)
+    _drive(node.inputs["Offset X"], None, f"({_num(-w / 2)} + shift_x*{_num(f_dim)})*{s}",
+           lens_vars + [lambda d: _prop_var(d, "shift_x", "CAMERA", data, "shift_x")])
+    _drive(node.inputs["Offset Y"], None, f"({_num(-h / 2 * a)} + shift_y*{_num(f_dim)})*{s}",
+           lens_vars + [lambda d: _prop_var(d, "shift_y", "CAMERA", data, "shift_y")])
+
+
+# --------------------------------------------------------------------------------------------
+# Building the tree
+# --------------------------------------------------------------------------------------------
+
+def _safe(name):
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "scene"
+
+
+#: Map files set-up keeps per scene besides those an image of the open file reads, so that
+#: undoing a set-up or two finds its map again.
+MAPS_KEPT = 4
+
+
+def _map_prefix(scene):
+    return f"compositor_{_safe(scene.name)}_"
+
+
+def map_file_for(scene, rmap):
+    """Where set-up keeps the map its compositor reads: next to the .blend when it is saved
+    (``//starbow_cache/<blend>/compositor_<scene>_<frame>_<key>.exr``), named by content."""
+    from ..blender import capture
+
+    key = (rmap.info.get("cache") or {}).get("key") or uuid.uuid4().hex
+    return os.path.join(capture.cache_dir_for(scene),
+                        f"{_map_prefix(scene)}{int(rmap.frame):05d}_{key[:16]}.exr")
+
+
+def write_map(rmap, path):
+    """Copy the (cached) map to ``path`` atomically: the capture cache prunes its own files."""
+    if os.path.isfile(path):
+        os.utime(path)
+        return
+    folder = os.path.dirname(path)
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".starbow-", suffix=".exr", dir=folder)
+    os.close(fd)
+    try:
+        src = (rmap.info.get("cache") or {}).get("path")
+        if src and os.path.isfile(src):
+            shutil.copyfile(src, tmp)
+        else:
+            rmap.save(tmp)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def prune_maps(scene, keep=MAPS_KEPT):
+    """Delete the scene's older set-up map files: any file an image of the open .blend reads
+    and the newest ``keep`` others stay."""
+    from ..blender import capture
+
+    folder = capture.cache_dir_for(scene)
+    in_use = {os.path.normcase(os.path.abspath(bpy.path.abspath(img.filepath)))
+              for img in bpy.data.images if img.filepath}
+    try:
+        names = [n for n in os.listdir(folder)
+                 if n.startswith(_map_prefix(scene)) and n.endswith(".exr")]
+    except OSError:
+        return
+    entries = []
+    for n in names:
+        p = os.path.join(folder, n)
+        if os.path.normcase(os.path.abspath(p)) in in_use:
+            continue
+        try:
+            entries.append((os.path.getmtime(p), p))
+        except OSError:
+            pass
+    entries.sort(reverse=True)
+    for _, p in entries[keep:]:
+        try:
+            os.remove(p)
+        except OSError:
+            pass
+
+
+def _fresh_name(collection, base):
+    if base not in collection:
+        return base
+    k = 2
+    while f"{base} {k}" in collection:
+        k += 1
+    return f"{base} {k}"
+
+
+def build_compositor(scene, cam, rmap, map_path):
+    """Make the "Starbow Compositor" tree of ``scene`` from a baked map; returns the tree.
+
+    The previous set-up of ``scene`` (if any) is replaced; the group it replaced stays the one
+    :func:`remove_compositor` restores.
+    """
+    from ...node_groups import lens
+    from ..blender import camera_bridge, pipeline
+
+    model = camera_bridge.camera_model(scene, cam)
+    s = cam.starbow
+    lut = pipeline.build_lut(rmap.temperatures)
+    names = rmap.names()
+    values = lens.lens_inputs(model, (0.0, 0.0, 0.0), lut, s.effects, s.exposure,
+                              interpolation=s.interpolation)
+
+    created = []
+    try:
+        # Fresh names: build_lens_group rebuilds a group of the same name in place, and the old
+        # set-up must stay intact until the new one is complete.
+        group = lens.build_lens_group(
+            len(names), name=_fresh_name(bpy.data.node_groups, LENS_GROUP),
+            basis_names=names, cross_terms=list(lut.flagged.any(axis=1)))
+        group[PART_TAG] = scene.name
+        created.append(group)
+        tree = bpy.data.node_groups.new(_fresh_name(bpy.data.node_groups, TREE_NAME),
+                                        "CompositorNodeTree")
+        created.append(tree)
+        tree[TAG] = scene.name
+        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+
+        img = bpy.data.images.load(map_path, check_existing=False)
+        created.append(img)
+        img.name = f"Starbow Map ({scene.name})"
+        try:  # radiance, not colour: no view or colour-space transform, whatever the file's
+            img.colorspace_settings.name = "Non-Color"
+        except TypeError:  # pragma: no cover - a configuration without "Non-Color"
+            pass
+        if bpy.data.filepath:
+            try:
+                img.filepath = bpy.path.relpath(map_path)
+            except ValueError:  # another drive (Windows)
+                pass
+        img[PART_TAG] = scene.name
+        w, h = camera_bridge.render_size(scene)
+        canvas = lens.new_canvas_image(w, h, f"Starbow Canvas ({scene.name})")
+        created.append(canvas)
+        canvas[PART_TAG] = scene.name
+        lut_img = lens.new_lut_image(lut, f"Starbow LUT ({scene.name})", pack=True)
+        created.append(lut_img)
+        lut_img[PART_TAG] = scene.name
+
+        node = tree.nodes.new("CompositorNodeGroup")
+        node.node_tree = group
+        node.name = node.label = LENS_NODE
+        node.location = (0, 0)
+        node.width = 240
+        src = tree.nodes.new("CompositorNodeImage")
+        src.name = src.label = "Starbow Map"
+        src.image = img
+        src.layer = "Starbow"
+        src.location = (-360, 200)
+        for name in names:
+            out = src.outputs.get(name)
+            if out is None:
+                raise StarbowError(f"the map file {map_path} has no pass {name!r}")
+            tree.links.new(out, node.inputs[name])
+        for label, image, key, y in (("Starbow Canvas", canvas, "Canvas", -120),
+                                     ("Starbow LUT", lut_img, "LUT", -320)):
+            n = tree.nodes.new("CompositorNodeImage")
+            n.name = n.label = label
+            n.image = image
+            n.location = (-360, y)
+            tree.links.new(n.outputs["Image"], node.inputs[key])
+        out = tree.nodes.new("NodeGroupOutput")
+        out.location = (320, 0)
+        tree.links.new(node.outputs["Image"], out.inputs[0])
+        lens.set_lens_inputs(node, values)
+        add_drivers(node, cam, s.velocity_mode, model, scene)
+    except Exception:
+        for idb in reversed(created):
+            try:
+                if isinstance(idb, bpy.types.Image):
+                    bpy.data.images.remove(idb)
+                else:
+                    bpy.data.node_groups.remove(idb)
+            except ReferenceError:
+                pass
+        raise
+    tree["starbow_frame"] = int(rmap.frame)
+    tree["starbow_camera"] = cam.name
+    tree["starbow_velocity_mode"] = s.velocity_mode
+    tree["starbow_map"] = map_path
+
+    current = scene.compositing_node_group
+    old_trees = compositor_trees(scene)
+    if current is not None and TAG not in current:
+        scene[PREVIOUS_KEY] = current  # an ID pointer: it keeps the group alive when saved
+    elif current is None and not old_trees and PREVIOUS_KEY in scene:
+        del scene[PREVIOUS_KEY]  # stale
+    scene.compositing_node_group = tree
+    scene.render.use_compositing = True
+    # The viewport compositor works in half floats unless told otherwise; the searchlight
+    # effect (up to D⁻⁴) overflows them at high speeds.
+    if scene.render.compositor_precision != "FULL":
+        scene[PRECISION_KEY] = scene.render.compositor_precision
+        scene.render.compositor_precision = "FULL"
+    for old in old_trees:
+        if old != tree:
+            _remove_tree(old)
+    for idb, base in ((tree, TREE_NAME), (group, LENS_GROUP)):
+        if idb.name != base and base not in bpy.data.node_groups:
+            idb.name = base
+    return tree
+
+
+def _set_viewports(context, value, only_from):
+    wm = context.window_manager
+    n = 0
+    for win in getattr(wm, "windows", []):
+        for area in win.screen.areas:
+            if area.type != "VIEW_3D":
+                continue
+            for space in area.spaces:
+                if space.type == "VIEW_3D" and space.shading.use_compositor in only_from:
+                    space.shading.use_compositor = value
+                    area.tag_redraw()
+                    n += 1
+    return n
+
+
+class STARBOW_OT_setup_compositor(bpy.types.Operator):
+    """Bake the current frame's radiance map and make the scene's compositor the relativistic \
+lens, driven by the camera (β, rotation, exposure, focal length): F12 and the viewport \
+compositor then show it without rendering the scene again. Run it again after changing \
+Effects, Interpolation, the resolution or the camera's position"""
+
+    bl_idname = "starbow.setup_compositor"
+    bl_label = "Set Up Relativistic Compositor"
+    bl_options = {"REGISTER", "UNDO"}
+
+    viewport: bpy.props.BoolProperty(
+        name="Viewport Preview",
+        description="Turn on the viewport compositor in the camera view of 3D viewports "
+                    "(Viewport Shading › Compositor: Camera)",
+        default=True,
+    )
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and not busy(cls)
+
+    def execute(self, context):
+        def run():
+            from ..blender import camera_bridge
+
+            scene = context.scene
+            cam = camera_bridge.camera_object(scene)
+            camera_bridge.camera_model(scene, cam)  # unsupported cameras fail before the bake
+            if getattr(cam, "starbow", None) is None:
+                raise StarbowError("the Starbow add-on's camera settings are not registered")
+            mode = cam.starbow.velocity_mode
+            frames = list(range(scene.frame_start, scene.frame_end + 1))
+            progress = Progress(context, 2 if mode == "MOTION" else 1)
+            try:
+                rmap = bake_current_frame(context, progress)
+                progress.step_done(describe_map(rmap))
+                path = map_file_for(scene, rmap)
+                write_map(rmap, path)
+                if mode == "MOTION":
+                    bake_motion_velocity(scene, cam, frames)
+                    progress.step_done(f"keyed the camera's motion β on frames "
+                                       f"{frames[0]}-{frames[-1]}")
+                tree = build_compositor(scene, cam, rmap, path)
+                prune_maps(scene)
+            finally:
+                progress.end()
+            cam.update_tag()  # the drivers read the camera's evaluated copy
+            scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
+            if self.viewport:
+                _set_viewports(context, "CAMERA", ("DISABLED",))
+            for w in rmap.info.get("warnings", []):
+                self.report({"WARNING"}, one_line(w))
+            if not bpy.data.filepath:
+                self.report({"WARNING"}, "The .blend is not saved: the radiance map is in the "
+                                         f"temporary folder ({path}); save and set up again "
+                                         "to keep it next to the file")
+            self.report({"INFO"}, f"{tree.name}: frame {rmap.frame}, "
+                                  f"{len(rmap.temperatures)} bases; set up again after changing "
+                                  "Effects, Interpolation, resolution or camera position")
+            return {"FINISHED"}
+
+        return run_reporting(self, run)
+
+
+class STARBOW_OT_remove_compositor(bpy.types.Operator):
+    """Remove the Starbow Compositor and give the scene back the compositor node group it \
+had before set-up"""
+
+    bl_idname = "starbow.remove_compositor"
+    bl_label = "Remove Relativistic Compositor"
+    bl_options = {"REGISTER", "UNDO"}
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene is not None and not busy(cls)
+
+    def execute(self, context):
+        def run():
+            scene = context.scene
+            if not compositor_trees(scene):
+                raise StarbowError(f"scene {scene.name!r} has no Starbow Compositor")
+            previous = remove_compositor(scene)
+            _set_viewports(context, "DISABLED", ("CAMERA",))
+            self.report({"INFO"}, "Removed the Starbow Compositor; the compositor is "
+                                  + (f"{previous.name!r} again" if previous else "empty again"))
+            return {"FINISHED"}
+
+        return run_reporting(self, run)
+
+
+CLASSES = (STARBOW_OT_setup_compositor, STARBOW_OT_remove_compositor)

@@ -1,0 +1,635 @@
+"""The artists' workflow in Blender: operators, the relativistic compositor and its drivers,
+reload safety with and without the extension, and keyframed velocity through the command line.
+
+Each Blender session runs in a subprocess (a fresh bpy, like a new Blender): the scripts below
+print one ``REPORT {json}`` line that the tests check.  Scenes are tiny (32×24 output, 16 px
+cube faces, 1 sample, Cycles).
+"""
+
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+PRELUDE = '''
+import json, math, os, sys
+import numpy as np
+import bpy
+
+def report(**kw):
+    print("REPORT " + json.dumps(kw), flush=True)
+
+def read_rgb(path):
+    from starbow.addon.core import exr
+    ch, _ = exr.read_exr(str(path))
+    return np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
+
+def exr_output(scene):
+    ims = scene.render.image_settings
+    ims.media_type = "IMAGE"
+    ims.file_format = "OPEN_EXR"
+    ims.color_depth = "32"
+
+def f12(scene, path):
+    """What F12 gives with the scene's own compositor (no Starbow Python involved)."""
+    res = bpy.ops.render.render(scene=scene.name)
+    assert "FINISHED" in res, res
+    bpy.data.images["Render Result"].save_render(filepath=str(path), scene=scene)
+    return read_rgb(path)
+
+def op_error(fn):
+    """Run an operator that must fail; return its one-line message and its result."""
+    try:
+        return "no error", sorted(fn())
+    except RuntimeError as e:
+        return str(e), "raised"
+'''
+
+
+def run_script(tmp_path, name, code, *args, timeout=300, env=None):
+    script = tmp_path / f"{name}.py"
+    script.write_text(PRELUDE + textwrap.dedent(code))
+    p = subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True,
+                       text=True, timeout=timeout, cwd=str(tmp_path),
+                       env=dict(os.environ, **(env or {})))
+    assert p.returncode == 0, p.stdout[-3000:] + "\n" + p.stderr[-3000:]
+    line = [l for l in p.stdout.splitlines() if l.startswith("REPORT ")][-1]
+    return json.loads(line[len("REPORT "):]), p
+
+
+@pytest.fixture(scope="module")
+def scenes(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ui_scenes")
+    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_scenes.py"), str(d)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return d
+
+
+# ---------------------------------------------------------------------------------------------
+# Registration
+# ---------------------------------------------------------------------------------------------
+
+REGISTER = '''
+import starbow
+OPS = ("setup_compositor", "remove_compositor", "bake", "render_image", "render_animation")
+
+def state():
+    return dict(props=hasattr(bpy.types.Object, "starbow"),
+                panel=hasattr(bpy.types, "STARBOW_PT_camera"),
+                ops=[hasattr(bpy.types, f"STARBOW_OT_{o}") for o in OPS])
+
+r = {}
+starbow.register(); r["first"] = state()
+starbow.unregister(); r["unregistered"] = state()
+starbow.register(); r["again"] = state()
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+r["poll"] = {o: getattr(bpy.ops.starbow, o).poll() for o in OPS}
+r["motion_velocity"] = list(bpy.context.scene.camera.starbow.motion_velocity)
+starbow.unregister(); r["end"] = state()
+report(**r)
+'''
+
+
+def test_register_unregister_register(scenes, tmp_path):
+    r, p = run_script(tmp_path, "register", REGISTER, scenes / "sky.blend")
+    for key in ("first", "again"):
+        assert r[key] == {"props": True, "panel": True, "ops": [True] * 5}, key
+    for key in ("unregistered", "end"):
+        assert r[key] == {"props": False, "panel": False, "ops": [False] * 5}, key
+    assert all(r["poll"].values()), r["poll"]
+    assert r["motion_velocity"] == [0.0, 0.0, 0.0]
+    assert "Traceback" not in p.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# Error paths: one line, CANCELLED, nothing written
+# ---------------------------------------------------------------------------------------------
+
+ERRORS = '''
+import starbow
+starbow.register()
+d = sys.argv[1]
+out = sys.argv[2]
+r = {}
+bpy.ops.wm.open_mainfile(filepath=os.path.join(d, "nocam.blend"))
+bpy.context.scene.render.filepath = os.path.join(out, "f_####")
+for op in ("setup_compositor", "bake", "render_image", "render_animation"):
+    r["nocam_" + op] = op_error(getattr(bpy.ops.starbow, op))
+r["nothing_to_remove"] = op_error(bpy.ops.starbow.remove_compositor)
+bpy.ops.wm.open_mainfile(filepath=os.path.join(d, "ortho.blend"))
+bpy.context.scene.render.filepath = os.path.join(out, "f_####")
+r["ortho"] = op_error(bpy.ops.starbow.setup_compositor)
+bpy.ops.wm.open_mainfile(filepath=os.path.join(d, "workbench.blend"))
+bpy.context.scene.render.filepath = os.path.join(out, "f_####")
+r["workbench"] = op_error(bpy.ops.starbow.render_animation)
+bpy.ops.wm.open_mainfile(filepath=os.path.join(d, "sky.blend"))
+scene = bpy.context.scene
+scene.render.filepath = os.path.join(out, "f_####")
+scene.camera.starbow.capture = "adaptive"
+r["adaptive"] = op_error(bpy.ops.starbow.render_image)
+scene.camera.starbow.capture = "full"
+blocker = os.path.join(out, "blocker")
+open(blocker, "w").close()
+scene.render.filepath = os.path.join(blocker, "f_####")
+r["unwritable"] = op_error(bpy.ops.starbow.render_image)
+os.remove(blocker)
+report(**r)
+'''
+
+
+def test_errors_report_one_line_and_cancel(scenes, tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    r, p = run_script(tmp_path, "errors", ERRORS, scenes, out)
+    expect = {"nocam_setup_compositor": "no camera", "nocam_bake": "no camera",
+              "nocam_render_image": "no camera", "nocam_render_animation": "no camera",
+              "nothing_to_remove": "no Starbow Compositor", "ortho": "orthographic",
+              "workbench": "Render Engine", "adaptive": "Adaptive",
+              "unwritable": "cannot write"}
+    for key, pattern in expect.items():
+        msg, result = r[key]
+        assert result == "raised", (key, msg)  # bpy.ops raises on an ERROR report + CANCELLED
+        lines = [l for l in msg.splitlines() if l.strip()]
+        assert len(lines) == 1 and lines[0].startswith("Error: "), (key, msg)
+        assert pattern in lines[0], (key, msg)
+        assert "Traceback" not in msg and "internal error" not in msg, (key, msg)
+    assert "Traceback" not in p.stderr
+    assert [f.name for f in out.rglob("*")] == [], "an error path wrote files"
+
+
+# ---------------------------------------------------------------------------------------------
+# One session: set-up, drivers, preview without re-rendering, the render operators, save
+# ---------------------------------------------------------------------------------------------
+
+SESSION = '''
+import starbow
+from starbow.addon.blender import camera_bridge, pipeline, props
+from starbow.addon.ui import op_render, op_setup_compositor as osc
+from starbow.node_groups import lens
+
+blend, out = sys.argv[1], sys.argv[2]
+starbow.register()
+bpy.ops.wm.open_mainfile(filepath=blend)
+scene = bpy.context.scene
+cam = scene.camera
+scene.frame_start, scene.frame_end = 1, 3
+exr_output(scene)
+s = cam.starbow
+s.face_size, s.samples = 16, 1
+mine = bpy.data.node_groups.new("My Compositor", "CompositorNodeTree")
+scene.compositing_node_group = mine  # the artist's own compositor: set-up must keep it
+s.velocity = (0.0, 0.0, 0.0)
+cam.keyframe_insert("starbow.velocity", frame=1)
+s.velocity = (0.3, 0.6, 0.0)
+cam.keyframe_insert("starbow.velocity", frame=3)
+fc_x = osc._channelbag(cam).fcurves.find("starbow.velocity", index=0)
+for k in fc_x.keyframe_points:
+    k.interpolation = "LINEAR"  # x linear, y Bezier (the default)
+scene.frame_set(1)
+r = {}
+renders = []
+bpy.app.handlers.render_pre.append(lambda sc, *a: renders.append(sc.camera.name))
+
+r["setup"] = sorted(bpy.ops.starbow.setup_compositor())
+r["capture_renders_in_setup"] = len(renders)
+tree = scene.compositing_node_group
+node = tree.nodes["Starbow Lens"]
+mapnode = tree.nodes["Starbow Map"]
+r["tree"] = tree.name
+r["precision"] = scene.render.compositor_precision
+r["previous"] = scene[osc.PREVIOUS_KEY].name
+r["map"] = dict(layer=mapnode.layer, outputs=[o.name for o in mapnode.outputs],
+                filepath=mapnode.image.filepath,
+                exists=os.path.isfile(bpy.path.abspath(mapnode.image.filepath)))
+r["lut_packed"] = tree.nodes["Starbow LUT"].image.packed_file is not None
+r["canvas"] = list(tree.nodes["Starbow Canvas"].image.size)
+r["drivers"] = [[tree.path_resolve(fc.data_path.rsplit(".", 1)[0]).name, fc.array_index,
+                 fc.driver.expression, fc.driver.is_simple_expression, fc.driver.is_valid]
+                for fc in tree.animation_data.drivers]
+r["beta"], r["beta_expected"] = {}, {}
+for f in (1, 2, 3):
+    scene.frame_set(f)
+    r["beta"][f] = list(node.inputs["Beta"].default_value)
+    r["beta_expected"][f] = list(props.evaluate_velocity(scene, cam).beta)
+
+# The preview: F12 runs only the compositor, from the baked map.
+scene.frame_set(3)
+renders.clear()
+a3 = f12(scene, os.path.join(out, "f12_3.exr"))
+r["renders_f12"] = list(renders)
+res = pipeline.render_frame(scene, 3, os.path.join(out, "pipeline_3.exr"),
+                            pipeline.FrameSettings(face_size=16, samples=1))
+p3 = read_rgb(os.path.join(out, "pipeline_3.exr"))
+r["f12_vs_pipeline"] = float(np.abs(a3 - p3).max() / p3.max())
+for ob in scene.objects:
+    if ob.type == "MESH":
+        ob.hide_render = True  # a scene render would now be black
+scene.frame_set(2)
+renders.clear()
+a2 = f12(scene, os.path.join(out, "f12_2_hidden.exr"))
+r["renders_f12_hidden"] = list(renders)
+r["f12_2_max"] = float(a2.max())
+r["f12_2_vs_3"] = float(np.abs(a2 - a3).max() / a3.max())
+s.exposure = 1.0
+a2e = f12(scene, os.path.join(out, "f12_2_exposure.exr"))
+r["exposure_driven"] = node.inputs["Exposure"].default_value
+r["exposure_ratio"] = [float(a2e.max() / a2.max()), float(np.abs(a2e - 2 * a2).max() / a2e.max())]
+s.exposure = 0.0
+cam.rotation_euler.z += 0.3
+cam.data.lens = 35.0
+bpy.context.view_layer.update()
+model = camera_bridge.camera_model(scene, cam)
+r["rotation"] = [list(node.inputs["Rotation"].default_value),
+                 list(lens.rotation_to_euler_xyz(np.array(cam.matrix_world.to_3x3())))]
+r["plane"] = [[node.inputs[k].default_value for k in ("Scale X", "Scale Y", "Offset X",
+                                                       "Offset Y")],
+              list(model.plane_params())]
+r["f12_rotated_differs"] = float(np.abs(f12(scene, os.path.join(out, "rot.exr")) - a2).max())
+cam.rotation_euler.z -= 0.3
+cam.data.lens = 50.0
+for ob in scene.objects:
+    ob.hide_render = False
+
+# References for the reload tests, then save.
+scene.frame_set(2)
+f12(scene, os.path.join(out, "ref_f12_2.exr"))
+scene.render.filepath = os.path.join(out, "op", "img_####")
+r["render_image"] = sorted(bpy.ops.starbow.render_image())
+r["frame_after_render_image"] = scene.frame_current
+bpy.ops.wm.save_as_mainfile(filepath=os.path.join(os.path.dirname(blend), "saved.blend"))
+
+# The synchronous background path of the animation (and INVOKE_DEFAULT falls back to it).
+scene.frame_start, scene.frame_end = 1, 2
+scene.render.filepath = os.path.join(out, "anim", "f_####")
+r["render_animation"] = sorted(bpy.ops.starbow.render_animation("INVOKE_DEFAULT"))
+r["anim_files"] = sorted(os.listdir(os.path.join(out, "anim")))
+a1, a2 = (read_rgb(os.path.join(out, "anim", f"f_000{f}.exr")) for f in (1, 2))
+r["anim_frames_differ"] = float(np.abs(a1 - a2).max())
+# Cancelling between frames keeps the finished frames and writes no more.
+scene.render.filepath = os.path.join(out, "cancel", "c_####")
+scene.frame_set(3)
+job = op_render.RenderJob(scene, [1, 2])
+job.step()
+job.finish()
+r["cancel_files"] = sorted(os.listdir(os.path.join(out, "cancel")))
+r["frame_after_cancel"] = scene.frame_current
+
+# A set-up that fails half-way reports one line and leaves the working one as it was.
+working = scene.compositing_node_group
+n_groups, n_images = len(bpy.data.node_groups), len(bpy.data.images)
+real_add_drivers = osc.add_drivers
+def boom(*a, **k):
+    raise RuntimeError("simulated failure")
+osc.add_drivers = boom
+r["failed_setup"] = op_error(bpy.ops.starbow.setup_compositor)
+osc.add_drivers = real_add_drivers
+r["after_failed_setup"] = [scene.compositing_node_group == working, working.name,
+                           len(bpy.data.node_groups) - n_groups,
+                           len(bpy.data.images) - n_images]
+
+# Along View: β = speed × the camera's view direction, following the rotation.
+scene.frame_start, scene.frame_end = 1, 3
+s.velocity_mode, s.speed = "VIEW", 0.7
+r["setup_view"] = sorted(bpy.ops.starbow.setup_compositor())
+node = scene.compositing_node_group.nodes["Starbow Lens"]
+r["view"] = []
+for rot in ((math.pi / 2, 0, 0), (1.2, 0.3, 0.5), (-0.4, 2.0, -1.1)):
+    cam.rotation_euler = rot
+    bpy.context.view_layer.update()
+    r["view"].append([list(node.inputs["Beta"].default_value),
+                      list(props.evaluate_velocity(scene, cam).beta)])
+cam.rotation_euler = (math.pi / 2, 0, 0)
+
+# Camera Motion: set-up keys motion_velocity per frame from the camera's animation.
+s.velocity_mode, s.light_speed = "MOTION", 500.0
+cam.location = (0, 0, 0)
+cam.keyframe_insert("location", frame=1)
+cam.location = (0, 10, 0)
+cam.keyframe_insert("location", frame=3)
+scene.frame_set(1)
+r["setup_motion"] = sorted(bpy.ops.starbow.setup_compositor())
+node = scene.compositing_node_group.nodes["Starbow Lens"]
+bag = osc._channelbag(cam)
+r["motion_keys"] = [len(bag.fcurves.find("starbow.motion_velocity", index=i).keyframe_points)
+                    for i in range(3)]
+r["motion"] = []
+for f in (1, 2, 3):
+    scene.frame_set(f)
+    got = list(node.inputs["Beta"].default_value)
+    r["motion"].append([got, list(props.evaluate_velocity(scene, cam, f).beta)])
+r["trees"] = sorted(t.name for t in bpy.data.node_groups if osc.TAG in t)
+r["lens_groups"] = sorted(t.name for t in bpy.data.node_groups if osc.PART_TAG in t)
+from starbow.addon.blender import capture
+r["map_files"] = sorted(n for n in os.listdir(capture.cache_dir_for(scene))
+                        if n.startswith("compositor_"))
+r["map_in_use"] = os.path.basename(
+    bpy.path.abspath(scene.compositing_node_group.nodes["Starbow Map"].image.filepath))
+r["previous_after_resetup"] = scene[osc.PREVIOUS_KEY].name
+
+r["remove"] = sorted(bpy.ops.starbow.remove_compositor())
+r["after_remove"] = dict(
+    group=scene.compositing_node_group.name if scene.compositing_node_group else None,
+    precision=scene.render.compositor_precision,
+    previous_key=osc.PREVIOUS_KEY in scene,
+    left=[i.name for i in list(bpy.data.images) + list(bpy.data.node_groups)
+          if osc.TAG in i or osc.PART_TAG in i])
+report(**r)
+'''
+
+
+@pytest.fixture(scope="module")
+def session(scenes, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("ui_session")
+    shutil.copy(scenes / "sky.blend", tmp / "sky.blend")
+    out = tmp / "out"
+    out.mkdir()
+    r, p = run_script(tmp, "session", SESSION, tmp / "sky.blend", out)
+    return r, p, tmp, out
+
+
+def smoothstep(t):
+    return 3 * t * t - 2 * t ** 3
+
+
+def test_setup_builds_the_compositor(session):
+    r, p, tmp, out = session
+    assert r["setup"] == ["FINISHED"]
+    assert r["capture_renders_in_setup"] == 6  # one cube-face capture of the current frame
+    assert r["tree"] == "Starbow Compositor"
+    assert r["precision"] == "FULL"  # the viewport compositor would use half floats
+    assert r["previous"] == "My Compositor"
+    m = r["map"]
+    assert m["layer"] == "Starbow" and m["exists"]
+    assert {"T3500", "T5900"} <= set(m["outputs"])
+    assert m["filepath"].startswith("//starbow_cache/"), m["filepath"]  # relative to the .blend
+    assert r["lut_packed"]
+    assert r["canvas"] == [32, 24]
+
+
+def test_drivers_are_simple_expressions(session):
+    drivers = session[0]["drivers"]
+    driven = sorted({(name, index) for name, index, *_ in drivers})
+    assert driven == sorted([("Beta", 0), ("Beta", 1), ("Beta", 2), ("Rotation", 0),
+                             ("Rotation", 1), ("Rotation", 2), ("Exposure", 0), ("Scale X", 0),
+                             ("Scale Y", 0), ("Offset X", 0), ("Offset Y", 0)])
+    for name, index, expr, simple, valid in drivers:
+        # Simple expressions run without Python ("Auto Run Python Scripts" may stay off).
+        assert simple and valid, (name, expr)
+
+
+def test_driven_beta_follows_the_keyframes(session):
+    r = session[0]
+    for f in (1, 2, 3):
+        t = (f - 1) / 2
+        expected = [0.3 * t, 0.6 * smoothstep(t), 0.0]  # x linear, y Bezier (auto-clamped)
+        assert r["beta"][str(f)] == pytest.approx(expected, abs=1e-6), f
+        assert r["beta"][str(f)] == pytest.approx(r["beta_expected"][str(f)], abs=1e-6), f
+
+
+def test_preview_updates_without_rendering_the_scene(session):
+    r = session[0]
+    # F12 with the Starbow Compositor equals Starbow's own render of the frame ...
+    assert r["f12_vs_pipeline"] < 1e-5
+    # ... is one render of the scene's camera (no capture: the capture renders through a
+    # temporary "Starbow capture" camera) ...
+    assert r["renders_f12"] == ["Camera"] and r["renders_f12_hidden"] == ["Camera"]
+    # ... comes from the baked map: with every object hidden it still shows the scene ...
+    assert r["f12_2_max"] > 0.05
+    # ... and follows β (frames 2 and 3 have different keyed β), exposure and rotation.
+    assert r["f12_2_vs_3"] > 0.01
+    assert r["exposure_driven"] == 1.0
+    assert r["exposure_ratio"][0] == pytest.approx(2.0, rel=1e-5)
+    assert r["exposure_ratio"][1] < 1e-5
+    got, want = r["rotation"]
+    assert got == pytest.approx(want, abs=1e-6)
+    got, want = r["plane"]
+    assert got == pytest.approx(want, rel=1e-6)
+    assert r["f12_rotated_differs"] > 0.01
+
+
+def test_view_and_motion_modes(session):
+    r = session[0]
+    assert r["setup_view"] == ["FINISHED"] and r["setup_motion"] == ["FINISHED"]
+    for got, want in r["view"]:
+        assert np.linalg.norm(want) == pytest.approx(0.7)
+        assert got == pytest.approx(want, abs=1e-6)
+    assert r["motion_keys"] == [3, 3, 3]
+    for got, want in r["motion"]:
+        assert got == pytest.approx(want, abs=1e-6)
+    assert max(abs(g[0][1]) for g in r["motion"]) > 0.1  # the camera does move
+    # Set-up again replaces its tree; the artist's compositor stays the one to go back to.
+    assert r["trees"] == ["Starbow Compositor"]
+    assert r["lens_groups"] == ["Starbow Compositor Lens"]
+    assert r["previous_after_resetup"] == "My Compositor"
+    # Each set-up keeps its own copy of the map (named by content), the newest few only.
+    assert r["map_in_use"] in r["map_files"] and 1 <= len(r["map_files"]) <= 5
+    assert r["remove"] == ["FINISHED"]
+    assert r["after_remove"] == {"group": "My Compositor", "precision": "AUTO",
+                                 "previous_key": False, "left": []}
+
+
+def test_failed_setup_keeps_the_working_one(session):
+    r = session[0]
+    msg, result = r["failed_setup"]
+    assert result == "raised" and len(msg.strip().splitlines()) == 1, msg
+    assert "simulated failure" in msg and "Traceback" not in msg
+    assert r["after_failed_setup"] == [True, "Starbow Compositor", 0, 0]
+
+
+def test_render_operators_write_frames(session):
+    r, p, tmp, out = session
+    assert r["render_image"] == ["FINISHED"]
+    assert (out / "op" / "img_0002.exr").is_file()
+    assert r["frame_after_render_image"] == 2
+    assert r["render_animation"] == ["FINISHED"]
+    assert r["anim_files"] == ["f_0001.exr", "f_0002.exr"]
+    assert r["anim_frames_differ"] > 0.01  # keyed β: 0 at frame 1, (0.15, 0.3, 0) at frame 2
+    # The synchronous path prints Starbow's progress line per frame on stderr.
+    assert re.search(r"starbow: \[1/2\] frame 1: β = \(0\.0000, 0\.0000, 0\.0000\)", p.stderr)
+    assert re.search(r"starbow: \[2/2\] frame 2: β = \(0\.1500, 0\.3000, 0\.0000\)", p.stderr)
+    # Cancelled after one frame: that frame is kept, nothing else written, frame restored.
+    assert r["cancel_files"] == ["c_0001.exr"]
+    assert r["frame_after_cancel"] == 3
+    assert not list(out.rglob(".starbow-*")), "temporary files left behind"
+
+
+# ---------------------------------------------------------------------------------------------
+# Reload: with the extension (registered before loading) and without it
+# ---------------------------------------------------------------------------------------------
+
+RELOAD = '''
+with_addon = sys.argv[3] == "with"
+if with_addon:
+    import starbow
+    starbow.register()
+blend, out = sys.argv[1], sys.argv[2]
+# use_scripts=False: "Auto Run Python Scripts" off; simple-expression drivers still run.
+bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False, use_scripts=False)
+scene = bpy.context.scene
+exr_output(scene)
+tree = scene.compositing_node_group
+node = tree.nodes["Starbow Lens"]
+scene.frame_set(2)
+r = dict(tree=tree.name, has_props=hasattr(bpy.types.Object, "starbow"),
+         beta=list(node.inputs["Beta"].default_value),
+         rotation=list(node.inputs["Rotation"].default_value),
+         drivers_valid=[fc.driver.is_valid for fc in tree.animation_data.drivers],
+         fallback_used={})
+for fc in tree.animation_data.drivers:
+    for v in fc.driver.variables:
+        if v.type == "SINGLE_PROP":
+            key = "starbow" if v.targets[0].data_path.startswith("starbow.") else "camera"
+            r["fallback_used"].setdefault(key, set()).add(v.targets[0].is_fallback_used)
+r["fallback_used"] = {k: sorted(v) for k, v in r["fallback_used"].items()}
+a = f12(scene, os.path.join(out, f"reload_{sys.argv[3]}.exr"))
+ref = read_rgb(os.path.join(out, "ref_f12_2.exr"))
+r["f12_vs_saved"] = float(np.abs(a - ref).max() / ref.max())
+r["f12_finite_max"] = [bool(np.isfinite(a).all()), float(a.max())]
+if with_addon:
+    scene.render.filepath = os.path.join(out, "reload", "img_####")
+    r["render_image"] = sorted(bpy.ops.starbow.render_image())
+    b = read_rgb(os.path.join(out, "reload", "img_0002.exr"))
+    c = read_rgb(os.path.join(out, "op", "img_0002.exr"))
+    r["render_vs_saved"] = float(np.abs(b - c).max() / c.max())
+report(**r)
+'''
+
+
+def test_reload_with_the_extension_gives_the_same_pixels(session):
+    _, _, tmp, out = session
+    r, p = run_script(tmp, "reload_with", RELOAD, tmp / "saved.blend", out, "with")
+    assert r["tree"] == "Starbow Compositor" and r["has_props"]
+    assert r["beta"] == pytest.approx([0.15, 0.6 * smoothstep(0.5), 0.0], abs=1e-6)
+    assert all(r["drivers_valid"])
+    assert r["fallback_used"] == {"starbow": [False], "camera": [False]}
+    assert r["f12_vs_saved"] == 0.0  # the compositor: bit for bit
+    assert r["render_image"] == ["FINISHED"]
+    assert r["render_vs_saved"] < 1e-5  # a new capture in a new session: the same image
+    assert "Traceback" not in p.stderr
+
+
+def test_reload_without_the_extension_renders_at_rest(session):
+    _, _, tmp, out = session
+    r, p = run_script(tmp, "reload_without", RELOAD, tmp / "saved.blend", out, "without")
+    assert not r["has_props"]
+    # The velocity and exposure variables fall back to 0 (β = 0, the baked map at rest); the
+    # rotation still follows the camera; F12 renders a finite image without errors.
+    assert r["beta"] == [0.0, 0.0, 0.0]
+    assert r["rotation"] == pytest.approx([math.pi / 2, 0.0, 0.0], abs=1e-6)
+    assert all(r["drivers_valid"])
+    # Only the starbow.* variables fall back (lens, sensor and shift still resolve).
+    assert r["fallback_used"] == {"starbow": [True], "camera": [False]}
+    assert r["f12_finite_max"][0] and r["f12_finite_max"][1] > 0.05
+    assert r["f12_vs_saved"] > 0.01  # not the moving view, of course
+    assert "Traceback" not in p.stderr and "Error" not in p.stderr
+
+
+# ---------------------------------------------------------------------------------------------
+# The command line follows keyframed velocity, and the optics core predicts the pixels
+# ---------------------------------------------------------------------------------------------
+
+KEYED_SCENE = '''
+import starbow
+starbow.register()
+src, dst = sys.argv[1], sys.argv[2]
+bpy.ops.wm.open_mainfile(filepath=src)
+scene = bpy.context.scene
+cam = scene.camera
+for ob in list(scene.objects):
+    if ob.type == "MESH" and "Cube" in ob.name:
+        bpy.data.objects.remove(ob)  # only the sky is left: uniform 5900 K all round
+nt = bpy.data.materials["Sky 5900K"].node_tree
+em = next(n for n in nt.nodes if n.type == "EMISSION")
+for link in list(em.inputs["Strength"].links):
+    nt.links.remove(link)
+em.inputs["Strength"].default_value = 1.0
+cam.starbow.velocity = (0.0, 0.0, 0.0)
+cam.keyframe_insert("starbow.velocity", frame=0)
+cam.starbow.velocity = (0.3, 0.6, 0.0)
+cam.keyframe_insert("starbow.velocity", frame=3)
+ad = cam.animation_data
+from bpy_extras import anim_utils
+bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+for k in bag.fcurves.find("starbow.velocity", index=0).keyframe_points:
+    k.interpolation = "LINEAR"
+bpy.ops.wm.save_as_mainfile(filepath=dst)
+report(ok=True)
+'''
+
+
+def test_cli_render_follows_keyframed_velocity(scenes, tmp_path):
+    from starbow.addon.core import colorspaces, exr, spectra
+
+    run_script(tmp_path, "keyed", KEYED_SCENE, scenes / "sky.blend", tmp_path / "keyed.blend")
+    out = tmp_path / "out" / "k_####.exr"
+    p = subprocess.run([sys.executable, "-m", "starbow.addon.cli", "render",
+                        str(tmp_path / "keyed.blend"), "--output", str(out), "--frames", "1-2",
+                        "--face-size", "16", "--samples", "1"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    betas = {}
+    for m in re.finditer(r"frame (\d+): β = \(([-\d.]+), ([-\d.]+), ([-\d.]+)\)", p.stderr):
+        betas[int(m.group(1))] = [float(m.group(k)) for k in (2, 3, 4)]
+    assert sorted(betas) == [1, 2], p.stderr
+    centre = {}
+    for f in (1, 2):
+        t = f / 3  # keys at frames 0 and 3
+        assert betas[f] == pytest.approx([0.3 * t, 0.6 * smoothstep(t), 0.0], abs=1e-4), f
+        ch, _ = exr.read_exr(str(tmp_path / "out" / f"k_000{f}.exr"))
+        rgb = np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
+        centre[f] = rgb[11:13, 15:17].mean(axis=(0, 1))  # the 2×2 pixels round the centre
+    # The centre looks along +Y; in a uniform 5900 K sky it sees Planck(5900 K / D) with
+    # D = γ (1 − β·ŷ), whatever the aberration: the ratio of the two frames per channel is
+    # X(D2) / X(D1), X the working-space RGB of the Planck spectrum (searchlight included).
+    m = colorspaces.xyz_to_rgb_matrix("Linear Rec.709")
+
+    def x_of(beta):
+        b = np.asarray(beta)
+        d = (1 - b[1]) / math.sqrt(1 - b @ b)
+        return spectra.planck_xyz(np.array([5900.0 / d]))[0] @ m.T
+
+    exact = {f: [0.3 * f / 3, 0.6 * smoothstep(f / 3), 0.0] for f in (1, 2)}
+    predicted = x_of(exact[2]) / x_of(exact[1])
+    assert predicted.min() > 2  # a strong effect: the test can tell
+    assert centre[2] / centre[1] == pytest.approx(predicted, rel=0.03)
+
+
+GPU = '''
+import starbow
+starbow.register()
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1], load_ui=False)
+scene = bpy.context.scene
+exr_output(scene)
+scene.frame_set(2)
+cpu = f12(scene, os.path.join(sys.argv[2], "cpu.exr"))
+scene.render.compositor_device = "GPU"
+gpu = f12(scene, os.path.join(sys.argv[2], "gpu.exr"))
+report(diff=float(np.abs(gpu - cpu).max() / cpu.max()), gpu_max=float(gpu.max()))
+'''
+
+
+def test_gpu_compositor_evaluates_the_same_tree(session):
+    """The viewport compositor is Blender's GPU compositor: the same tree on the GPU device
+    (here Mesa's llvmpipe) gives the CPU's image.  Skipped where no GPU context can be made."""
+    _, _, tmp, out = session
+    script = tmp / "gpu.py"
+    script.write_text(PRELUDE + textwrap.dedent(GPU))
+    p = subprocess.run([sys.executable, str(script), str(tmp / "saved.blend"), str(out)],
+                       capture_output=True, text=True, timeout=300, cwd=str(tmp))
+    lines = [l for l in p.stdout.splitlines() if l.startswith("REPORT ")]
+    if p.returncode != 0 or not lines:
+        pytest.skip(f"no GPU compositor here (exit {p.returncode}): {p.stderr[-300:]}")
+    r = json.loads(lines[-1][len("REPORT "):])
+    assert r["gpu_max"] > 0.05
+    assert r["diff"] < 1e-4
