@@ -30,12 +30,16 @@ def open_blend(path):
     bpy = start_bpy()
     from .blender.quiet import quiet_blender
 
+    from .blender import capture
+
     try:
         with quiet_blender():
             bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
     except RuntimeError as e:
         msg = str(e).strip().splitlines()[-1] if str(e).strip() else "unknown error"
         raise StarbowError(f"cannot open {path}: {msg}") from None
+    # Nothing but Starbow changes this file's content from here on: key the cache by the file.
+    capture.FILE_BACKED[0] = os.path.abspath(bpy.data.filepath)
     return bpy.context.scene
 
 

@@ -128,3 +128,21 @@ def test_direct_and_adaptive_are_refused_for_now(scenes, tmp_path):
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
                 "--method", "direct")
     assert_clean_failure(p, "direct", tmp_path)
+
+
+def test_second_render_reuses_the_cached_map(scenes, tmp_path):
+    import shutil
+
+    blend = tmp_path / "sky.blend"
+    shutil.copy(scenes / "sky.blend", blend)
+    args = ["--face-size", "16", "--samples", "1"]
+    p1 = starbow("render", blend, "--output", tmp_path / "a.png", *args)
+    p2 = starbow("render", blend, "--output", tmp_path / "b.png", "--velocity", "0", "0.9", "0",
+                 *args)
+    assert p1.returncode == 0 and p2.returncode == 0, p1.stderr + p2.stderr
+    assert "cached map" not in p1.stderr
+    assert "cached map" in p2.stderr  # a new β looks at the same map
+    assert list((tmp_path / "starbow_cache").rglob("*.exr"))  # next to the .blend
+    p3 = starbow("render", blend, "--output", tmp_path / "c.png", "--face-size", "32",
+                 "--samples", "1")
+    assert "cached map" not in p3.stderr  # another face size is another map

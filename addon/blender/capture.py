@@ -570,11 +570,18 @@ def _file_sha256(path):
     return _FILE_HASHES[memo]
 
 
+#: Set by the command line after it opens a .blend that nothing but Starbow will touch (render,
+#: bake, farm workers): the bpy module reports every file as modified, but there the scene's
+#: content is the file's, so its hash keys the cache across sessions.
+FILE_BACKED = [None]
+
+
 def scene_state_fingerprint():
     """A hash of the open file's state.
 
-    * A saved, unmodified file (``bpy.data.is_saved and not bpy.data.is_dirty``): ``'file:'`` +
-      the SHA-256 of the .blend on disk; valid across sessions.
+    * A saved, unmodified file (``bpy.data.is_saved and not bpy.data.is_dirty``, or the file the
+      command line opened, :data:`FILE_BACKED`): ``'file:'`` + the SHA-256 of the .blend on
+      disk; valid across sessions.
     * Otherwise ``'session:'`` + the SHA-256 of a copy of the current state saved to a
       temporary file.  Blender writes a few uninitialised bytes, so the same state gives the same
       hash only within one Blender session; any change gives another hash.  (In the ``bpy``
@@ -584,18 +591,45 @@ def scene_state_fingerprint():
     ``None`` when no snapshot can be saved (then :func:`cached_capture` does not cache).
     """
     path = bpy.data.filepath
-    if path and bpy.data.is_saved and not bpy.data.is_dirty and os.path.isfile(path):
+    if path and bpy.data.is_saved and os.path.isfile(path) and (
+            not bpy.data.is_dirty or os.path.abspath(path) == FILE_BACKED[0]):
         return "file:" + _file_sha256(path)
     with tempfile.TemporaryDirectory(prefix="starbow_state_") as d:
         snap = os.path.join(d, "state.blend")
+        saved = _neutralise_look_settings()
         try:
             bpy.ops.wm.save_as_mainfile(filepath=snap, copy=True, compress=False,
                                         relative_remap=False, check_existing=False)
         except RuntimeError:
             return None  # e.g. called where saving is not allowed: no caching
+        finally:
+            for settings, name, value in saved:
+                setattr(settings, name, value)
         if not os.path.isfile(snap):
             return None
         return "session:" + _sha256(snap)
+
+
+#: Camera settings that change how a map is looked at, not what it holds: a new β, exposure or
+#: effect must reuse the cached map, so they are reset while the state is fingerprinted.
+LOOK_SETTINGS = ("velocity_mode", "velocity", "speed", "light_speed", "motion_velocity",
+                 "effects", "exposure", "method", "capture", "interpolation", "show_overlay")
+
+
+def _neutralise_look_settings():
+    saved = []
+    for ob in bpy.data.objects:
+        settings = getattr(ob, "starbow", None)
+        if settings is None:
+            continue
+        for name in LOOK_SETTINGS:
+            if not hasattr(settings, name):
+                continue
+            value = getattr(settings, name)
+            saved.append((settings, name, tuple(value) if hasattr(value, "__len__")
+                          and not isinstance(value, str) else value))
+            settings.property_unset(name)
+    return saved
 
 
 def _external_files():
