@@ -124,10 +124,10 @@ def test_bake_writes_a_multilayer_map(scenes, tmp_path):
     assert np.allclose(m.basis_sum(), m.combined, atol=1e-4)
 
 
-def test_direct_and_adaptive_are_refused_for_now(scenes, tmp_path):
+def test_direct_needs_cycles(scenes, tmp_path):
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
-                "--method", "direct")
-    assert_clean_failure(p, "direct", tmp_path)
+                "--method", "direct", "--engine", "eevee")
+    assert_clean_failure(p, "needs Cycles", tmp_path)
 
 
 def test_second_render_reuses_the_cached_map(scenes, tmp_path):

@@ -1,0 +1,281 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The "Starbow Doppler" compositor node group: the Doppler–searchlight step of the direct method.
+
+The direct method (:mod:`starbow.addon.blender.direct`) renders the per-basis channels ``c_j``
+with an aberrating OSL camera at the output's own pixels, so there is nothing to resample: each
+pixel already holds the rest-frame radiance that arrives along its observer-frame ray.  What is
+left is the colour and brightness of that light in the observer's frame, and that is this
+group: for every pixel it forms the observer's viewing direction ``d_obs`` again from the pixel
+position (the lens's "Starbow Camera Ray" sub-group, the same pixel → ray model as
+:meth:`CameraModel.plane_params`), computes ``D = γ (1 − β·d_obs)`` ("Starbow Aberration") and
+applies the Doppler–searchlight LUT (:meth:`DopplerLUT.apply`)::
+
+    c_0 (first basis: its size is the output's) ──► Starbow Camera Ray ──► d_obs
+                                                           │
+    Beta ─────────────────────────────────────► Starbow Aberration ──► D
+                                                           │
+                           LUT ──► Starbow LUT Position ◄──┘
+                                         │ u
+    Basis j ──────────────┬──► c_j ⊙ R_j(D) + (w·c_j) Q_j(D)     (Q only where flagged)
+                          ▼
+       Effects: Geometry Σ c_j │ All Σ term j │ Doppler D⁵ Σ term j   × 2^Exposure ──► Image
+
+D is computed from the pixel's *own* ray, at the pixel centre, rather than written by the
+renderer as an AOV: an AOV would be blended across neighbouring pixels (and across object
+edges) by the pixel filter, while the ray of a pixel centre is exact.  The rendered ``c_j`` is
+itself a filter-weighted average of rays around the centre, over which D changes by up to
+γ|β| per radian; with Blender's symmetric pixel filters the first-order part of that cancels,
+leaving an error of second order in the pixel's angular size (the cubemap lens evaluates D at
+pixel centres too).
+
+The sub-groups come from :mod:`.lens` (built or rebuilt in place by the builders there), so the
+cubemap lens and this group share one definition of the camera ray, the Doppler factor and the
+LUT lookup.  Precision: float32, as the lens.
+"""
+
+from __future__ import annotations
+
+from . import lens
+from .lens import _Graph, _apply_interface, _finish, _panel, _reset_tree, _sock
+
+__all__ = [
+    "DOPPLER_GROUP_NAME",
+    "build_doppler_group",
+    "doppler_inputs",
+    "set_doppler_inputs",
+]
+
+DOPPLER_GROUP_NAME = "Starbow Doppler"
+
+#: Inputs of the group besides the basis images.
+_DOPPLER_INPUTS = ("Exposure", "Effects", "Beta", "Projection", "Rotation", "Scale X",
+                   "Scale Y", "Offset X", "Offset Y", "LUT", "LUT log D min", "LUT log D max",
+                   "LUT Luminance")
+
+
+def _doppler_spec(map_names):
+    s = 36.0 / (1920 * 50.0)  # a 36 mm / 50 mm camera at 1920 × 1080 until the inputs are set
+    return [
+        _sock("OUTPUT", "Image", "NodeSocketColor"),
+        _sock("OUTPUT", "Doppler Factor", "NodeSocketFloat"),
+        *[_sock("INPUT", n, "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+                description="This basis's channel as rendered by the aberrating camera at the "
+                            "output's pixels (scene-linear, Non-Color); the first one's size "
+                            "is the output's") for n in map_names],
+        _sock("INPUT", "Exposure", "NodeSocketFloat", default=0.0,
+              description="Exposure in stops (× 2^Exposure)"),
+        _sock("INPUT", "Effects", "NodeSocketMenu", default="All",
+              description="Geometry: aberration only. Doppler: plus the wavelength shift. "
+                          "All: plus the searchlight effect"),
+        _sock("INPUT", "Beta", "NodeSocketVector", subtype="XYZ", default=(0.0, 0.0, 0.0),
+              description="Observer velocity over c in world coordinates, |β| < 1"),
+        _panel("Camera", [
+            _sock("INPUT", "Projection", "NodeSocketMenu", default="Perspective"),
+            _sock("INPUT", "Rotation", "NodeSocketVector", subtype="EULER",
+                  default=(0.0, 0.0, 0.0),
+                  description="Camera world rotation, Euler XYZ (the object's world "
+                              "rotation)"),
+            _sock("INPUT", "Scale X", "NodeSocketFloat", default=s,
+                  description="Image plane at z = −1: x = (px + ½)·Scale X + Offset X"),
+            _sock("INPUT", "Scale Y", "NodeSocketFloat", default=s,
+                  description="Image plane at z = −1: y = (py + ½)·Scale Y + Offset Y"),
+            _sock("INPUT", "Offset X", "NodeSocketFloat", default=-960 * s),
+            _sock("INPUT", "Offset Y", "NodeSocketFloat", default=-540 * s),
+        ]),
+        _panel("Doppler LUT", [
+            _sock("INPUT", "LUT", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
+                  description="Float image of DopplerLUT.to_image_rows(): row j = ratio "
+                              "R_j, row n + j = cross term Q_j"),
+            _sock("INPUT", "LUT log D min", "NodeSocketFloat", default=-4.0,
+                  description="ln D at the centre of the LUT's first texel"),
+            _sock("INPUT", "LUT log D max", "NodeSocketFloat", default=4.0,
+                  description="ln D at the centre of the LUT's last texel"),
+            _sock("INPUT", "LUT Luminance", "NodeSocketVector",
+                  default=(0.2126390, 0.7151687, 0.0721923),
+                  description="Luminance weights w of the working space (cross terms "
+                              "(w·c_j) Q_j)"),
+        ]),
+    ]
+
+
+def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True):
+    """Build (or rebuild in place) the compositor node group "Starbow Doppler".
+
+    Parameters
+    ----------
+    n_basis : int
+        Number of spectral basis channels, at least 1.
+    name : str
+        Name of the node group; an existing group of that name is rebuilt in place (its
+        interface is kept when it already matches, so nodes using it keep their links).
+    basis_names : sequence of str, optional
+        Input names of the basis channels (default ``"Basis 0"``…).
+    cross_terms : bool or sequence of bool
+        Whether basis j adds the LUT's cross term ``(w·c_j) Q_j(D)``
+        (``lut.flagged.any(axis=1)``; the others are all zero and skipped).
+
+    Returns
+    -------
+    bpy.types.CompositorNodeTree
+
+    Notes
+    -----
+    Outputs ``Image`` (colour) and ``Doppler Factor`` (D of each pixel's centre ray).  Inputs:
+    the basis channels ``c_j`` (colour images of the output size: the first one sets the size,
+    and pixel positions are counted in it), ``Exposure`` (stops), ``Effects`` (menu: Geometry /
+    Doppler / All), ``Beta`` (world frame); panel *Camera*: ``Projection``, ``Rotation``,
+    ``Scale X/Y``, ``Offset X/Y`` as the lens (:func:`.lens.build_camera_ray_group`); panel
+    *Doppler LUT* as the lens.  Fill them in with :func:`doppler_inputs` /
+    :func:`set_doppler_inputs`.
+    """
+    n_basis = int(n_basis)
+    if n_basis < 1:
+        raise ValueError(f"the Doppler group needs at least one basis, got {n_basis}")
+    names = lens.basis_socket_names(n_basis, basis_names)
+    if set(_DOPPLER_INPUTS) & set(names):
+        raise ValueError(f"basis names clash with the group's own inputs: {names}")
+    if isinstance(cross_terms, bool):
+        cross = [cross_terms] * n_basis
+    else:
+        cross = [bool(c) for c in cross_terms]
+        if len(cross) != n_basis:
+            raise ValueError(f"cross_terms needs one flag per basis ({n_basis}), got {cross}")
+
+    ray_tree = lens.build_camera_ray_group()
+    aberration_tree = lens.build_aberration_group()
+    pos_tree = lens.build_lut_position_group()
+    row_tree = lens.build_lut_row_group()
+
+    spec = _doppler_spec(names)
+    tree = _reset_tree(name)
+    _apply_interface(tree, spec)
+    g = _Graph(tree)
+
+    # -- the pixel's observer-frame ray and its Doppler factor --------------------------------
+    g.frame("Frame Rays", "Pixel → observer ray d_obs → D = γ (1 − β·d_obs)", 0, 0)
+    gi = g.group_input("Group Input Camera", 0, 0)
+    ray = g.group("Camera Ray", ray_tree, 1, 0)
+    g.set(ray.inputs["Canvas"], gi[names[0]])
+    for key in ("Projection", "Rotation", "Scale X", "Scale Y", "Offset X", "Offset Y"):
+        g.set(ray.inputs[key], gi[key])
+    ab = g.group("Doppler Factor", aberration_tree, 2, 0, label="Aberration (D only)")
+    g.set(ab.inputs["Direction"], ray.outputs["Direction"])
+    g.set(ab.inputs["Beta"], gi["Beta"])
+    dop = ab.outputs["Doppler Factor"]
+    g.end_frame()
+
+    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
+    gil = g.group_input("Group Input LUT", 0, 1.2)
+    pos = g.group("LUT Position", pos_tree, 2, 1.2)
+    g.set(pos.inputs["LUT"], gil["LUT"])
+    g.set(pos.inputs["Doppler Factor"], dop)
+    g.set(pos.inputs["Log D Min"], gil["LUT log D min"])
+    g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
+    g.end_frame()
+
+    # -- per basis ----------------------------------------------------------------------------
+    def lut_row(gim, j, row, col, r):
+        n = g.group(f"LUT Row {row}", row_tree, col, r,
+                    label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
+        g.set(n.inputs["LUT"], gim["LUT"])
+        n.inputs["Row"].default_value = row
+        g.set(n.inputs["U"], pos.outputs["U"])
+        return n.outputs["Value"]
+
+    sum_geom = sum_lut = None
+    for j, bname in enumerate(names):
+        r0 = 2.6 + 1.8 * j
+        g.frame(f"Frame Basis {j}", f"{bname}: c_j ⊙ R_j(D)"
+                + (" + (w·c_j) Q_j(D)" if cross[j] else ""), 4, r0)
+        gim = g.group_input(f"Group Input Basis {j}", 4, r0)
+        c = gim[bname]
+        ratio = lut_row(gim, j, j, 5, r0 + 0.8)
+        term = g.vmath(f"Shifted {j}", "MULTIPLY", c, ratio, col=6, row=r0 + 0.4,
+                       label="c_j ⊙ R_j")
+        if cross[j]:
+            q = lut_row(gim, j, n_basis + j, 6, r0 + 1.2)
+            y = g.vmath(f"Luminance {j}", "DOT_PRODUCT", c, gim["LUT Luminance"], col=6,
+                        row=r0 + 0.9, label="w·c_j", out=1)
+            term = g.vmath(f"Term {j}", "ADD", term,
+                           g.vmath(f"Cross {j}", "SCALE", q, scale=y, col=7, row=r0 + 1.1,
+                                   label="(w·c_j) Q_j"),
+                           col=8, row=r0 + 0.6, label="term j")
+        g.end_frame()
+        if j == 0:
+            sum_geom, sum_lut = c, term
+        else:
+            sum_geom = g.vmath(f"Sum Geometry {j}", "ADD", sum_geom, c, col=9, row=r0,
+                               label="Σ c_j")
+            sum_lut = g.vmath(f"Sum LUT {j}", "ADD", sum_lut, term, col=9, row=r0 + 0.6,
+                              label="Σ term j")
+
+    # -- effects and exposure -----------------------------------------------------------------
+    rout = 2.6
+    g.frame("Frame Effects", "Effects and exposure", 10, rout)
+    d5 = g.math("D To The Fifth", "EXPONENT",
+                g.math("Five Log D", "MULTIPLY", pos.outputs["Log D"], 5.0, col=10,
+                       row=rout + 1.2, label="5 ln D"),
+                col=11, row=rout + 1.2, label="D⁵ (undoes the searchlight)")
+    doppler_only = g.vmath("Doppler Only", "SCALE", sum_lut, scale=d5, col=12,
+                           row=rout + 1.2, label="D⁵ Σ term j")
+    sw = g.menu_switch("Effects Switch", "VECTOR", ("Geometry", "Doppler", "All"), 13, rout,
+                       label="Effects")
+    gie = g.group_input("Group Input Effects", 12, rout - 0.6)
+    g.set(sw.inputs["Menu"], gie["Effects"])
+    g.set(sw.inputs["Geometry"], sum_geom)
+    g.set(sw.inputs["Doppler"], doppler_only)
+    g.set(sw.inputs["All"], sum_lut)
+    gain = g.math("Exposure Gain", "POWER", 2.0, gie["Exposure"], col=13, row=rout + 1.2,
+                  label="2^Exposure")
+    img = g.vmath("Apply Exposure", "SCALE", sw.outputs[0], scale=gain, col=14, row=rout,
+                  label="× 2^Exposure")
+    g.end_frame()
+
+    go = g.group_output("Group Output", 15, rout)
+    g.set(go["Image"], img)
+    g.set(go["Doppler Factor"], dop)
+    return _finish(tree, spec, f"Starbow Doppler–searchlight step of the direct method, "
+                               f"{n_basis} basis channel(s): D from each pixel's own ray")
+
+
+def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
+    """The values of the Doppler group node's non-image inputs for one frame.
+
+    As :func:`.lens.lens_inputs` (same checks, same camera and LUT inputs), without the
+    resampling interpolation, which the direct method does not have.
+
+    Parameters
+    ----------
+    camera : CameraModel
+        The output camera; its resolution must be the basis images' (the render resolution).
+    beta : array_like
+        Observer velocity over c in world coordinates, shape ``(3,)``.
+    lut : DopplerLUT, optional
+        Needed unless ``effects == 'geometry'``.
+    effects : {'geometry', 'doppler', 'all'}
+    exposure : float
+        Stops.
+
+    Returns
+    -------
+    dict
+        Input name → value, for :func:`set_doppler_inputs`.
+
+    Raises
+    ------
+    ValueError
+        As :func:`.lens.lens_inputs`.
+    """
+    values = lens.lens_inputs(camera, beta, lut, effects, exposure)
+    values.pop("Interpolation")
+    return values
+
+
+def set_doppler_inputs(node, values):
+    """Set ``values`` (from :func:`doppler_inputs`) on a Doppler group node's input sockets."""
+    for key, value in values.items():
+        try:
+            socket = node.inputs[key]
+        except KeyError:
+            raise KeyError(f"the Doppler group has no input {key!r}") from None
+        socket.default_value = value
