@@ -733,6 +733,10 @@ def _prune(folder, frame, keep):
             pass
 
 
+#: Cache files filed by :func:`remember_state` under another state's key (this session only).
+_ALIASES = {}
+
+
 def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
                    method="cube", default_temperature=DEFAULT_TEMPERATURE, view_layer=None,
                    cache_dir=None, progress=None):
@@ -767,12 +771,14 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
             rmap = RadianceMap.load(path)
         except ValueError:
             rmap = None
-        if rmap is not None and rmap.info["attributes"].get("starbow/extra/cache_key") == key:
+        stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
+        if rmap is not None and (stored == key or _ALIASES.get(path) == key):
             try:
                 os.utime(path)  # most recently used
             except OSError:
                 pass
-            rmap.info["cache"] = {"hit": True, "path": path, "key": key}
+            rmap.info["cache"] = {"hit": True, "path": path, "key": key, "args": args,
+                                  "folder": folder}
             return rmap
     rmap = capture_radiance_map(scene, progress=progress, **args)
     os.makedirs(folder, exist_ok=True)
@@ -786,5 +792,34 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
         rmap.save(after, attributes={"starbow/extra/cache_key": key_after})
         keep.add(os.path.basename(after))
     _prune(folder, frame, keep)
-    rmap.info["cache"] = {"hit": False, "path": path, "key": key}
+    rmap.info["cache"] = {"hit": False, "path": path, "key": key, "args": args,
+                          "folder": folder}
     return rmap
+
+
+def remember_state(scene, rmap):
+    """File a cached map under the scene's current state too (a hard link or copy, no re-encode).
+
+    Rendering a frame can leave traces in an unsaved file's state (Blender creates its
+    'Render Result' image on the first render); calling this after the frame lets the next
+    frame with the same capture settings hit the cache.
+    """
+    info = rmap.info.get("cache") or {}
+    if not info.get("path") or not os.path.isfile(info["path"]):
+        return
+    key, _ = capture_key(scene, **info["args"])
+    if key is None or key == info["key"]:
+        return
+    dest = os.path.join(info["folder"], _entry_name(info["args"]["frame"], key))
+    if os.path.exists(dest):
+        return
+    try:
+        tmp = dest + ".tmp"
+        shutil.copyfile(info["path"], tmp)
+        os.replace(tmp, dest)
+    except OSError:
+        return  # a cache is an optimisation: never fail a frame over it
+    # The copy carries the old key in its header: record the new one beside it.
+    rmap.info["cache"]["aliases"] = rmap.info["cache"].get("aliases", []) + [dest]
+    _ALIASES[dest] = key
+

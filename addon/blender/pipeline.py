@@ -141,10 +141,11 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None):
     n = resolve_face_size(scene, cam, settings)
     s = _settings_of(cam)
     default_t = s.default_temperature if s is not None else 6504.0
+    samples = settings.samples or (s.samples if s is not None and s.samples > 0 else None)
     try:
         with quiet_blender():
             rmap = capture.cached_capture(
-                scene, frame=frame, face_size=n, engine=engine, samples=settings.samples,
+                scene, frame=frame, face_size=n, engine=engine, samples=samples,
                 method=settings.capture_method, default_temperature=float(default_t),
                 cache_dir=settings.cache_dir, progress=progress)
     except ValueError as e:
@@ -165,6 +166,9 @@ class _Compositor:
         self.scene = scene
         self.lens = lens
         self.images = []
+        # Everything this creates is removed again by close(), so that a frame leaves no trace
+        # in the file's state (which keys the radiance-map cache of unsaved files).
+        self._groups_before = set(bpy.data.node_groups.keys())
         w, h = camera_bridge.render_size(scene)
         names = [f"T{int(round(t))}" for t in rmap.temperatures]
         self.group = lens.build_lens_group(len(names), basis_names=names,
@@ -206,9 +210,12 @@ class _Compositor:
         return write_composite(self.scene, self.tree, output, overlay_text)
 
     def close(self):
-        bpy.data.node_groups.remove(self.tree)
         for img in self.images:
             bpy.data.images.remove(img)
+        for name in set(bpy.data.node_groups.keys()) - self._groups_before:
+            group = bpy.data.node_groups.get(name)
+            if group is not None:
+                bpy.data.node_groups.remove(group)
 
 
 def write_composite(scene, tree, output, overlay_text=None):
@@ -236,6 +243,16 @@ def write_composite(scene, tree, output, overlay_text=None):
             r.use_stamp = True
             r.use_stamp_note = True
             r.stamp_note_text = overlay_text
+            # Legible on bright frames and at video sizes: white text on an opaque black band
+            # (a translucent band over bright tunnel walls came out light grey), the font scaled
+            # with the frame height (Blender's default: 12 px, 80 % grey on a 25 % black band).
+            _, h = camera_bridge.render_size(scene)
+            for k, v in (("stamp_font_size", max(8, round(h / 28))),
+                         ("stamp_foreground", (1.0, 1.0, 1.0, 1.0)),
+                         ("stamp_background", (0.0, 0.0, 0.0, 1.0))):
+                saved.setdefault(k, tuple(getattr(r, k)) if k != "stamp_font_size"
+                                 else getattr(r, k))
+                setattr(r, k, v)
             for k in ("date", "time", "render_time", "frame", "frame_range", "memory",
                       "hostname", "camera", "lens", "scene", "marker", "filename",
                       "sequencer_strip"):
@@ -379,12 +396,14 @@ def _render_cubemap(ctx, output, settings, progress):
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
     comp = _Compositor(ctx.scene, rmap, lut, ctx.interpolation)
+    t3 = time.perf_counter()
     try:
         times = comp.render(ctx.camera, ctx.velocity.beta, lut, ctx.effects, ctx.exposure, output,
                             overlay_text=ctx.overlay, extra_inputs=extra_inputs)
     finally:
         comp.close()
-    timings = {"capture": t1 - t0, "lut": t2 - t1, **times}
+    capture.remember_state(ctx.scene, rmap)
+    timings = {"capture": t1 - t0, "lut": t2 - t1, "compositor_setup": t3 - t2, **times}
     return FrameResult(ctx.frame, ctx.velocity.beta, ctx.velocity.gamma, ctx.velocity.limited,
                        output, timings, list(rmap.info.get("warnings", [])),
                        bool(rmap.info.get("cache", {}).get("hit")))
