@@ -103,8 +103,10 @@ def _bilinear(img, x, y, wrap_x):
     y = np.clip(y - 0.5, 0.0, h - 1.0)
     x0 = np.floor(x)
     y0 = np.floor(y)
-    fx = (x - x0)[..., None]
-    fy = (y - y0)[..., None]
+    # Weights in the image's precision: float32 maps get float32 arithmetic (half the memory).
+    wdtype = img.dtype if img.dtype in (np.float32, np.float64) else np.float64
+    fx = (x - x0)[..., None].astype(wdtype, copy=False)
+    fy = (y - y0)[..., None].astype(wdtype, copy=False)
     x0 = x0.astype(np.int64)
     y0 = y0.astype(np.int64)
     x1 = x0 + 1
@@ -183,12 +185,23 @@ def stitch_cube_to_equirect(faces, size, margin, width=None, height=None, direct
     """
     if margin < 1:
         raise ValueError("stitching needs faces rendered with a margin of at least 1 pixel")
+    first = next(iter(faces.values()))
     if directions is None:
+        # Band by band, so that memory stays O(band) rather than a float64 direction grid and
+        # float64 temporaries of the whole map (7680×3840 maps would need several GB).
         width = width or 4 * size
         height = height or 2 * size
-        directions = equirect_directions(width, height)
+        out = np.zeros((height, width, first.shape[-1]), dtype=np.float32)
+        band = max(1, (1 << 20) // width)
+        u = (np.arange(width) + 0.5) / width
+        for r0 in range(0, height, band):
+            rows = np.arange(r0, min(height, r0 + band))
+            v = 1.0 - (rows + 0.5) / height
+            uu, vv = np.meshgrid(u, v)
+            d = equirect_uv_to_direction(np.stack([uu, vv], axis=-1))
+            out[r0:r0 + len(rows)] = stitch_cube_to_equirect(faces, size, margin, directions=d)
+        return out
     d = np.asarray(directions, dtype=np.float64)
-    first = next(iter(faces.values()))
     out = np.zeros(d.shape[:-1] + (first.shape[-1],), dtype=np.float32)
     n = size + 2 * margin
     axis = np.argmax(np.abs(d), axis=-1)
