@@ -1,6 +1,19 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The main job (``starbow demo``): the sample scenes rendered into ``out/``.
 
+What it writes (``--quick``: smaller images and a fly-through of 7 frames instead of 73):
+
+* the seed's Fig. 3 on the tunnel (β = 0.6): ``fig3_{a,b,c,d}.png`` and ``fig3_tunnel.png``;
+* Penrose–Terrell (spheres passed sideways at β = 0.9): ``penrose_terrell_{a,b,c,d}.png``, the
+  sheet ``penrose_terrell.png`` and ``penrose_terrell_fit.png``, the centre sphere's outline with
+  the circle fitted to it (:func:`outline_circle`);
+* the tunnel in 360° (equirectangular, β = 0.9): ``vr360_{a,b,c,d}.png`` and ``vr360_tunnel.png``;
+* the fly-through (β from 0 to 0.99 in 3 s, with the β/γ/time overlay):
+  ``flythrough/frame_####.png``, ``flythrough.gif``, ``flythrough.mp4`` (when Blender has FFmpeg)
+  and the sheet ``flythrough.png``;
+* each scene's ``.blend``, ``measurements.json`` (circle fits, per-frame β, γ and times) and
+  ``cache/`` (the stills' radiance maps).
+
 Development-side only (it needs the repository's ``sample_scenes/`` and matplotlib); the
 extension itself never runs it.
 """
@@ -8,11 +21,17 @@ extension itself never runs it.
 from __future__ import annotations
 
 import importlib.util
+import json
 import math
 import os
 import sys
+import tempfile
+import textwrap
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
+
+import numpy as np
 
 from .core.errors import StarbowError
 from .progress import ProgressLine
@@ -27,6 +46,36 @@ FIG3_PANELS = (
     ("d", "(d) + searchlight, intensity × 0.1", dict(effects="all", exposure=math.log2(0.1))),
 )
 
+PT_PANELS = (
+    ("a", "(a) at rest, β = 0", dict(velocity=(0.0, 0.0, 0.0), effects="geometry")),
+    ("b", "(b) aberration only, β = 0.9 (→)", dict(effects="geometry")),
+    ("c", "(c) + Doppler shift", dict(effects="doppler")),
+    ("d", "(d) + searchlight, intensity × 4", dict(effects="all", exposure=2.0)),
+)
+
+VR_PANELS = (
+    ("a", "(a) at rest, β = 0", dict(velocity=(0.0, 0.0, 0.0), effects="geometry")),
+    ("b", "(b) aberration only, β = 0.9", dict(effects="geometry")),
+    ("c", "(c) + Doppler shift", dict(effects="doppler")),
+    ("d", "(d) + searchlight, intensity × 0.1", dict(effects="all", exposure=math.log2(0.1))),
+)
+
+#: Sizes: (default, quick).
+SIZES = {
+    "fig3": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(8, 4)),
+    "penrose_terrell": dict(resolution=((640, 360), (320, 180)), face=(512, 256),
+                            samples=(8, 4)),
+    "vr360": dict(resolution=((1024, 512), (512, 256)), face=(512, 256), samples=(8, 4)),
+    "flythrough": dict(resolution=((480, 270), (240, 135)), face=(192, 128), samples=(2, 2)),
+}
+FLY_QUICK_STEP = 12  # --quick renders every 12th frame: 1, 13, ..., 73
+
+
+def _size(name, quick):
+    s = SIZES[name]
+    i = 1 if quick else 0
+    return s["resolution"][i], s["face"][i], s["samples"][i]
+
 
 def load_scene_module(name):
     path = SCENES / f"{name}.py"
@@ -38,29 +87,460 @@ def load_scene_module(name):
     return mod
 
 
+# --------------------------------------------------------------------------------------------
+# Measuring an outline: threshold, boundary, algebraic circle fit (pure numpy)
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CircleFit:
+    """A circle fitted to an outline, in pixels (x right, y down, pixel centres at +½).
+
+    ``rms`` and ``max`` are the radial residuals of the outline points from the circle;
+    ``axis_ratio`` is minor / major axis of the best-fitting ellipse through the same points
+    (1 for a circle), a measure of roundness that does not depend on the size.
+    """
+
+    cx: float
+    cy: float
+    radius: float
+    rms: float
+    max: float
+    points: int
+    level: float
+    axis_ratio: float
+
+
+def _grow(region, allowed):
+    """Flood-fill ``region`` (4-connected) within ``allowed``, to a fixed point."""
+    while True:
+        g = region.copy()
+        g[1:] |= region[:-1]
+        g[:-1] |= region[1:]
+        g[:, 1:] |= region[:, :-1]
+        g[:, :-1] |= region[:, 1:]
+        g &= allowed
+        if np.array_equal(g, region):
+            return region
+        region = g
+
+
+def component(mask, seed):
+    """The 4-connected component of ``mask`` holding ``seed`` (row, col), or the one nearest it."""
+    mask = np.asarray(mask, dtype=bool)
+    if not mask.any():
+        raise ValueError("nothing above the threshold")
+    if not mask[seed]:
+        rr, cc = np.nonzero(mask)
+        i = int(np.argmin((rr - seed[0]) ** 2 + (cc - seed[1]) ** 2))
+        seed = (rr[i], cc[i])
+    start = np.zeros_like(mask)
+    start[seed] = True
+    return _grow(start, mask)
+
+
+def fill_holes(mask):
+    """``mask`` with every hole (background not connected to the image border) filled."""
+    border = np.zeros_like(mask)
+    border[0] = border[-1] = True
+    border[:, 0] = border[:, -1] = True
+    return ~_grow(~mask & border, ~mask)
+
+
+def fit_circle(x, y):
+    """Algebraic (Kåsa) least-squares circle through points: min Σ (x² + y² + Dx + Ey + F)².
+
+    Returns
+    -------
+    (cx, cy, r, residuals)
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if x.size < 3:
+        raise ValueError("a circle needs at least 3 points")
+    a = np.stack([x, y, np.ones_like(x)], axis=1)
+    (d, e, f), *_ = np.linalg.lstsq(a, -(x * x + y * y), rcond=None)
+    cx, cy = -d / 2, -e / 2
+    r = math.sqrt(max(cx * cx + cy * cy - f, 0.0))
+    return cx, cy, r, np.hypot(x - cx, y - cy) - r
+
+
+def ellipse_axis_ratio(x, y):
+    """Minor / major axis of the least-squares conic through the points (an ellipse; 1: circle).
+
+    The conic a x² + b xy + c y² + d x + e y + f = 0 is the smallest singular vector of the
+    design matrix of the centred, scaled points; its axes go as 1/√eigenvalues of [[a, b/2],
+    [b/2, c]].
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    s = max(float(np.std(x)), float(np.std(y)), 1e-12)
+    u, v = (x - x.mean()) / s, (y - y.mean()) / s
+    a = np.stack([u * u, u * v, v * v, u, v, np.ones_like(u)], axis=1)
+    c = np.linalg.svd(a, full_matrices=False)[2][-1]
+    ev = np.linalg.eigvalsh(np.array([[c[0], c[1] / 2], [c[1] / 2, c[2]]]))
+    if ev[0] * ev[1] <= 0:  # not an ellipse at all
+        return 0.0
+    return float(math.sqrt(min(abs(ev[0]), abs(ev[1])) / max(abs(ev[0]), abs(ev[1]))))
+
+
+def _edge_points(gray, region, level, subpixel):
+    """Outline points of ``region``: boundary pixel centres, or the threshold crossings between
+    each boundary pixel and its outside 4-neighbours (linear interpolation: sub-pixel)."""
+    if not subpixel:
+        p = np.pad(region, 1)
+        inner = (p[1:-1, 1:-1] & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:])
+        rr, cc = np.nonzero(region & ~inner)
+        return cc + 0.5, rr + 0.5
+    xs, ys = [], []
+    for axis in (0, 1):
+        lo = (slice(None, -1), slice(None)) if axis == 0 else (slice(None), slice(None, -1))
+        hi = (slice(1, None), slice(None)) if axis == 0 else (slice(None), slice(1, None))
+        for a, b, sign in ((lo, hi, 1.0), (hi, lo, -1.0)):  # a inside, b outside
+            edge = region[a] & ~region[b]
+            rr, cc = np.nonzero(edge)
+            vin, vout = gray[a][rr, cc], gray[b][rr, cc]
+            t = np.clip((vin - level) / np.maximum(vin - vout, 1e-12), 0.0, 1.0)
+            off = 0 if sign > 0 else 1  # index of the inside pixel in the full image
+            r0 = rr + (off if axis == 0 else 0)
+            c0 = cc + (off if axis == 1 else 0)
+            ys.append(r0 + 0.5 + (sign * t if axis == 0 else 0.0))
+            xs.append(c0 + 0.5 + (sign * t if axis == 1 else 0.0))
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+def local_max(gray, size):
+    """The maximum of ``gray`` over a ``size`` × ``size`` window around each pixel."""
+    r = size // 2
+    p = np.pad(gray, r, mode="constant")
+    return np.lib.stride_tricks.sliding_window_view(p, (2 * r + 1, 2 * r + 1)).max(axis=(-2, -1))
+
+
+def outline_circle(gray, *, level=0.25, seed=None, subpixel=True, local=None):
+    """Fit a circle to the outline of the bright blob at ``seed`` (default: the image centre).
+
+    The blob is the connected region above ``level`` × its 90th-percentile brightness (found
+    first at 2 % of the image maximum), holes filled (a dim grid line inside is not an edge).
+    Its outline is either the boundary pixels' centres or, with ``subpixel``, where the
+    brightness crosses the level between a boundary pixel and its outside neighbour.
+
+    With ``local`` (a window size in pixels), the brightness is first divided by its maximum
+    over that window, so the level is a fraction of the blob's *local* brightness: for a blob
+    that is much brighter on one side (the searchlight), whose edge would otherwise be found
+    further in on its dim side.
+
+    Parameters
+    ----------
+    gray : numpy.ndarray
+        ``(H, W)`` brightness, black background (e.g. the max of R, G, B).
+
+    Returns
+    -------
+    CircleFit
+    """
+    gray = np.asarray(gray, dtype=np.float64)
+    if gray.ndim != 2:
+        raise ValueError(f"expected a 2-D brightness image, got shape {gray.shape}")
+    h, w = gray.shape
+    seed = seed or (h // 2, w // 2)
+    r0, c0 = seed
+    near = float(gray[max(0, r0 - 5):r0 + 6, max(0, c0 - 5):c0 + 6].max())
+    rough = component(gray > 0.02 * (near if near > 0 else gray.max()), seed)
+    if local:
+        size = int(local)
+        peak = local_max(gray, size)
+        near_blob = local_max(rough.astype(np.float64), 2 * size + 1) > 0
+        gray = np.where(near_blob & (peak > 0), gray / np.where(peak > 0, peak, 1.0), 0.0)
+    thr = level * float(np.percentile(gray[rough], 90))
+    region = fill_holes(component(gray > thr, seed))
+    if region[0].any() or region[-1].any() or region[:, 0].any() or region[:, -1].any():
+        raise ValueError("the blob touches the image border: its outline is incomplete")
+    x, y = _edge_points(gray, region, thr, subpixel)
+    cx, cy, r, res = fit_circle(x, y)
+    return CircleFit(float(cx), float(cy), float(r), float(np.sqrt(np.mean(res ** 2))),
+                     float(np.abs(res).max()), int(x.size), thr, ellipse_axis_ratio(x, y))
+
+
+def read_gray(path):
+    """A PNG's brightness, max(R, G, B) in [0, 1] (display values)."""
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(str(path))
+    return img[..., :3].max(axis=-1) if img.ndim == 3 else img
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering
+# --------------------------------------------------------------------------------------------
+
+def render_panels(scene, panels, prefix, out_dir, *, face, progress=None, label=""):
+    """Render one still per panel ``(key, caption, FrameSettings overrides)``."""
+    from .blender import pipeline
+
+    paths, seconds = [], []
+    for key, _, kw in panels:
+        path = str(out_dir / f"{prefix}_{key}.png")
+        settings = pipeline.FrameSettings(face_size=face, cache_dir=str(out_dir / "cache"), **kw)
+        res = pipeline.render_frame(scene, scene.frame_current, path, settings,
+                                    progress=progress)
+        paths.append(path)
+        seconds.append(round(res.timings["total"], 2))
+        if progress:
+            progress.step_done(f"{label} {key} → {path} ({res.timings['total']:.1f} s)")
+    return paths, seconds
+
+
 def fig3(out_dir, *, quick=False, progress=None):
     """Render the seed's Fig. 3 on the tunnel scene; return the paths written."""
-    from .blender import pipeline
+    return _fig3(out_dir, quick=quick, progress=progress)[0]
+
+
+def _fig3(out_dir, *, quick, progress):
     from .commands import start_bpy
 
     start_bpy()
     tunnel = load_scene_module("tunnel")
-    res = (320, 180) if quick else (640, 360)
-    face = 256 if quick else 512
+    res, face, samples = _size("fig3", quick)
     blend = out_dir / "tunnel.blend"
-    scene = tunnel.build(str(blend), resolution=res, samples=4 if quick else 8)
-    paths = []
-    for key, _, kw in FIG3_PANELS:
-        path = str(out_dir / f"fig3_{key}.png")
-        settings = pipeline.FrameSettings(face_size=face, cache_dir=str(out_dir / "cache"), **kw)
-        pipeline.render_frame(scene, scene.frame_current, path, settings, progress=progress)
-        paths.append(path)
-        if progress:
-            progress.step_done(f"tunnel Fig. 3{key} → {path}")
+    scene = tunnel.build(str(blend), resolution=res, samples=samples)
+    paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, face=face,
+                                   progress=progress, label="tunnel Fig. 3")
     sheet = out_dir / "fig3_tunnel.png"
     contact_sheet(paths, [p[1] for p in FIG3_PANELS], sheet,
                   "The tunnel (3 500 K, 5 900 K, 10 000 K) seen moving toward its end at β = 0.6")
-    return [*paths, str(sheet)]
+    return [*paths, str(sheet), str(blend)], {"resolution": res, "face_size": face,
+                                              "seconds": seconds}
+
+
+def penrose_terrell(out_dir, *, quick=False, progress=None):
+    """The Penrose–Terrell stills, the sheet, and the centre sphere's circle fit."""
+    from .commands import start_bpy
+
+    start_bpy()
+    pt = load_scene_module("penrose_terrell")
+    res, face, samples = _size("penrose_terrell", quick)
+    blend = out_dir / "penrose_terrell.blend"
+    scene = pt.build(str(blend), resolution=res, samples=samples)
+    paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, face=face,
+                                   progress=progress, label="Penrose–Terrell")
+    fits = {}
+    for key in ("b", "c", "d"):
+        gray = read_gray(paths["abcd".index(key)])
+        fits[key] = {kind: _rounded(outline_circle(gray, subpixel=sub, **FIT))
+                     for kind, sub in (("subpixel", True), ("pixel_centres", False))}
+    # For contrast: at rest, the sphere 32° left of the view's centre, through the perspective
+    # projection (a sphere off the axis projects to an ellipse, relativity or not).
+    x, y, _ = pt.sphere_positions()["Sphere 45"]
+    seed = (res[1] // 2, int(res[0] / 2 * (1 + (x / y) / math.tan(math.radians(45)))))
+    fits["a_off_centre"] = _rounded(outline_circle(read_gray(paths[0]), seed=seed, **FIT))
+    fit_png = out_dir / "penrose_terrell_fit.png"
+    _fit_figure(paths[1], fits["b"]["subpixel"], fit_png)
+    b = fits["b"]["subpixel"]
+    sheet = out_dir / "penrose_terrell.png"
+    contact_sheet(paths, [p[1] for p in PT_PANELS], sheet,
+                  "Identical 10 000 K spheres passed sideways at β = 0.9: the centre one's "
+                  f"outline is a circle to {b['rms']:.2f} px rms (r = {b['radius']:.1f} px)")
+    return [*paths, str(sheet), str(fit_png), str(blend)], {
+        "resolution": res, "face_size": face, "seconds": seconds, "centre_sphere": pt.HERO,
+        "circle_fit": fits}
+
+
+#: How the demo finds a sphere's edge: at 30 % of the local brightness (a 9 px window), the same
+#: for every panel, however the searchlight grades the disc.
+FIT = dict(level=0.3, local=9)
+
+
+def _rounded(fit):
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in asdict(fit).items()}
+
+
+def _fit_figure(png, fit, output):
+    """The centre sphere cropped from ``png`` with its fitted circle drawn over it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+
+    img = mpimg.imread(str(png))
+    cx, cy, r = fit["cx"], fit["cy"], fit["radius"]
+    m = 1.35 * r
+    x0, x1 = max(0, int(cx - m)), min(img.shape[1], int(cx + m) + 1)
+    y0, y1 = max(0, int(cy - m)), min(img.shape[0], int(cy + m) + 1)
+    fig, ax = plt.subplots(figsize=(4.2, 4.6), dpi=100, layout="constrained")
+    ax.imshow(img[y0:y1, x0:x1], extent=(x0, x1, y1, y0), interpolation="nearest")
+    t = np.linspace(0, 2 * np.pi, 361)
+    ax.plot(cx + r * np.cos(t), cy + r * np.sin(t), color="#00e0ff", lw=1.0)
+    ax.plot([cx], [cy], "+", color="#00e0ff")
+    ax.set_title(f"circle fit to the outline: r = {r:.2f} px\nresidual {fit['rms']:.2f} px rms, "
+                 f"{fit['max']:.2f} px max ({fit['points']} edge points)\n"
+                 f"best-fit ellipse: axis ratio {fit['axis_ratio']:.3f}", fontsize=9)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    _save_figure(fig, output)
+
+
+def vr360(out_dir, *, quick=False, progress=None):
+    """The tunnel seen in 360° (equirectangular) at β = 0.9: four panels and the sheet."""
+    from .commands import start_bpy
+
+    start_bpy()
+    vr = load_scene_module("vr360")
+    res, face, samples = _size("vr360", quick)
+    blend = out_dir / "vr360.blend"
+    scene = vr.build(str(blend), resolution=res, samples=samples, scene="tunnel")
+    paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, face=face,
+                                   progress=progress, label="360°")
+    sheet = out_dir / "vr360_tunnel.png"
+    contact_sheet(paths, [p[1] for p in VR_PANELS], sheet,
+                  "360° from the middle of the tunnel, moving toward its end (centre) at β = 0.9")
+    return [*paths, str(sheet), str(blend)], {"resolution": res, "face_size": face,
+                                              "seconds": seconds}
+
+
+def fly_frames(scene, quick):
+    frames = list(range(scene.frame_start, scene.frame_end + 1))
+    if quick:
+        frames = frames[::FLY_QUICK_STEP]
+        if frames[-1] != scene.frame_end:
+            frames.append(scene.frame_end)
+    return frames
+
+
+def flythrough(out_dir, *, quick=False, progress=None):
+    """Render the fly-through animation, then the GIF, the MP4 and a sheet of six frames."""
+    from .blender import pipeline
+    from .commands import start_bpy
+
+    start_bpy()
+    fly = load_scene_module("flythrough")
+    res, face, samples = _size("flythrough", quick)
+    blend = out_dir / "flythrough.blend"
+    scene = fly.build(str(blend), resolution=res, samples=samples)
+    frames = fly_frames(scene, quick)
+    folder = out_dir / "flythrough"
+    folder.mkdir(exist_ok=True)
+    for old in folder.glob("frame_*.png"):  # a previous run's frames (e.g. the other size)
+        old.unlink()
+    rows, paths = [], []
+    with tempfile.TemporaryDirectory(prefix="starbow-fly-") as cache:
+        settings = pipeline.FrameSettings(face_size=face, cache_dir=cache)
+        for f in frames:
+            path = str(folder / f"frame_{f:04d}.png")
+            r = pipeline.render_frame(scene, f, path, settings, progress=progress)
+            speed = math.sqrt(sum(b * b for b in r.beta))
+            rows.append({"frame": f, "beta": round(speed, 6), "gamma": round(r.gamma, 5),
+                         "limited": r.limited, "seconds": round(r.timings["total"], 3)})
+            paths.append(path)
+            if progress:
+                progress.step_done(f"fly-through frame {f}: β = {speed:.4f}, γ = {r.gamma:.3f} "
+                                   f"→ {path} ({r.timings['total']:.1f} s)")
+    fps = scene.render.fps / scene.render.fps_base
+    step = frames[1] - frames[0] if len(frames) > 1 else 1
+    written = [*paths]
+    gif = out_dir / "flythrough.gif"
+    write_gif(paths, gif, fps=fps / step)
+    written.append(str(gif))
+    mp4 = out_dir / "flythrough.mp4"
+    try:
+        write_mp4(paths, mp4, fps=fps / step)
+        written.append(str(mp4))
+    except (RuntimeError, StarbowError) as e:
+        sys.stderr.write(f"starbow: note: no MP4 ({e}); the PNG frames and the GIF are there\n")
+    pick = [rows[i] for i in np.linspace(0, len(rows) - 1, min(6, len(rows))).round().astype(int)]
+    sheet = out_dir / "flythrough.png"
+    contact_sheet([paths[rows.index(p)] for p in pick],
+                  [f"frame {p['frame']}: β = {p['beta']:.3f}, γ = {p['gamma']:.2f}"
+                   for p in pick], sheet,
+                  "Fly-through: the camera accelerates down the tunnel, β = 0 → 0.99 in 3 s")
+    written += [str(sheet), str(blend)]
+    secs = [r["seconds"] for r in rows]
+    if progress:
+        progress.step_done(f"fly-through: {len(frames)} frames, {np.mean(secs):.2f} s per frame "
+                           f"→ {gif}")
+    return written, {"resolution": res, "face_size": face, "frames": rows,
+                     "seconds_per_frame_mean": round(float(np.mean(secs)), 3)}
+
+
+def write_gif(paths, output, *, fps, width=320):
+    """An animated GIF of the frames (Pillow, which matplotlib brings), ``width`` px wide."""
+    from PIL import Image
+
+    imgs = []
+    for p in paths:
+        im = Image.open(p).convert("RGB")
+        if im.width > width:
+            im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
+        imgs.append(im.quantize(colors=255, method=Image.Quantize.MEDIANCUT))
+    tmp = str(output) + ".tmp.gif"
+    imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=round(1000 / fps),
+                 loop=0, optimize=False)
+    os.replace(tmp, output)
+
+
+def write_mp4(paths, output, *, fps):
+    """An H.264 MP4 of the frames through Blender's own FFmpeg (the sequencer, a scratch scene).
+
+    Raises
+    ------
+    StarbowError
+        Blender was built without FFmpeg, or wrote nothing.
+    """
+    import bpy
+
+    from .blender.quiet import quiet_blender
+
+    if not bpy.app.build_options.codec_ffmpeg:
+        raise StarbowError("this Blender has no FFmpeg")
+    from PIL import Image
+
+    with Image.open(paths[0]) as im:
+        w, h = im.size
+    folder = os.path.dirname(os.path.abspath(paths[0]))
+    if any(os.path.dirname(os.path.abspath(p)) != folder for p in paths):
+        raise StarbowError("the frames must share one folder")
+    sc = bpy.data.scenes.new("Starbow Video")
+    try:
+        ed = sc.sequence_editor_create()
+        strip = ed.strips.new_image("frames", paths[0], 1, 1)
+        for p in paths[1:]:
+            strip.elements.append(os.path.basename(p))
+        sc.frame_start, sc.frame_end = 1, len(paths)
+        num, base = (int(fps), 1.0) if float(fps).is_integer() else (round(fps * 1000), 1000.0)
+        sc.render.fps, sc.render.fps_base = num, base
+        r = sc.render
+        r.resolution_x, r.resolution_y, r.resolution_percentage = w - w % 2, h - h % 2, 100
+        r.use_sequencer, r.use_compositing = True, False
+        sc.view_settings.view_transform = "Standard"  # the frames are display images already
+        ims = r.image_settings
+        ims.media_type = "VIDEO"
+        ims.file_format = "FFMPEG"
+        r.ffmpeg.format = "MPEG4"
+        r.ffmpeg.codec = "H264"
+        r.ffmpeg.constant_rate_factor = "HIGH"
+        with tempfile.TemporaryDirectory(prefix="starbow-video-",
+                                         dir=os.path.dirname(os.path.abspath(output))) as tmp:
+            r.filepath = os.path.join(tmp, "video_")
+            with quiet_blender():
+                bpy.ops.render.render(animation=True, scene=sc.name)
+            made = [f for f in os.listdir(tmp) if f.endswith(".mp4")]
+            if not made:
+                raise StarbowError("Blender wrote no video")
+            os.replace(os.path.join(tmp, made[0]), output)
+    finally:
+        bpy.data.scenes.remove(sc)
+
+
+# --------------------------------------------------------------------------------------------
+# Figures
+# --------------------------------------------------------------------------------------------
+
+def _save_figure(fig, output):
+    import matplotlib.pyplot as plt
+
+    tmp = str(output) + ".tmp.png"
+    fig.savefig(tmp)
+    plt.close(fig)
+    os.replace(tmp, output)
 
 
 def contact_sheet(paths, captions, output, title):
@@ -75,7 +555,10 @@ def contact_sheet(paths, captions, output, title):
     h, w = imgs[0].shape[:2]
     cols = 2
     rows = math.ceil(len(imgs) / cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(cols * w / 100, rows * h / 100 + 0.6),
+    title = textwrap.fill(title, width=max(30, int(cols * w / 8)))  # ~8 px per character
+    lines = title.count("\n") + 1
+    fig, axes = plt.subplots(rows, cols,
+                             figsize=(cols * w / 100, rows * h / 100 + 0.4 + 0.2 * lines),
                              dpi=100, squeeze=False, layout="constrained")
     for ax in axes.flat:
         ax.axis("off")
@@ -83,19 +566,49 @@ def contact_sheet(paths, captions, output, title):
         ax.imshow(img)
         ax.set_title(cap, fontsize=10)
     fig.suptitle(title, fontsize=11)
-    tmp = str(output) + ".tmp.png"
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, output)
+    _save_figure(fig, output)
 
+
+# --------------------------------------------------------------------------------------------
+# The job
+# --------------------------------------------------------------------------------------------
 
 def main(out_dir="out", *, quick=False):
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    prog = ProgressLine(len(FIG3_PANELS))
-    written = fig3(out, quick=quick, progress=prog)
-    sys.stderr.write(f"starbow: demo done in {time.perf_counter() - t0:.0f} s; wrote\n")
+    n_fly = len(range(1, 74)[::FLY_QUICK_STEP]) if quick else 73
+    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(VR_PANELS) + n_fly + 1)
+    written, report = [], {"quick": quick}
+    for name, job in (("fig3", _fig3), ("penrose_terrell", penrose_terrell),
+                      ("vr360", vr360), ("flythrough", flythrough)):
+        t = time.perf_counter()
+        paths, info = job(out, quick=quick, progress=prog)
+        info["seconds_total"] = round(time.perf_counter() - t, 1)
+        written += paths
+        report[name] = info
+    report["seconds_total"] = round(time.perf_counter() - t0, 1)
+    meas = out / "measurements.json"
+    tmp = str(meas) + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1, ensure_ascii=False)
+    os.replace(tmp, meas)
+    written.append(str(meas))
+    fit = report["penrose_terrell"]["circle_fit"]["b"]["subpixel"]
+    sys.stderr.write(
+        f"starbow: demo done in {report['seconds_total']:.0f} s "
+        f"(Fig. 3 {report['fig3']['seconds_total']:.0f} s, Penrose–Terrell "
+        f"{report['penrose_terrell']['seconds_total']:.0f} s, 360° "
+        f"{report['vr360']['seconds_total']:.0f} s, fly-through "
+        f"{report['flythrough']['seconds_total']:.0f} s); the centre sphere's outline is a "
+        f"circle of r = {fit['radius']:.1f} px to {fit['rms']:.2f} px rms, {fit['max']:.2f} px "
+        f"max; wrote\n")
+    fly_dir = out / "flythrough"
+    frames = [p for p in written if Path(p).parent == fly_dir]
     for p in written:
+        if p in frames:
+            if p == frames[0]:
+                sys.stderr.write(f"  {fly_dir}/frame_####.png ({len(frames)} frames)\n")
+            continue
         sys.stderr.write(f"  {p}\n")
     return 0

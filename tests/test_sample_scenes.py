@@ -1,0 +1,363 @@
+"""The sample scenes: each script builds, renders (tiny) through ``starbow render``, and shows what
+it is meant to show.
+
+* Penrose–Terrell: the outline of the sphere straight ahead, in the relativistic render at β = 0.9,
+  is a circle (threshold, outline points, algebraic circle fit: residual well under a pixel at
+  128 × 96), and it is the circle the optics predicts (the rest-frame outline cone carried
+  through ``optics.rest_to_obs`` and the camera model).  As the independent reference, the same
+  holds in the numpy lens (``core.remap``) on an analytic map, while a non-relativistic (classical)
+  aberration of the same map gives a visibly non-circular outline: the test can fail.
+* Fly-through: β per frame is the keyed ease 0 → 0.99 (two auto-clamped Bézier keys:
+  0.99 · (3t² − 2t³)), monotone, never limited, never 1; the camera moves on every frame, in
+  step with β (``MOTION`` mode agrees); the overlay prints on the frame's top band only.
+* 360°: the equirectangular camera renders a 2:1 frame.
+
+Everything Blender does runs in ``starbow`` subprocesses (a few seconds each, 2 cores).
+"""
+
+import json
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from starbow.addon.core import optics, remap, sphere
+from starbow.addon.core.camera import CameraModel
+from starbow.addon.demo import outline_circle
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENES = ROOT / "sample_scenes"
+
+BETA = 0.9
+# The Penrose–Terrell test camera: 128 × 96, a 36 mm lens (53° across) aimed at the centre sphere.
+PT_RES, PT_LENS, PT_FACE = (128, 96), 36.0, 384
+FLY_RES = (320, 180)
+# Blender's camera looking along +Y with +Z up (rotation_euler = (90°, 0, 0)).
+LOOK_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def starbow(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+
+
+def ok(p):
+    assert p.returncode == 0, (p.returncode, p.stderr[-3000:])
+    return p
+
+
+def read_exr(path):
+    import OpenEXR
+
+    with OpenEXR.File(str(path), separate_channels=True) as e:
+        ch = e.parts[0].channels
+        return np.stack([ch[c].pixels for c in "RGB"], axis=-1).astype(np.float64)
+
+
+def read_png(path):
+    import matplotlib.image as mpimg
+
+    return mpimg.imread(str(path))[..., :3].astype(np.float64)
+
+
+def load_scene_constants(name):
+    """A sample script's module-level constants, without importing bpy (the scripts import it)."""
+    import ast
+
+    tree = ast.parse((SCENES / f"{name}.py").read_text(encoding="utf-8"))
+    out = {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 \
+                and isinstance(node.targets[0], ast.Name):
+            try:
+                out[node.targets[0].id] = ast.literal_eval(node.value)
+            except ValueError:
+                pass
+    return out
+
+
+PT = load_scene_constants("penrose_terrell")
+FLY = load_scene_constants("flythrough")
+
+
+def hero_centre():
+    """The centre sphere's position: where the moving camera sees it at 90° to the motion."""
+    t = math.acos(-PT["BETA"])  # cos θ_rest = (cos θ_obs − β)/(1 − β cos θ_obs) at θ_obs = 90°
+    return np.array([PT["DISTANCE"] * math.cos(t) / math.sin(t), PT["DISTANCE"], 0.0])
+
+
+def project(camera, d):
+    """World directions (N, 3) → continuous pixel coordinates (x right, y down) of a
+    perspective :class:`CameraModel` (the inverse of ``camera_directions``)."""
+    c = np.asarray(d) @ camera.rotation  # world → camera axes
+    sx, sy, ox, oy = camera.plane_params()
+    xc, yc = c[:, 0] / -c[:, 2], c[:, 1] / -c[:, 2]
+    return (xc - ox) / sx, camera.height - (yc - oy) / sy
+
+
+def predicted_outline(camera, centre, radius, beta):
+    """Where the optics puts the sphere's outline: its rest-frame tangent cone, aberrated."""
+    u = centre / np.linalg.norm(centre)
+    alpha = math.asin(radius / np.linalg.norm(centre))
+    a = np.cross(u, [0.0, 0.0, 1.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(u, a)
+    t = np.linspace(0, 2 * np.pi, 720, endpoint=False)[:, None]
+    rim = math.cos(alpha) * u + math.sin(alpha) * (np.cos(t) * a + np.sin(t) * b)
+    return project(camera, optics.rest_to_obs(rim, beta))
+
+
+def fit_points(x, y):
+    from starbow.addon.demo import fit_circle
+
+    cx, cy, r, res = fit_circle(x, y)
+    return cx, cy, r, float(np.abs(res).max())
+
+
+# --------------------------------------------------------------------------------------------
+# The numpy lens on an analytic map: the independent reference
+# --------------------------------------------------------------------------------------------
+
+def cap_map(centre, alpha, width=2048):
+    """An equirectangular map of one bright cap (a sphere seen from the origin), antialiased."""
+    h = width // 2
+    d = sphere.equirect_directions(width, h)
+    ang = np.arccos(np.clip(d @ (centre / np.linalg.norm(centre)), -1.0, 1.0))
+    m = np.clip((alpha - ang) / (np.pi / h) + 0.5, 0.0, 1.0)
+    return np.repeat(m[..., None], 3, axis=-1).astype(np.float32)
+
+
+def test_numpy_lens_keeps_the_outline_a_circle():
+    c = hero_centre()
+    alpha = math.asin(PT["RADIUS"] / np.linalg.norm(c))
+    emap = cap_map(c, alpha)
+    beta = np.array([BETA, 0.0, 0.0])
+    cam = CameraModel(width=PT_RES[0], height=PT_RES[1], lens=PT_LENS, rotation=LOOK_Y)
+    img = remap.relativistic_image([emap], cam, beta, effects="geometry")[..., 0]
+    fit = outline_circle(img, level=0.5)
+    px, py = predicted_outline(cam, c, PT["RADIUS"], beta)
+    pcx, pcy, pr, pmax = fit_points(px, py)
+    # The optics' own outline is a circle (conformal aberration, and centred: no perspective
+    # stretch to speak of), magnified ~D = γ = 2.29 from the rest-frame 4.2°.
+    assert pmax < 0.02, pmax
+    assert 18 < pr < 26, pr
+    # The lens on the map draws that circle: round to a small fraction of a pixel, in place.
+    assert fit.rms < 0.15 and fit.max < 0.4, fit
+    assert abs(fit.cx - pcx) < 0.3 and abs(fit.cy - pcy) < 0.3 and abs(fit.radius - pr) < 0.3, \
+        (fit, (pcx, pcy, pr))
+
+    # Control: classical (non-relativistic) aberration, d_rest ∝ d_obs − β, is not conformal.
+    # Aim at where it puts the sphere, and the same measurement finds no circle.
+    u = c / np.linalg.norm(c)
+    bu = float(beta @ u)
+    d_cl = beta + (-bu + math.sqrt(bu * bu + 1 - beta @ beta)) * u  # d_obs with d_obs − β ∥ u
+    phi = math.atan2(d_cl[1], d_cl[0])
+    rz = np.array([[math.cos(phi - math.pi / 2), -math.sin(phi - math.pi / 2), 0.0],
+                   [math.sin(phi - math.pi / 2), math.cos(phi - math.pi / 2), 0.0],
+                   [0.0, 0.0, 1.0]])
+    cam2 = CameraModel(width=PT_RES[0], height=PT_RES[1], lens=PT_LENS, rotation=rz @ LOOK_Y)
+    d_obs = cam2.world_directions()
+    d_rest = d_obs - beta
+    d_rest /= np.linalg.norm(d_rest, axis=-1, keepdims=True)
+    wrong = outline_circle(sphere.sample_equirect(emap, d_rest)[..., 0], level=0.5)
+    print(f"numpy lens: {fit}\npredicted: centre ({pcx:.3f}, {pcy:.3f}), r {pr:.3f}"
+          f"\nclassical aberration: {wrong}")
+    assert wrong.rms > 4 * fit.rms and wrong.max > 0.7, (wrong, fit)
+    assert fit.axis_ratio > 0.997 and wrong.axis_ratio < 0.97, (fit, wrong)
+
+
+def test_outline_fit_on_known_shapes():
+    """The measurement itself: a drawn disc is a circle to ≪ 1 px; an ellipse is not."""
+    h, w = 96, 128
+    sup = 8  # supersampled coverage: an antialiased edge
+    ys, xs = np.mgrid[0:h * sup, 0:w * sup]
+    ys, xs = (ys + 0.5) / sup, (xs + 0.5) / sup
+
+    def shape(ax, ay):
+        inside = ((xs - 61.3) / ax) ** 2 + ((ys - 47.8) / ay) ** 2 < 1.0
+        return inside.reshape(h, sup, w, sup).mean(axis=(1, 3))
+
+    disc = shape(22.0, 22.0)
+    f = outline_circle(disc, level=0.5)  # the half-coverage crossing is the true edge
+    assert f.rms < 0.08 and abs(f.radius - 22.0) < 0.05, f
+    assert abs(f.cx - 61.3) < 0.05 and abs(f.cy - 47.8) < 0.05 and f.axis_ratio > 0.999, f
+    px = outline_circle(disc, level=0.5, subpixel=False)  # boundary pixel centres: ±½ px steps
+    assert px.rms < 0.35 and abs(px.radius - 21.5) < 0.2, px
+    disc[40:44, :] *= 0.4  # a dim grid line across it is not an edge (a notch, at most)
+    g = outline_circle(disc, level=0.25)
+    assert g.rms < 0.2 and abs(g.radius - 22.25) < 0.2, g
+    for ax, ay, ratio in ((23.0, 21.0, 21 / 23), (22.2, 21.8, 21.8 / 22.2)):
+        e = outline_circle(shape(ax, ay), level=0.5)
+        assert abs(e.axis_ratio - ratio) < 0.005, (e, ratio)
+    assert outline_circle(shape(23.0, 21.0), level=0.5).rms > 0.5  # 9 % out of round
+    with pytest.raises(ValueError, match="border"):
+        outline_circle(shape(80.0, 80.0))
+
+
+# --------------------------------------------------------------------------------------------
+# The scripts, built and rendered through the command line
+# --------------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sample_scenes")
+    jobs = {
+        "penrose_terrell": ["--resolution", *PT_RES, "--samples", 8, "--lens", PT_LENS],
+        "flythrough": ["--resolution", *FLY_RES, "--samples", 1],
+        "vr360": ["--resolution", 64, 32, "--samples", 1],
+    }
+    out = {}
+    for name, args in jobs.items():
+        blend = d / f"{name}.blend"
+        ok(starbow("python", SCENES / f"{name}.py", "--output", blend, *args))
+        out[name] = blend
+    out["dir"] = d
+    return out
+
+
+@pytest.mark.blender
+def test_each_script_builds(built):
+    for name in ("penrose_terrell", "flythrough", "vr360"):
+        head = built[name].read_bytes()[:12]
+        assert head.startswith(b"BLENDER") or head.startswith(b"\x28\xb5\x2f\xfd") \
+            or head.startswith(b"\x1f\x8b"), (name, head)
+
+
+@pytest.mark.blender
+@pytest.mark.parametrize("effects, level, local", [
+    ("geometry", 0.25, None),
+    # The searchlight makes the disc ~4 × brighter on one side than the other: find its edge at
+    # a fraction of the *local* brightness (else the dim side's edge is found further in).
+    ("all", 0.3, 9),
+])
+def test_penrose_terrell_outline_is_a_circle(built, effects, level, local):
+    out = built["dir"] / f"pt_{effects}.exr"
+    p = ok(starbow("render", built["penrose_terrell"], "--output", out, "--effects", effects,
+                   "--face-size", PT_FACE))
+    assert "β = (0.9000, 0.0000, 0.0000)" in p.stderr
+    img = read_exr(out)
+    assert img.shape == (PT_RES[1], PT_RES[0], 3)
+    fit = outline_circle(img.max(axis=-1), level=level, local=local)
+    cam = CameraModel(width=PT_RES[0], height=PT_RES[1], lens=PT_LENS, rotation=LOOK_Y)
+    pcx, pcy, pr, _ = fit_points(*predicted_outline(cam, hero_centre(), PT["RADIUS"],
+                                                    [BETA, 0.0, 0.0]))
+    print(f"{effects}: fit {fit}; predicted centre ({pcx:.2f}, {pcy:.2f}), r {pr:.2f}")
+    assert fit.rms <= 0.5 and fit.max <= 1.0 and fit.axis_ratio > 0.985, fit
+    # ... and it is the circle the optics predicts (the 25 % level sits just outside the edge).
+    assert math.hypot(fit.cx - pcx, fit.cy - pcy) < 1.0, (fit, pcx, pcy)
+    assert -0.5 < fit.radius - pr < 1.5, (fit.radius, pr)
+
+
+FLY_PROBE = textwrap.dedent("""
+    import json, sys
+    import bpy
+    from bpy_extras import anim_utils
+    from starbow.addon.blender import pipeline
+    from starbow.addon.blender.props import evaluate_velocity
+
+    blend, out_dir = sys.argv[1], sys.argv[2]
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    sc = bpy.context.scene
+    cam = sc.camera
+    ad = cam.animation_data
+    bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+    fc = bag.fcurves.find("starbow.speed")
+    keys = [(k.co[0], k.co[1], k.interpolation, k.handle_left_type, k.handle_right_type)
+            for k in fc.keyframe_points]
+    rows = []
+    for f in range(sc.frame_start, sc.frame_end + 1):
+        sc.frame_set(f)
+        cam.starbow.velocity_mode = "VIEW"
+        v = evaluate_velocity(sc, cam, f)
+        cam.starbow.velocity_mode = "MOTION"
+        m = evaluate_velocity(sc, cam, f)
+        cam.starbow.velocity_mode = "VIEW"
+        rows.append(dict(frame=f, beta=list(v.beta), speed=v.speed, limited=v.limited,
+                         motion=m.speed, y=cam.matrix_world.translation.y))
+    renders = {}
+    for on in (False, True):
+        path = f"{out_dir}/overlay_{int(on)}.png"
+        pipeline.render_frame(sc, sc.frame_end, path,
+                              pipeline.FrameSettings(face_size=32, overlay=on))
+        renders[on] = path
+    info = dict(fps=sc.render.fps / sc.render.fps_base, start=sc.frame_start, end=sc.frame_end,
+                mode=cam.starbow.velocity_mode, overlay=cam.starbow.show_overlay,
+                light_speed=cam.starbow.light_speed, keys=keys, rows=rows,
+                font=sc.render.stamp_font_size, text=pipeline.overlay_text(
+                    sc, sc.frame_end, evaluate_velocity(sc, cam, sc.frame_end)))
+    json.dump(info, open(f"{out_dir}/probe.json", "w"))
+""")
+
+
+@pytest.fixture(scope="module")
+def fly_probe(built):
+    d = built["dir"]
+    script = d / "fly_probe.py"
+    script.write_text(FLY_PROBE, encoding="utf-8")
+    ok(starbow("python", script, built["flythrough"], d))
+    return json.loads((d / "probe.json").read_text(encoding="utf-8")), d
+
+
+@pytest.mark.blender
+def test_flythrough_beta_follows_the_keys(fly_probe):
+    info, _ = fly_probe
+    assert info["mode"] == "VIEW" and info["overlay"] is True
+    assert (info["start"], info["end"], info["fps"]) == (1, FLY["FRAME_END"], 24.0) == (1, 73, 24)
+    (f0, b0, *t0), (f1, b1, *t1) = info["keys"]
+    assert (f0, b0, f1) == (1.0, 0.0, 73.0) and abs(b1 - 0.99) < 1e-6
+    assert t0 == t1 == ["BEZIER", "AUTO_CLAMPED", "AUTO_CLAMPED"]
+    rows = info["rows"]
+    speed = np.array([r["speed"] for r in rows])
+    t = (np.array([r["frame"] for r in rows]) - 1) / 72.0
+    # Two flat-handled Bézier keys: the ease 0.99 (3t² − 2t³), which cannot overshoot.
+    assert np.allclose(speed, 0.99 * (3 * t ** 2 - 2 * t ** 3), atol=2e-4), speed
+    assert speed[0] == 0.0 and abs(speed[-1] - 0.99) < 1e-6
+    assert np.all(np.diff(speed) >= 0) and speed.max() < 0.99 + 1e-6 < 1.0
+    assert not any(r["limited"] for r in rows)
+    for r in rows:  # along the view, +Y
+        assert abs(r["beta"][0]) < 1e-6 and abs(r["beta"][2]) < 1e-6 and r["beta"][1] >= 0
+    # The camera moves on every frame (its own capture each time), in step with β:
+    y = np.array([r["y"] for r in rows])
+    assert np.all(np.diff(y[1:]) > 0) and 20 < y[-1] - y[0] < 30
+    motion = np.array([r["motion"] for r in rows])
+    assert np.abs(motion[1:] - speed[1:]).max() < 2e-3, np.abs(motion - speed).max()
+
+
+@pytest.mark.blender
+def test_flythrough_overlay_prints_on_the_top_band(fly_probe):
+    info, d = fly_probe
+    assert info["text"].startswith("β = 0.9900   γ = 7.089   t = 3.00 s")
+    off, on = read_png(d / "overlay_0.png"), read_png(d / "overlay_1.png")
+    assert off.shape == on.shape == (FLY_RES[1], FLY_RES[0], 3)
+    changed = np.abs(on - off).max(axis=-1) > 0.05
+    band = FLY_RES[1] // 4  # one line of 8 px text (180 / 28 → the 8 px minimum) and its band
+    rows = np.nonzero(changed.any(axis=1))[0]
+    assert changed[:band].sum() > 300, changed.sum()  # the text and its black band
+    assert rows.max() < band, rows.max()  # and nothing else moved
+    assert np.abs(on[band:] - off[band:]).max() < 1e-6
+    assert info["font"] == 12  # the stamp settings are put back after the frame
+
+
+@pytest.mark.blender
+def test_flythrough_renders_as_an_animation(built):
+    out = built["dir"] / "fly" / "frame_####.png"
+    p = ok(starbow("render", built["flythrough"], "--frames", "72-73", "--output", out,
+                   "--face-size", 32))
+    for f in (72, 73):
+        assert (built["dir"] / "fly" / f"frame_{f:04d}.png").is_file()
+    assert "0.9900" in p.stderr and "γ = 7.0888" in p.stderr
+
+
+@pytest.mark.blender
+def test_vr360_renders_an_equirectangular_frame(built):
+    out = built["dir"] / "vr.png"
+    p = ok(starbow("render", built["vr360"], "--output", out, "--face-size", 32))
+    assert "β = (0.0000, 0.9000, 0.0000)" in p.stderr
+    img = read_png(out)
+    assert img.shape == (32, 64, 3)
+    # The direction of motion (the image centre: the far end, blueshifted) is bright.
+    assert img[12:20, 28:36].mean() > img.mean()
