@@ -104,7 +104,7 @@ def run(args):
         res = pipeline.render_frame(scene, f, path, settings, progress=prog)
         for w in res.warnings:
             sys.stderr.write(f"starbow: warning: {w}\n")
-        prog.step_done(f"frame {f}: β = ({', '.join(f'{b:.4f}' for b in res.beta)}), "
+        prog.step_done(f"frame {f}: β = ({', '.join(f'{b + 0.0:.4f}' for b in res.beta)}), "
                        f"γ = {res.gamma:.4f} → {path} ({res.timings['total']:.1f} s"
                        f"{', cached map' if res.cache_hit else ''})")
     return 0

@@ -77,6 +77,13 @@ def _size(name, quick):
     return s["resolution"][i], s["face"][i], s["samples"][i]
 
 
+def _file_backed(blend):
+    """The demo saved ``blend`` and only renders it from here on: key its maps by the file."""
+    from .blender import capture
+
+    capture.FILE_BACKED[0] = os.path.abspath(str(blend))
+
+
 def load_scene_module(name):
     path = SCENES / f"{name}.py"
     if not path.is_file():
@@ -302,6 +309,7 @@ def _fig3(out_dir, *, quick, progress):
     res, face, samples = _size("fig3", quick)
     blend = out_dir / "tunnel.blend"
     scene = tunnel.build(str(blend), resolution=res, samples=samples)
+    _file_backed(blend)
     paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, face=face,
                                    progress=progress, label="tunnel Fig. 3")
     sheet = out_dir / "fig3_tunnel.png"
@@ -320,6 +328,7 @@ def penrose_terrell(out_dir, *, quick=False, progress=None):
     res, face, samples = _size("penrose_terrell", quick)
     blend = out_dir / "penrose_terrell.blend"
     scene = pt.build(str(blend), resolution=res, samples=samples)
+    _file_backed(blend)
     paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, face=face,
                                    progress=progress, label="Penrose–Terrell")
     fits = {}
@@ -388,6 +397,7 @@ def vr360(out_dir, *, quick=False, progress=None):
     res, face, samples = _size("vr360", quick)
     blend = out_dir / "vr360.blend"
     scene = vr.build(str(blend), resolution=res, samples=samples, scene="tunnel")
+    _file_backed(blend)
     paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, face=face,
                                    progress=progress, label="360°")
     sheet = out_dir / "vr360_tunnel.png"
@@ -416,6 +426,7 @@ def flythrough(out_dir, *, quick=False, progress=None):
     res, face, samples = _size("flythrough", quick)
     blend = out_dir / "flythrough.blend"
     scene = fly.build(str(blend), resolution=res, samples=samples)
+    _file_backed(blend)
     frames = fly_frames(scene, quick)
     folder = out_dir / "flythrough"
     folder.mkdir(exist_ok=True)
