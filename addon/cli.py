@@ -121,12 +121,18 @@ def check_velocity(v):
     """Refuse |β| ≥ 1 (and NaN) before anything is rendered."""
     if v is None:
         return None
-    from .core import optics
+    from .core import optics, velocity
 
     try:
-        return optics.validate_beta(v, name="velocity").tolist()
+        b = optics.validate_beta(v, name="velocity")
     except ValueError as e:
         raise StarbowError(str(e)) from None
+    speed = float(sum(x * x for x in b) ** 0.5)
+    if speed > velocity.BETA_LIMIT:
+        # The Doppler LUT covers |β| ≤ 0.9999; beyond it colours would be silently clamped.
+        raise StarbowError(f"|velocity| = {speed!r} is above the supported {velocity.BETA_LIMIT} "
+                           "(γ ≈ 70.7): the Doppler–searchlight table ends there")
+    return b.tolist()
 
 
 def check_method(method, capture):

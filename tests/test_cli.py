@@ -146,3 +146,25 @@ def test_second_render_reuses_the_cached_map(scenes, tmp_path):
     p3 = starbow("render", blend, "--output", tmp_path / "c.png", "--face-size", "32",
                  "--samples", "1")
     assert "cached map" not in p3.stderr  # another face size is another map
+
+
+def test_speeds_beyond_the_lut_are_refused(scenes, tmp_path):
+    # 0.9999 < |β| < 1 is physical, but the Doppler table ends at 0.9999: refuse, never clamp.
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
+                "--velocity", "0", "0", "0.99995")
+    assert_clean_failure(p, "0.9999", tmp_path)
+
+
+def test_auto_face_size_follows_the_doppler_factor():
+    from starbow.addon.blender.pipeline import auto_face_size
+    from starbow.addon.core.camera import CameraModel
+
+    rot = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]])  # looks along +Y
+    cam = CameraModel(320, 180, lens=18.0, sensor_width=36.0, rotation=rot)  # 90° wide
+    assert auto_face_size(cam, (0, 0, 0)) == 512  # 320 px over 90° → 320 → next power of 2
+    # Forward at 0.9 the rest-frame sky is squeezed by D = 0.229: a quarter of the texels.
+    assert auto_face_size(cam, (0, 0.9, 0)) == 128
+    # Backward D > 1 would ask for more; the view centre's own need is kept (no blow-up).
+    assert auto_face_size(cam, (0, -0.9, 0)) == 512
+    assert auto_face_size(CameraModel(8, 8, rotation=rot), (0, 0, 0)) == 64
+    assert auto_face_size(CameraModel(20000, 10000, lens=10, rotation=rot), (0, 0, 0)) == 2048

@@ -85,15 +85,43 @@ def resolve_engine(scene, settings):
     return engine
 
 
-def resolve_face_size(scene, cam, settings):
+#: Bounds of the automatic face size.
+AUTO_FACE_MIN, AUTO_FACE_MAX = 64, 2048
+
+
+def auto_face_size(camera, beta):
+    """The cube-face size whose texels match the output's pixels at the view's centre.
+
+    A 90° face of N pixels has texels of 90°/N; an output pixel at the view centre spans
+    ``fov_x / W`` in the observer's frame, which is ``1/D`` times larger in the rest frame
+    (the aberration map's local scale factor is D).  So N = W · (90°/fov_x) · D_centre,
+    rounded up to 16 and kept in [64, 2048].  Larger faces do not help: forward at high β
+    bilinear lookups then point-sample a squeezed sky and alias (``docs/speed_accuracy.json``:
+    at β = 0.9 forward, face 1024 is 1.7–3.5× worse than 128–256 for a 320-px output).
+    """
+    from ..core import optics
+
+    if camera.projection == "EQUIRECT":
+        n_rest = camera.width / 4.0
+        d_centre = 1.0
+    else:
+        sx, _, ox, _ = camera.plane_params()
+        half = max(abs(ox), abs(camera.width * sx + ox))
+        fov_x = 2.0 * math.atan(half)
+        n_rest = camera.width * (math.pi / 2) / fov_x
+        d_centre = float(optics.doppler_factor(camera.view_direction, beta))
+    # A power of two: at most 2× the texels needed, and nearby velocities share one map.
+    n = 2 ** math.ceil(math.log2(max(1.0, n_rest * min(1.0, d_centre))))
+    return int(min(AUTO_FACE_MAX, max(AUTO_FACE_MIN, n)))
+
+
+def resolve_face_size(scene, cam, settings, beta=(0.0, 0.0, 0.0)):
     if settings.face_size:
         return int(settings.face_size)
     s = _settings_of(cam)
     if s is not None and s.face_size > 0:
         return int(s.face_size)
-    w, _ = camera_bridge.render_size(scene)
-    # The seed's method at the output's own width (issue 5's comparison point), multiple of 16.
-    return int(min(4096, max(64, math.ceil(w / 16) * 16)))
+    return auto_face_size(camera_bridge.camera_model(scene, cam), beta)
 
 
 def resolve_velocity(scene, cam, settings, frame):
@@ -106,6 +134,9 @@ def resolve_velocity(scene, cam, settings, frame):
         except ValueError as e:
             raise StarbowError(str(e)) from None
         s = float(np.linalg.norm(b))
+        if s > vel.BETA_LIMIT:
+            raise StarbowError(f"|velocity| = {s!r} is above the supported {vel.BETA_LIMIT}: "
+                               "the Doppler–searchlight table ends there")
         return vel.Velocity(tuple(b.tolist()), 1 / math.sqrt((1 - s) * (1 + s)), False)
     if _settings_of(cam) is None:
         return vel.Velocity((0.0, 0.0, 0.0), 1.0, False)
@@ -129,8 +160,11 @@ def check_method(settings):
     _check(settings.method, settings.capture)
 
 
-def bake_frame(scene, frame, settings=FrameSettings(), progress=None):
+def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None):
     """Capture (or reuse from the cache) the radiance map of ``frame``.
+
+    ``beta`` (the frame's velocity) only chooses the automatic face size; without it the
+    camera's velocity at the frame is used.
 
     Returns
     -------
@@ -138,7 +172,9 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None):
     """
     cam = camera_bridge.camera_object(scene)
     engine = resolve_engine(scene, settings)
-    n = resolve_face_size(scene, cam, settings)
+    if beta is None:
+        beta = resolve_velocity(scene, cam, settings, frame).beta
+    n = resolve_face_size(scene, cam, settings, beta)
     s = _settings_of(cam)
     default_t = s.default_temperature if s is not None else 6504.0
     samples = settings.samples or (s.samples if s is not None and s.samples > 0 else None)
@@ -335,7 +371,7 @@ def frame_context(scene, frame, settings):
         scene=scene, frame=frame, camera_object=cam, camera=model, velocity=v,
         effects=_effective(settings, cam, "effects", "all"),
         exposure=float(_effective(settings, cam, "exposure", 0.0)),
-        interpolation=_effective(settings, cam, "interpolation", "Bilinear"),
+        interpolation=_effective(settings, cam, "interpolation", "Bicubic"),
         overlay=overlay_text(scene, frame, v) if overlay else None)
 
 
@@ -389,7 +425,8 @@ def _render_cubemap(ctx, output, settings, progress):
 
         rmap, extra_inputs = adaptive.capture(ctx, settings, progress)
     else:
-        rmap = bake_frame(ctx.scene, ctx.frame, settings, progress=progress)
+        rmap = bake_frame(ctx.scene, ctx.frame, settings, progress=progress,
+                          beta=ctx.velocity.beta)
     t1 = time.perf_counter()
     lut = build_lut(rmap.temperatures)
     t2 = time.perf_counter()

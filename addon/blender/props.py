@@ -79,9 +79,10 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
                          default=0, min=0)
     interpolation: EnumProperty(
         name="Interpolation",
-        items=(("Bilinear", "Bilinear", ""), ("Bicubic", "Bicubic", ""),
-               ("Anisotropic", "Anisotropic", "")),
-        default="Bilinear",
+        items=(("Bicubic", "Bicubic", "Smoothest; the most accurate in the benchmark"),
+               ("Bilinear", "Bilinear", "The seed's lookup"),
+               ("Anisotropic", "Anisotropic", "Can smear the ±180° seam of small maps")),
+        default="Bicubic",
     )
     show_overlay: BoolProperty(name="Overlay", default=False,
                                description="Print β, γ and the frame time on rendered frames")
