@@ -168,3 +168,17 @@ def test_auto_face_size_follows_the_doppler_factor():
     assert auto_face_size(cam, (0, -0.9, 0)) == 512
     assert auto_face_size(CameraModel(8, 8, rotation=rot), (0, 0, 0)) == 64
     assert auto_face_size(CameraModel(20000, 10000, lens=10, rotation=rot), (0, 0, 0)) == 2048
+
+
+def test_a_physically_black_view_is_reported(scenes, tmp_path):
+    # Backward at 0.9999 every temperature of the sky scene is redshifted ~141×: the frame is
+    # black at any exposure, which is right, but it must never be silent.
+    out = tmp_path / "black.png"
+    p = starbow("render", scenes / "sky.blend", "--output", out, "--velocity", "0", "-0.9999",
+                "0", "--face-size", "16", "--samples", "1")
+    assert p.returncode == 0, p.stderr
+    assert "black at any exposure" in p.stderr
+    assert out.is_file()
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "ok.png", "--velocity",
+                "0", "0.5", "0", "--face-size", "16", "--samples", "1")
+    assert "black at any exposure" not in p.stderr

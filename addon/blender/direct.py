@@ -525,7 +525,7 @@ def render(ctx, output, settings, progress=None):
         Not Cycles, the OSL camera does not compile, or a render failed; nothing is written
         then.
     """
-    from .pipeline import FrameResult, build_lut
+    from .pipeline import FrameResult, black_frame_warning, build_lut
 
     check_engine(ctx.scene, settings)  # before the first progress line
     if progress:
@@ -546,5 +546,9 @@ def render(ctx, output, settings, progress=None):
     finally:
         comp.close()
     timings = {**passes["timings"], "lut": t1 - t0, **times}
+    warnings = list(passes["warnings"])
+    black = black_frame_warning(ctx, lut)
+    if black:
+        warnings.append(black)
     return FrameResult(ctx.frame, ctx.velocity.beta, ctx.velocity.gamma, ctx.velocity.limited,
-                       output, timings, list(passes["warnings"]), False)
+                       output, timings, warnings, False)

@@ -382,6 +382,34 @@ def build_lut(temperatures):
         raise StarbowError(str(e)) from None
 
 
+#: Below this every basis is darker than float32 can lift back by any exposure (2^-24 of rest).
+BLACK_RATIO = 2.0 ** -24
+
+
+def black_frame_warning(ctx, lut):
+    """A warning when the view is black at any exposure (physically: every temperature is
+    redshifted out of the visible band, e.g. 5 900 K seen backward at β ≥ 0.999), or None.
+
+    Evaluated on a coarse grid of the frame's rays, so it costs a few milliseconds.
+    """
+    if ctx.effects == "geometry" or not any(ctx.velocity.beta):
+        return None
+    from ..core import optics
+
+    d = ctx.camera.world_directions()
+    step_y = max(1, d.shape[0] // 32)
+    step_x = max(1, d.shape[1] // 32)
+    dop = optics.doppler_factor(d[::step_y, ::step_x], ctx.velocity.beta)
+    best = max(float(np.max(np.abs(lut.lookup(dop, j)))) for j in range(lut.n_basis))
+    if ctx.effects == "doppler":
+        best *= float(np.max(dop)) ** 5
+    if best < BLACK_RATIO:
+        return (f"frame {ctx.frame}: the view is black at any exposure: at D = "
+                f"{float(np.min(dop)):.3g}…{float(np.max(dop)):.3g} every basis temperature is "
+                "redshifted out of the visible band (this is the physics, not a failure)")
+    return None
+
+
 def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
     """Render the moving camera's view of ``frame`` into ``output`` (.png or .exr).
 
@@ -441,9 +469,12 @@ def _render_cubemap(ctx, output, settings, progress):
         comp.close()
     capture.remember_state(ctx.scene, rmap)
     timings = {"capture": t1 - t0, "lut": t2 - t1, "compositor_setup": t3 - t2, **times}
+    warnings = list(rmap.info.get("warnings", []))
+    black = black_frame_warning(ctx, lut)
+    if black:
+        warnings.append(black)
     return FrameResult(ctx.frame, ctx.velocity.beta, ctx.velocity.gamma, ctx.velocity.limited,
-                       output, timings, list(rmap.info.get("warnings", [])),
-                       bool(rmap.info.get("cache", {}).get("hit")))
+                       output, timings, warnings, bool(rmap.info.get("cache", {}).get("hit")))
 
 
 def working_space():
