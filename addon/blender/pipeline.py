@@ -16,7 +16,7 @@ import math
 import os
 import tempfile
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -492,4 +492,4 @@ def load_map(path):
 
 
 __all__ = ["FrameSettings", "FrameResult", "render_frame", "bake_frame", "frame_path",
-           "working_space", "load_map", "replace"]
+           "working_space", "load_map", "frame_context", "black_frame_warning"]
