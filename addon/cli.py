@@ -141,9 +141,6 @@ def check_method(method, capture):
         raise StarbowError(f"unknown method {method!r}: use cubemap or direct")
     if capture not in ("full", "adaptive"):
         raise StarbowError(f"unknown capture {capture!r}: use full or adaptive")
-    if capture == "adaptive":
-        raise StarbowError("--capture adaptive is not available in this version; use "
-                           "--capture full")
 
 
 def check_blend(path):

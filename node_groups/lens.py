@@ -12,8 +12,14 @@ Structure (each step is its own, reusable node group)::
                        │
     Beta ──────► Starbow Aberration ──► d_rest, D
                        │                      │
-               Starbow Equirect UV      Starbow LUT Position ◄── LUT (ln D grid)
-                       │ uv                   │ u
+    Map Beta ──► Starbow Aberration (−β_c) ──► d_map     (identity for β_c = 0)
+                       │                      │
+    Map Rotation ──► world → map frame        │
+                       │                      │
+    Map Projection: Starbow Equirect UV │ (x, y)/(−z) ──► × Map Scale + Map Offset
+                       │ uv                   │
+                       │                Starbow LUT Position ◄── LUT (ln D grid)
+                       │                      │ u
     Basis j ──► Map UV (Repeat × Extend)      ├─► Starbow LUT Row j     ──► R_j(D)
                        │ c_j                  └─► Starbow LUT Row n + j ──► Q_j(D)
                        ▼
@@ -48,6 +54,13 @@ Precision: float32 throughout; against the float64 numpy lens the composite agre
 both angles (no ``asin`` near the poles), ``1/γ = √((1 − β)(1 + β))``, and ``β = 0`` is the
 identity bit for bit (D = 1, the LUT's centre node read exactly).
 
+The *Map* panel (Map Beta, Map Rotation, Map Projection, Map Scale, Map Offset) says what
+frame and parametrisation the radiance maps are in.  Its defaults (β_c = 0, no rotation,
+equirectangular, identity window) are the full capture's world-aligned rest-frame map, for
+which the lens is what it always was; the adaptive capture (:mod:`starbow.addon.core.
+capture_plan`) stores its map in the frame of an observer moving with β_c = β, on the output's
+own pixel grid, and fills the panel with :func:`map_inputs`.
+
 Interface conventions: see :func:`build_lens_group` and :func:`lens_inputs`.
 """
 
@@ -80,6 +93,7 @@ __all__ = [
     "build_lut_row_group",
     "basis_socket_names",
     "lens_inputs",
+    "map_inputs",
     "set_lens_inputs",
     "new_float_image",
     "new_canvas_image",
@@ -98,6 +112,8 @@ LUT_ROW_GROUP_NAME = "Starbow LUT Row"
 PROJECTIONS = {"PERSP": "Perspective", "EQUIRECT": "Equirectangular"}
 #: ``remap.EFFECTS`` name → item of the group's "Effects" menu.
 EFFECT_ITEMS = {"geometry": "Geometry", "doppler": "Doppler", "all": "All"}
+#: ``ObserverMap.projection`` → item of the group's "Map Projection" menu.
+MAP_PROJECTIONS = {"EQUIRECT": "Equirectangular", "PERSP": "Perspective"}
 #: Items of Map UV's interpolation menu that the "Interpolation" input passes through.
 INTERPOLATIONS = ("Nearest", "Bilinear", "Bicubic", "Anisotropic")
 
@@ -603,7 +619,8 @@ def basis_socket_names(n_basis, basis_names=None):
 
 #: Inputs of the lens besides the basis maps.
 _LENS_INPUTS = ("Canvas", "Interpolation", "Exposure", "Effects", "Beta", "Projection",
-                "Rotation", "Scale X", "Scale Y", "Offset X", "Offset Y", "LUT",
+                "Rotation", "Scale X", "Scale Y", "Offset X", "Offset Y", "Map Beta",
+                "Map Rotation", "Map Projection", "Map Scale", "Map Offset", "LUT",
                 "LUT log D min", "LUT log D max", "LUT Luminance")
 
 
@@ -641,6 +658,23 @@ def _lens_spec(map_names):
             _sock("INPUT", "Offset X", "NodeSocketFloat", default=-960 * s),
             _sock("INPUT", "Offset Y", "NodeSocketFloat", default=-540 * s),
         ]),
+        _panel("Map", [
+            _sock("INPUT", "Map Beta", "NodeSocketVector", subtype="XYZ",
+                  default=(0.0, 0.0, 0.0),
+                  description="Velocity over c of the frame the maps are stored in (0: the "
+                              "rest frame, a full capture; the frame's β: an adaptive one)"),
+            _sock("INPUT", "Map Rotation", "NodeSocketVector", subtype="EULER",
+                  default=(0.0, 0.0, 0.0),
+                  description="The map frame's world rotation, Euler XYZ"),
+            _sock("INPUT", "Map Projection", "NodeSocketMenu", default="Equirectangular",
+                  description="Equirectangular: Blender's world mapping of the map frame. "
+                              "Perspective: the image plane z = −1 of the map frame"),
+            _sock("INPUT", "Map Scale", "NodeSocketVector", default=(1.0, 1.0, 1.0),
+                  description="Window: u = a·Scale.x + Offset.x, v = b·Scale.y + Offset.y "
+                              "(z unused)"),
+            _sock("INPUT", "Map Offset", "NodeSocketVector", default=(0.0, 0.0, 0.0),
+                  description="Window offset (z unused)"),
+        ], closed=True),
         _panel("Doppler LUT", [
             _sock("INPUT", "LUT", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
                   description="Float image of DopplerLUT.to_image_rows(): row j = ratio "
@@ -655,6 +689,56 @@ def _lens_spec(map_names):
                               "(w·c_j) Q_j)"),
         ]),
     ]
+
+
+def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
+    """The *Map* stage: rest-frame direction → Map UV of the radiance maps (see module doc).
+
+    ``d_map = aberrate(d_rest, −Map Beta)`` (the rest → map-frame aberration; exactly the
+    direction for Map Beta = 0), rotated into the map frame (inverse of Map Rotation), then
+    Equirectangular (Starbow Equirect UV) or Perspective (``(x, y)/(−z)``, UV.z = 1 in front
+    of the plane, 0 behind: Map UV's mask), then the window ``(a·s_u + o_u, b·s_v + o_v)``.
+    """
+    g.frame("Frame Map", "d_rest → map frame (Map Beta, Map Rotation) → projection → window",
+            col, row)
+    gi = g.group_input("Group Input Map", col, row)
+    minus = g.vmath("Minus Map Beta", "SCALE", gi["Map Beta"], scale=-1.0, col=col + 1,
+                    row=row + 0.6, label="−β_c")
+    mab = g.group("Map Aberration", aberration_tree, col + 2, row, label="rest → map frame")
+    g.set(mab.inputs["Direction"], d_rest)
+    g.set(mab.inputs["Beta"], minus)
+    rot = g.node("ShaderNodeVectorRotate", "World To Map", col + 3, row,
+                 label="world → map axes", rotation_type="EULER_XYZ", invert=True)
+    g.set(rot.inputs["Vector"], mab.outputs["Direction"])
+    g.set(rot.inputs["Rotation"], gi["Map Rotation"])
+    equi = g.group("Map Equirect UV", uv_tree, col + 4, row - 0.5)
+    g.set(equi.inputs["Direction"], rot.outputs[0])
+    px, py, pz = g.separate("Map XYZ", rot.outputs[0], col + 4, row + 0.5)
+    depth = g.math("Map Depth", "MAXIMUM", g.math("Map Minus Z", "MULTIPLY", pz, -1.0,
+                                                  col=col + 5, row=row + 0.9, label="−z"),
+                   1e-6, col=col + 6, row=row + 0.9, label="max(−z, 1e-6)")
+    front = g.math("Map In Front", "LESS_THAN", pz, 0.0, col=col + 6, row=row + 1.4,
+                   label="z < 0 (mask)")
+    persp = g.combine("Map Plane", g.math("Map Plane X", "DIVIDE", px, depth, col=col + 7,
+                                          row=row + 0.3, label="x/(−z)"),
+                      g.math("Map Plane Y", "DIVIDE", py, depth, col=col + 7, row=row + 0.8,
+                             label="y/(−z)"),
+                      front, col + 8, row + 0.6, label="(x, y)/(−z), mask")
+    sw = g.menu_switch("Map Projection Switch", "VECTOR", ("Equirectangular", "Perspective"),
+                       col + 9, row, label="Map Projection")
+    g.set(sw.inputs["Menu"], gi["Map Projection"])
+    g.set(sw.inputs["Equirectangular"], equi.outputs["UV"])
+    g.set(sw.inputs["Perspective"], persp)
+    a, b, mask = g.separate("Map Coordinates", sw.outputs[0], col + 10, row)
+    su, sv, _ = g.separate("Map Scale XYZ", gi["Map Scale"], col + 10, row + 0.6)
+    ou, ov, _ = g.separate("Map Offset XYZ", gi["Map Offset"], col + 10, row + 1.2)
+    uv = g.combine("Map UV", g.math("Window U", "MULTIPLY_ADD", a, su, ou, col=col + 11,
+                                    row=row, label="a·s_u + o_u"),
+                   g.math("Window V", "MULTIPLY_ADD", b, sv, ov, col=col + 11, row=row + 0.5,
+                          label="b·s_v + o_v"),
+                   mask, col + 12, row + 0.3, label="(u, v, mask)")
+    g.end_frame()
+    return uv
 
 
 def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True):
@@ -695,6 +779,10 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     Panel *Camera*: ``Projection`` (menu: Perspective / Equirectangular), ``Rotation``
         (Euler XYZ, radians, the camera's world rotation), ``Scale X``, ``Scale Y``,
         ``Offset X``, ``Offset Y`` (:meth:`CameraModel.plane_params`, in canvas pixels).
+    Panel *Map*: ``Map Beta`` (the maps' frame velocity β_c), ``Map Rotation`` (Euler XYZ,
+        the map frame's world rotation), ``Map Projection`` (menu: Equirectangular /
+        Perspective), ``Map Scale``, ``Map Offset`` (the window); defaults: a world-aligned
+        rest-frame equirectangular map (:func:`map_inputs`).
     Panel *Doppler LUT*: ``LUT`` (the image of :meth:`DopplerLUT.to_image_rows`, see
         :func:`new_lut_image`), ``LUT log D min``, ``LUT log D max`` (``lut.log_d[0]``,
         ``lut.log_d[-1]``), ``LUT Luminance`` (``lut.luminance``).
@@ -735,11 +823,9 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     ab = g.group("Aberration", aberration_tree, 2, 0)
     g.set(ab.inputs["Direction"], ray.outputs["Direction"])
     g.set(ab.inputs["Beta"], gi["Beta"])
-    uvn = g.group("Equirect UV", uv_tree, 3, 0)
-    g.set(uvn.inputs["Direction"], ab.outputs["Direction"])
-    uv = uvn.outputs["UV"]
     dop = ab.outputs["Doppler Factor"]
     g.end_frame()
+    uv = _map_lookup(g, ab.outputs["Direction"], aberration_tree, uv_tree, 3, -1.6)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
     gil = g.group_input("Group Input LUT", 0, 1.2)
@@ -836,7 +922,8 @@ def rotation_to_euler_xyz(rotation):
     return tuple(float(a) for a in m.to_euler("XYZ"))
 
 
-def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolation="Bilinear"):
+def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolation="Bilinear",
+                observer_map=None):
     """The values of the lens group node's non-image inputs for one frame.
 
     Parameters
@@ -852,6 +939,10 @@ def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolati
     exposure : float
         Stops.
     interpolation : {'Bilinear', 'Bicubic', 'Anisotropic', 'Nearest'}
+    observer_map : ObserverMap, optional
+        The maps' geometry (:mod:`starbow.addon.core.capture_plan`): adds the *Map* panel's
+        values (:func:`map_inputs`).  Without it they are left as they are (the defaults:
+        a full capture's map).
 
     Returns
     -------
@@ -896,7 +987,28 @@ def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolati
         values["LUT log D min"] = float(log_d[0])
         values["LUT log D max"] = float(log_d[-1])
         values["LUT Luminance"] = tuple(float(x) for x in np.asarray(lut.luminance))
+    if observer_map is not None:
+        values.update(map_inputs(observer_map))
     return values
+
+
+def map_inputs(observer_map=None):
+    """The *Map* panel's values for an :class:`~starbow.addon.core.capture_plan.ObserverMap`.
+
+    ``None`` gives the defaults: a full capture's world-aligned rest-frame equirectangular map
+    (Map Beta 0, no rotation, identity window).
+    """
+    if observer_map is None:
+        return {"Map Beta": (0.0, 0.0, 0.0), "Map Rotation": (0.0, 0.0, 0.0),
+                "Map Projection": "Equirectangular", "Map Scale": (1.0, 1.0, 1.0),
+                "Map Offset": (0.0, 0.0, 0.0)}
+    v = observer_map.lens_values()
+    b = optics.validate_beta(v["Map Beta"], name="map beta")
+    return {"Map Beta": tuple(float(x) for x in b),
+            "Map Rotation": rotation_to_euler_xyz(v["Map Rotation"]),
+            "Map Projection": MAP_PROJECTIONS[observer_map.projection],
+            "Map Scale": tuple(float(x) for x in v["Map Scale"]),
+            "Map Offset": tuple(float(x) for x in v["Map Offset"])}
 
 
 def set_lens_inputs(node, values):

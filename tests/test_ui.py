@@ -136,9 +136,6 @@ r["workbench"] = op_error(bpy.ops.starbow.render_animation)
 bpy.ops.wm.open_mainfile(filepath=os.path.join(d, "sky.blend"))
 scene = bpy.context.scene
 scene.render.filepath = os.path.join(out, "f_####")
-scene.camera.starbow.capture = "adaptive"
-r["adaptive"] = op_error(bpy.ops.starbow.render_image)
-scene.camera.starbow.capture = "full"
 blocker = os.path.join(out, "blocker")
 open(blocker, "w").close()
 scene.render.filepath = os.path.join(blocker, "f_####")
@@ -155,7 +152,7 @@ def test_errors_report_one_line_and_cancel(scenes, tmp_path):
     expect = {"nocam_setup_compositor": "no camera", "nocam_bake": "no camera",
               "nocam_render_image": "no camera", "nocam_render_animation": "no camera",
               "nothing_to_remove": "no Starbow Compositor", "ortho": "orthographic",
-              "workbench": "Render Engine", "adaptive": "Adaptive",
+              "workbench": "Render Engine",
               "unwritable": "cannot write"}
     for key, pattern in expect.items():
         msg, result = r[key]

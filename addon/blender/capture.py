@@ -420,130 +420,180 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
                               samples)
     vl = _pick_view_layer(scene, view_layer)
     t_start = time.perf_counter()
-    timings = dict(setup=0.0, render=0.0, read=0.0, stitch=0.0, split=0.0)
     frame = int(scene.frame_current if frame is None else frame)
     n = int(face_size)
     m = int(margin) if method == "cube" else 0
-    changes = _Changes()
-    tmpdir = tempfile.mkdtemp(prefix="starbow_capture_")
-    warnings = []
-    cam_ob = cam_data = None
-    try:
-        old_frame, old_sub = scene.frame_current, scene.frame_subframe
-        changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
-        observer = _observer_position(scene, frame)
-        plan = scene_analysis.analyse_scene(scene, view_layer=vl,
-                                            default_temperature=default_temperature,
-                                            engine=engine)
-        warnings += list(plan.warnings)
-        default = plan.default_temperature
-        if engine == "CYCLES":
-            temps = list(plan.temperatures) or [default]
-        else:
-            # Eevee separates first-hit emission per material and the World's background;
-            # the remainder (bounced light, all light from lights) is the default basis.
-            temps = set(plan.material_temperatures.values()) | {default}
-            if plan.world_temperature is not None:
-                temps.add(plan.world_temperature)
-            temps = sorted(temps)
-            lamps = [e for e in plan.emitters if e.kind == "LIGHT" and e.has_temperature]
-            if lamps:
-                names = ", ".join(f"{e.name!r} ({basis_name(e.temperature)})" for e in lamps[:5])
-                warnings.append(f"Eevee has no light groups: the light of {names}"
-                                f"{'...' if len(lamps) > 5 else ''} lands in the default basis "
-                                f"{basis_name(default)}")
 
-        src_cam = scene.camera.data if scene.camera.type == "CAMERA" else None
-        cam_data = bpy.data.cameras.new(_CAMERA_NAME)
-        cam_ob = bpy.data.objects.new(_CAMERA_NAME, cam_data)
-        scene.collection.objects.link(cam_ob)
-        if src_cam is not None:
-            cam_data.clip_start, cam_data.clip_end = src_cam.clip_start, src_cam.clip_end
-        cam_data.sensor_fit = "AUTO"
-        changes.set(scene, "camera", cam_ob)
-        for marker in scene.timeline_markers:
-            if marker.camera is not None:
-                changes.set(marker, "camera", None)
-
+    def configure(cam_data):
         if method == "cube":
-            res_x = res_y = n + 2 * m
             cam_data.type = "PERSP"
             cam_data.angle = 2.0 * math.atan((n + 2 * m) / n)
-        else:
-            res_x, res_y = 4 * n, 2 * n
-            cam_data.type = "PANO"
-            cam_data.panorama_type = "EQUIRECTANGULAR"
-            cam_data.latitude_min, cam_data.latitude_max = -math.pi / 2, math.pi / 2
-            cam_data.longitude_min, cam_data.longitude_max = -math.pi, math.pi
-        _render_settings(changes, scene, engine, samples, res_x, res_y,
-                         os.path.join(tmpdir, "face.exr"))
-        changes.set(vl, "use_pass_combined", True)
+            return n + 2 * m, n + 2 * m
+        cam_data.type = "PANO"
+        cam_data.panorama_type = "EQUIRECTANGULAR"
+        cam_data.latitude_min, cam_data.latitude_max = -math.pi / 2, math.pi / 2
+        cam_data.longitude_min, cam_data.longitude_max = -math.pi, math.pi
+        return 4 * n, 2 * n
 
-        if engine == "CYCLES":
-            lg_pass = _setup_lightgroups(changes, scene, vl, plan, temps, default, warnings)
-            names = ["Combined"] + [lg_pass[t] for t in temps]
-        else:
-            aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
-            names = ["Combined", "Emission", "Environment"] + list(aov_of.values())
-        timings["setup"] = time.perf_counter() - t_start
-
-        def render_view(rotation, path):
-            mat = mathutils.Matrix.Translation(observer) @ mathutils.Matrix(
-                rotation.tolist()).to_4x4()
-            cam_ob.matrix_world = mat
-            t0 = time.perf_counter()
-            _render(scene, vl, path)
-            t1 = time.perf_counter()
-            img = _read_passes(path, vl, names)
-            t2 = time.perf_counter()
-            timings["render"] += t1 - t0
-            timings["read"] += t2 - t1
-            os.remove(path)
-            return img
-
+    session = _Session(scene, vl, engine, frame, samples, default_temperature, configure,
+                       t_start)
+    timings = session.timings
+    try:
         if method == "cube":
             faces = {}
             for k, face in enumerate(sphere.CUBE_FACES):
-                faces[face.name] = render_view(face.rotation_matrix(),
-                                               os.path.join(tmpdir, f"{face.name}.exr"))
+                faces[face.name] = session.render_view(face.rotation_matrix(), face.name)
                 if progress is not None:
                     progress((k + 1) / 6.0, f"capture {k + 1}/6 cube faces")
             t0 = time.perf_counter()
             stack = sphere.stitch_cube_to_equirect(faces, n, m)
             timings["stitch"] = time.perf_counter() - t0
         else:
-            stack = render_view(PANORAMA_ROTATION, os.path.join(tmpdir, "equirect.exr"))
+            stack = session.render_view(PANORAMA_ROTATION, "equirect")
             if progress is not None:
                 progress(1.0, "capture 1/1 panorama")
-
-        t0 = time.perf_counter()
-        combined = stack[..., 0:3]
-        if engine == "CYCLES":
-            parts = [stack[..., 3 + 3 * k:6 + 3 * k] for k in range(len(temps))]
-            basis, residual = _close_cycles(combined, parts, temps, default)
-        else:
-            emission, environment = stack[..., 3:6], stack[..., 6:9]
-            masks = {t: stack[..., 9 + k:10 + k] for k, t in enumerate(aov_of)}
-            basis = _split_eevee(combined, emission, environment, masks, temps, default,
-                                 plan.world_temperature)
-            residual = 0.0  # the default basis is the remainder by definition
-        timings["split"] = time.perf_counter() - t0
+        combined, basis, residual = session.split(stack)
     finally:
-        try:
-            changes.restore()
-        finally:
-            if cam_ob is not None:
-                bpy.data.objects.remove(cam_ob)
-            if cam_data is not None:
-                bpy.data.cameras.remove(cam_data)
-            shutil.rmtree(tmpdir, ignore_errors=True)
+        session.close()
     timings["total"] = time.perf_counter() - t_start
-    return RadianceMap(temperatures=temps, basis=basis, combined=combined,
-                       default_temperature=default, observer=observer, face_size=n,
-                       frame=frame, engine=engine, method=method, residual=residual,
-                       info=dict(timings=timings, warnings=warnings, plan=plan,
+    return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
+                       default_temperature=session.default, observer=session.observer,
+                       face_size=n, frame=frame, engine=engine, method=method,
+                       residual=residual,
+                       info=dict(timings=timings, warnings=session.warnings, plan=session.plan,
                                  samples=_effective_samples(scene, engine, samples),
                                  margin=m))
+
+
+class _Session:
+    """One capture set-up: a temporary camera at the observer, render settings, passes.
+
+    Made by :func:`capture_radiance_map` and the adaptive capture (:mod:`.adaptive`): after
+    ``configure(cam_data)`` (which sets the camera's projection and returns the first render
+    resolution) every change is recorded, and :meth:`close` undoes them all and removes the
+    camera and the temporary files.  :meth:`render_view` renders one view into a
+    ``(H, W, C)`` stack of :attr:`names` passes, :meth:`split` makes the basis channels of a
+    (resampled) stack.
+    """
+
+    def __init__(self, scene, vl, engine, frame, samples, default_temperature, configure,
+                 t_start=None):
+        t_start = time.perf_counter() if t_start is None else t_start
+        self.scene, self.vl, self.engine, self.frame = scene, vl, engine, int(frame)
+        self.timings = dict(setup=0.0, render=0.0, read=0.0, stitch=0.0, split=0.0)
+        self.changes = changes = _Changes()
+        self.tmpdir = tempfile.mkdtemp(prefix="starbow_capture_")
+        self.warnings = warnings = []
+        self.cam_ob = self.cam_data = None
+        self.aov_of = {}
+        try:
+            old_frame, old_sub = scene.frame_current, scene.frame_subframe
+            changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
+            self.observer = _observer_position(scene, frame)
+            plan = self.plan = scene_analysis.analyse_scene(
+                scene, view_layer=vl, default_temperature=default_temperature, engine=engine)
+            warnings += list(plan.warnings)
+            default = self.default = plan.default_temperature
+            if engine == "CYCLES":
+                temps = list(plan.temperatures) or [default]
+            else:
+                # Eevee separates first-hit emission per material and the World's background;
+                # the remainder (bounced light, all light from lights) is the default basis.
+                temps = set(plan.material_temperatures.values()) | {default}
+                if plan.world_temperature is not None:
+                    temps.add(plan.world_temperature)
+                temps = sorted(temps)
+                lamps = [e for e in plan.emitters if e.kind == "LIGHT" and e.has_temperature]
+                if lamps:
+                    names = ", ".join(f"{e.name!r} ({basis_name(e.temperature)})"
+                                      for e in lamps[:5])
+                    warnings.append(f"Eevee has no light groups: the light of {names}"
+                                    f"{'...' if len(lamps) > 5 else ''} lands in the default "
+                                    f"basis {basis_name(default)}")
+            self.temps = temps
+
+            src_cam = scene.camera.data if scene.camera.type == "CAMERA" else None
+            cam_data = self.cam_data = bpy.data.cameras.new(_CAMERA_NAME)
+            cam_ob = self.cam_ob = bpy.data.objects.new(_CAMERA_NAME, cam_data)
+            scene.collection.objects.link(cam_ob)
+            if src_cam is not None:
+                cam_data.clip_start, cam_data.clip_end = src_cam.clip_start, src_cam.clip_end
+            cam_data.sensor_fit = "AUTO"
+            changes.set(scene, "camera", cam_ob)
+            for marker in scene.timeline_markers:
+                if marker.camera is not None:
+                    changes.set(marker, "camera", None)
+
+            res_x, res_y = configure(cam_data)
+            _render_settings(changes, scene, engine, samples, res_x, res_y,
+                             os.path.join(self.tmpdir, "face.exr"))
+            changes.set(vl, "use_pass_combined", True)
+
+            if engine == "CYCLES":
+                lg_pass = _setup_lightgroups(changes, scene, vl, plan, temps, default, warnings)
+                self.names = ["Combined"] + [lg_pass[t] for t in temps]
+            else:
+                self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
+                self.names = ["Combined", "Emission", "Environment"] + list(self.aov_of.values())
+        except BaseException:
+            self.close()
+            raise
+        self.timings["setup"] = time.perf_counter() - t_start
+
+    def set_resolution(self, res_x, res_y):
+        """The next renders' resolution (the first one's is restored by :meth:`close`)."""
+        r = self.scene.render
+        r.resolution_x, r.resolution_y = int(res_x), int(res_y)
+
+    def render_view(self, rotation, name):
+        """Render the camera at the observer with world ``rotation``; returns the pass stack.
+
+        ``name``: the temporary file's name (at most 8 characters: see
+        :func:`_render_settings`).
+        """
+        path = os.path.join(self.tmpdir, f"{name}.exr")
+        mat = mathutils.Matrix.Translation(self.observer) @ mathutils.Matrix(
+            np.asarray(rotation).tolist()).to_4x4()
+        self.cam_ob.matrix_world = mat
+        t0 = time.perf_counter()
+        _render(self.scene, self.vl, path)
+        t1 = time.perf_counter()
+        img = _read_passes(path, self.vl, self.names)
+        t2 = time.perf_counter()
+        self.timings["render"] += t1 - t0
+        self.timings["read"] += t2 - t1
+        os.remove(path)
+        return img
+
+    def split(self, stack):
+        """``(combined, basis, residual)`` of a pass stack (rendered or resampled)."""
+        t0 = time.perf_counter()
+        combined = stack[..., 0:3]
+        temps = self.temps
+        if self.engine == "CYCLES":
+            parts = [stack[..., 3 + 3 * k:6 + 3 * k] for k in range(len(temps))]
+            basis, residual = _close_cycles(combined, parts, temps, self.default)
+        else:
+            emission, environment = stack[..., 3:6], stack[..., 6:9]
+            masks = {t: stack[..., 9 + k:10 + k] for k, t in enumerate(self.aov_of)}
+            basis = _split_eevee(combined, emission, environment, masks, temps, self.default,
+                                 self.plan.world_temperature)
+            residual = 0.0  # the default basis is the remainder by definition
+        self.timings["split"] = time.perf_counter() - t0
+        return combined, basis, residual
+
+    def close(self):
+        """Undo every change, remove the temporary camera and files."""
+        try:
+            self.changes.restore()
+        finally:
+            if self.cam_ob is not None:
+                bpy.data.objects.remove(self.cam_ob)
+                self.cam_ob = None
+            if self.cam_data is not None:
+                bpy.data.cameras.remove(self.cam_data)
+                self.cam_data = None
+            shutil.rmtree(self.tmpdir, ignore_errors=True)
 
 
 # --------------------------------------------------------------------------------------------
@@ -652,13 +702,14 @@ def _external_files():
 
 
 def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
-                default_temperature, view_layer=None, state=None):
+                default_temperature, view_layer=None, state=None, extra=None):
     """The cache key (hex SHA-256) of a capture, and the JSON it hashes.
 
     It covers the scene state (:func:`scene_state_fingerprint`), the files the scene reads, the
     frame, the observer's position, the basis plan's temperatures, face size, margin, engine,
     sample count, method, default temperature, Starbow's version and map format, and Blender's
-    version.  ``(None, None)`` when the state cannot be fingerprinted.
+    version, and ``extra`` (JSON-able: whatever else a capture depends on, e.g. the adaptive
+    capture's plan).  ``(None, None)`` when the state cannot be fingerprinted.
     """
     engine = _check_arguments(scene, face_size, margin, engine, method, default_temperature,
                               samples)
@@ -694,6 +745,8 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         "format": FORMAT_VERSION,
         "blender": bpy.app.version_string,
     }
+    if extra is not None:
+        desc["extra"] = extra
     text = json.dumps(desc, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest(), text
 
@@ -759,9 +812,17 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
     args = dict(frame=frame, face_size=face_size, margin=margin, engine=engine,
                 samples=samples, method=method, default_temperature=default_temperature,
                 view_layer=view_layer)
+    return _cached(scene, args, cache_dir,
+                   lambda: capture_radiance_map(scene, progress=progress, **args))
+
+
+def _cached(scene, args, cache_dir, make, valid=None):
+    """The cache of :func:`cached_capture`: ``make()`` unless a map keyed by
+    :func:`capture_key` of ``args`` is on disk (and passes ``valid(rmap)``)."""
+    frame = args["frame"]
     key, _ = capture_key(scene, **args)
     if key is None:  # the state cannot be fingerprinted: no caching
-        rmap = capture_radiance_map(scene, progress=progress, **args)
+        rmap = make()
         rmap.info["cache"] = {"hit": False, "path": None, "key": None}
         return rmap
     folder = cache_dir or cache_dir_for(scene)
@@ -772,7 +833,8 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
         except ValueError:
             rmap = None
         stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
-        if rmap is not None and (stored == key or _ALIASES.get(path) == key):
+        if rmap is not None and (stored == key or _ALIASES.get(path) == key) \
+                and (valid is None or valid(rmap)):
             try:
                 os.utime(path)  # most recently used
             except OSError:
@@ -780,7 +842,7 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
             rmap.info["cache"] = {"hit": True, "path": path, "key": key, "args": args,
                                   "folder": folder}
             return rmap
-    rmap = capture_radiance_map(scene, progress=progress, **args)
+    rmap = make()
     os.makedirs(folder, exist_ok=True)
     rmap.save(path, attributes={"starbow/extra/cache_key": key})
     keep = {os.path.basename(path)}

@@ -78,15 +78,7 @@ def frame_settings(cam, *, map_only=False):
     settings = pipeline.FrameSettings(
         method="cubemap" if map_only else s.method, capture="full" if map_only else s.capture,
         face_size=s.face_size or None, samples=s.samples or None)
-    try:
-        pipeline.check_method(settings)
-    except StarbowError:
-        which = ("Method 'Direct (Cycles)'" if settings.method == "direct"
-                 else "Capture 'Adaptive'" if settings.capture == "adaptive" else None)
-        if which is None:
-            raise
-        raise StarbowError(f"{which} is not available in this version: change the camera's "
-                           "Starbow settings") from None
+    pipeline.check_method(settings)
     return settings
 
 
