@@ -135,7 +135,7 @@ def test_second_render_reuses_the_cached_map(scenes, tmp_path):
 
     blend = tmp_path / "sky.blend"
     shutil.copy(scenes / "sky.blend", blend)
-    args = ["--face-size", "16", "--samples", "1"]
+    args = ["--face-size", "16", "--samples", "1", "--capture", "full"]
     p1 = starbow("render", blend, "--output", tmp_path / "a.png", *args)
     p2 = starbow("render", blend, "--output", tmp_path / "b.png", "--velocity", "0", "0.9", "0",
                  *args)
@@ -144,7 +144,7 @@ def test_second_render_reuses_the_cached_map(scenes, tmp_path):
     assert "cached map" in p2.stderr  # a new β looks at the same map
     assert list((tmp_path / "starbow_cache").rglob("*.exr"))  # next to the .blend
     p3 = starbow("render", blend, "--output", tmp_path / "c.png", "--face-size", "32",
-                 "--samples", "1")
+                 "--samples", "1", "--capture", "full")
     assert "cached map" not in p3.stderr  # another face size is another map
 
 
@@ -182,3 +182,4 @@ def test_a_physically_black_view_is_reported(scenes, tmp_path):
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "ok.png", "--velocity",
                 "0", "0.5", "0", "--face-size", "16", "--samples", "1")
     assert "black at any exposure" not in p.stderr
+
