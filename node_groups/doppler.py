@@ -173,65 +173,12 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
     g.end_frame()
 
-    # -- per basis ----------------------------------------------------------------------------
-    def lut_row(gim, j, row, col, r):
-        n = g.group(f"LUT Row {row}", row_tree, col, r,
-                    label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
-        g.set(n.inputs["LUT"], gim["LUT"])
-        n.inputs["Row"].default_value = row
-        g.set(n.inputs["U"], pos.outputs["U"])
-        return n.outputs["Value"]
+    # -- per basis, effects and exposure (shared with the lens) -------------------------------
+    img = lens.spectral_step(g, n_basis, cross, row_tree, pos,
+                             lambda j, gim, r0: gim[names[j]],
+                             lambda j: f"{names[j]}: c_j ⊙ R_j(D)")
 
-    sum_geom = sum_lut = None
-    for j, bname in enumerate(names):
-        r0 = 2.6 + 1.8 * j
-        g.frame(f"Frame Basis {j}", f"{bname}: c_j ⊙ R_j(D)"
-                + (" + (w·c_j) Q_j(D)" if cross[j] else ""), 4, r0)
-        gim = g.group_input(f"Group Input Basis {j}", 4, r0)
-        c = gim[bname]
-        ratio = lut_row(gim, j, j, 5, r0 + 0.8)
-        term = g.vmath(f"Shifted {j}", "MULTIPLY", c, ratio, col=6, row=r0 + 0.4,
-                       label="c_j ⊙ R_j")
-        if cross[j]:
-            q = lut_row(gim, j, n_basis + j, 6, r0 + 1.2)
-            y = g.vmath(f"Luminance {j}", "DOT_PRODUCT", c, gim["LUT Luminance"], col=6,
-                        row=r0 + 0.9, label="w·c_j", out=1)
-            term = g.vmath(f"Term {j}", "ADD", term,
-                           g.vmath(f"Cross {j}", "SCALE", q, scale=y, col=7, row=r0 + 1.1,
-                                   label="(w·c_j) Q_j"),
-                           col=8, row=r0 + 0.6, label="term j")
-        g.end_frame()
-        if j == 0:
-            sum_geom, sum_lut = c, term
-        else:
-            sum_geom = g.vmath(f"Sum Geometry {j}", "ADD", sum_geom, c, col=9, row=r0,
-                               label="Σ c_j")
-            sum_lut = g.vmath(f"Sum LUT {j}", "ADD", sum_lut, term, col=9, row=r0 + 0.6,
-                              label="Σ term j")
-
-    # -- effects and exposure -----------------------------------------------------------------
-    rout = 2.6
-    g.frame("Frame Effects", "Effects and exposure", 10, rout)
-    d5 = g.math("D To The Fifth", "EXPONENT",
-                g.math("Five Log D", "MULTIPLY", pos.outputs["Log D"], 5.0, col=10,
-                       row=rout + 1.2, label="5 ln D"),
-                col=11, row=rout + 1.2, label="D⁵ (undoes the searchlight)")
-    doppler_only = g.vmath("Doppler Only", "SCALE", sum_lut, scale=d5, col=12,
-                           row=rout + 1.2, label="D⁵ Σ term j")
-    sw = g.menu_switch("Effects Switch", "VECTOR", ("Geometry", "Doppler", "All"), 13, rout,
-                       label="Effects")
-    gie = g.group_input("Group Input Effects", 12, rout - 0.6)
-    g.set(sw.inputs["Menu"], gie["Effects"])
-    g.set(sw.inputs["Geometry"], sum_geom)
-    g.set(sw.inputs["Doppler"], doppler_only)
-    g.set(sw.inputs["All"], sum_lut)
-    gain = g.math("Exposure Gain", "POWER", 2.0, gie["Exposure"], col=13, row=rout + 1.2,
-                  label="2^Exposure")
-    img = g.vmath("Apply Exposure", "SCALE", sw.outputs[0], scale=gain, col=14, row=rout,
-                  label="× 2^Exposure")
-    g.end_frame()
-
-    go = g.group_output("Group Output", 15, rout)
+    go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
     g.set(go["Doppler Factor"], dop)
     return _finish(tree, spec, f"Starbow Doppler–searchlight step of the direct method, "

@@ -741,6 +741,74 @@ def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
     return uv
 
 
+def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
+    """Build the per-pixel spectral step shared by the lens and the direct method's group.
+
+    Per basis j: ``c_j ⊙ R_j(D)``, plus ``(w·c_j) Q_j(D)`` where ``cross[j]`` (the LUT's rows
+    ``j`` and ``n_basis + j``, read at the ``LUT Position`` node ``pos``); then the effects
+    switch (Geometry Σ c_j, Doppler D⁵ Σ terms, All Σ terms) and ``2^Exposure``.
+    ``sample(j, group_input, row)`` returns basis j's colour socket; ``caption(j)`` labels its
+    frame.  Returns the exposed image socket.
+    """
+    def lut_row(gim, j, row, col, r):
+        n = g.group(f"LUT Row {row}", row_tree, col, r,
+                    label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
+        g.set(n.inputs["LUT"], gim["LUT"])
+        n.inputs["Row"].default_value = row
+        g.set(n.inputs["U"], pos.outputs["U"])
+        return n.outputs["Value"]
+
+    sum_geom = sum_lut = None
+    for j in range(n_basis):
+        r0 = 2.6 + 1.8 * j
+        g.frame(f"Frame Basis {j}", caption(j) + (" + (w·c_j) Q_j(D)" if cross[j] else ""),
+                4, r0)
+        gim = g.group_input(f"Group Input Basis {j}", 4, r0)
+        c = sample(j, gim, r0)
+        ratio = lut_row(gim, j, j, 5, r0 + 0.8)
+        term = g.vmath(f"Shifted {j}", "MULTIPLY", c, ratio, col=6, row=r0 + 0.4,
+                       label="c_j ⊙ R_j")
+        if cross[j]:
+            q = lut_row(gim, j, n_basis + j, 6, r0 + 1.2)
+            y = g.vmath(f"Luminance {j}", "DOT_PRODUCT", c, gim["LUT Luminance"], col=6,
+                        row=r0 + 0.9, label="w·c_j", out=1)
+            term = g.vmath(f"Term {j}", "ADD", term,
+                           g.vmath(f"Cross {j}", "SCALE", q, scale=y, col=7, row=r0 + 1.1,
+                                   label="(w·c_j) Q_j"),
+                           col=8, row=r0 + 0.6, label="term j")
+        g.end_frame()
+        if j == 0:
+            sum_geom, sum_lut = c, term
+        else:
+            sum_geom = g.vmath(f"Sum Geometry {j}", "ADD", sum_geom, c, col=9, row=r0,
+                               label="Σ c_j")
+            sum_lut = g.vmath(f"Sum LUT {j}", "ADD", sum_lut, term, col=9, row=r0 + 0.6,
+                              label="Σ term j")
+
+    rout = 2.6
+    g.frame("Frame Effects", "Effects and exposure", 10, rout)
+    d5 = g.math("D To The Fifth", "EXPONENT",
+                g.math("Five Log D", "MULTIPLY", pos.outputs["Log D"], 5.0, col=10,
+                       row=rout + 1.2, label="5 ln D"),
+                col=11, row=rout + 1.2, label="D⁵ (undoes the searchlight)")
+    doppler_only = g.vmath("Doppler Only", "SCALE", sum_lut, scale=d5, col=12,
+                           row=rout + 1.2, label="D⁵ Σ term j")
+    sw = g.menu_switch("Effects Switch", "VECTOR", ("Geometry", "Doppler", "All"), 13, rout,
+                       label="Effects")
+    gie = g.group_input("Group Input Effects", 12, rout - 0.6)
+    g.set(sw.inputs["Menu"], gie["Effects"])
+    g.set(sw.inputs["Geometry"], sum_geom)
+    g.set(sw.inputs["Doppler"], doppler_only)
+    g.set(sw.inputs["All"], sum_lut)
+    gain = g.math("Exposure Gain", "POWER", 2.0, gie["Exposure"], col=13, row=rout + 1.2,
+                  label="2^Exposure")
+    img = g.vmath("Apply Exposure", "SCALE", sw.outputs[0], scale=gain, col=14, row=rout,
+                  label="× 2^Exposure")
+    g.end_frame()
+    return img
+
+
+
 def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
@@ -836,67 +904,16 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
     g.end_frame()
 
-    # -- per basis --------------------------------------------------------------------------
-    def lut_row(j, row, col, r):
-        n = g.group(f"LUT Row {row}", row_tree, col, r,
-                    label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
-        g.set(n.inputs["LUT"], gim["LUT"])
-        n.inputs["Row"].default_value = row
-        g.set(n.inputs["U"], pos.outputs["U"])
-        return n.outputs["Value"]
+    # -- per basis, effects and exposure ----------------------------------------------------
+    def sample(j, gim, r0):
+        mname = map_names[j]
+        return g.map_uv(f"Sample {j}", gim[mname], uv, gim["Interpolation"], "Repeat",
+                        "Extend", 5, r0, label=f"{mname} (Repeat × Extend)")
 
-    sum_geom = None
-    sum_lut = None
-    for j, mname in enumerate(map_names):
-        r0 = 2.6 + 1.8 * j
-        g.frame(f"Frame Basis {j}", f"{mname}: c_j(d_rest) ⊙ R_j(D)"
-                + (" + (w·c_j) Q_j(D)" if cross[j] else ""), 4, r0)
-        gim = g.group_input(f"Group Input Basis {j}", 4, r0)
-        c = g.map_uv(f"Sample {j}", gim[mname], uv, gim["Interpolation"], "Repeat", "Extend",
-                     5, r0, label=f"{mname} (Repeat × Extend)")
-        ratio = lut_row(j, j, 5, r0 + 0.8)
-        term = g.vmath(f"Shifted {j}", "MULTIPLY", c, ratio, col=6, row=r0 + 0.4,
-                       label="c_j ⊙ R_j")
-        if cross[j]:
-            q = lut_row(j, n_basis + j, 6, r0 + 1.2)
-            y = g.vmath(f"Luminance {j}", "DOT_PRODUCT", c, gim["LUT Luminance"], col=6,
-                        row=r0 + 0.9, label="w·c_j", out=1)
-            term = g.vmath(f"Term {j}", "ADD", term,
-                           g.vmath(f"Cross {j}", "SCALE", q, scale=y, col=7, row=r0 + 1.1,
-                                   label="(w·c_j) Q_j"),
-                           col=8, row=r0 + 0.6, label="term j")
-        g.end_frame()
-        if j == 0:
-            sum_geom, sum_lut = c, term
-        else:
-            sum_geom = g.vmath(f"Sum Geometry {j}", "ADD", sum_geom, c, col=9, row=r0,
-                               label="Σ c_j")
-            sum_lut = g.vmath(f"Sum LUT {j}", "ADD", sum_lut, term, col=9, row=r0 + 0.6,
-                              label="Σ term j")
+    img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
+                        lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)")
 
-    # -- effects and exposure ---------------------------------------------------------------
-    rout = 2.6
-    g.frame("Frame Effects", "Effects and exposure", 10, rout)
-    d5 = g.math("D To The Fifth", "EXPONENT",
-                g.math("Five Log D", "MULTIPLY", pos.outputs["Log D"], 5.0, col=10,
-                       row=rout + 1.2, label="5 ln D"),
-                col=11, row=rout + 1.2, label="D⁵ (undoes the searchlight)")
-    doppler_only = g.vmath("Doppler Only", "SCALE", sum_lut, scale=d5, col=12,
-                           row=rout + 1.2, label="D⁵ Σ term j")
-    sw = g.menu_switch("Effects Switch", "VECTOR", ("Geometry", "Doppler", "All"), 13, rout,
-                       label="Effects")
-    gie = g.group_input("Group Input Effects", 12, rout - 0.6)
-    g.set(sw.inputs["Menu"], gie["Effects"])
-    g.set(sw.inputs["Geometry"], sum_geom)
-    g.set(sw.inputs["Doppler"], doppler_only)
-    g.set(sw.inputs["All"], sum_lut)
-    gain = g.math("Exposure Gain", "POWER", 2.0, gie["Exposure"], col=13, row=rout + 1.2,
-                  label="2^Exposure")
-    img = g.vmath("Apply Exposure", "SCALE", sw.outputs[0], scale=gain, col=14, row=rout,
-                  label="× 2^Exposure")
-    g.end_frame()
-
-    go = g.group_output("Group Output", 15, rout)
+    go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
     g.set(go["Doppler Factor"], dop)
     return _finish(tree, spec, f"Starbow relativistic lens, {n_basis} basis map(s): "
