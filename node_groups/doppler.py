@@ -62,39 +62,8 @@ def _doppler_spec(map_names):
                 description="This basis's channel as rendered by the aberrating camera at the "
                             "output's pixels (scene-linear, Non-Color); the first one's size "
                             "is the output's") for n in map_names],
-        _sock("INPUT", "Exposure", "NodeSocketFloat", default=0.0,
-              description="Exposure in stops (× 2^Exposure)"),
-        _sock("INPUT", "Effects", "NodeSocketMenu", default="All",
-              description="Geometry: aberration only. Doppler: plus the wavelength shift. "
-                          "All: plus the searchlight effect"),
-        _sock("INPUT", "Beta", "NodeSocketVector", subtype="XYZ", default=(0.0, 0.0, 0.0),
-              description="Observer velocity over c in world coordinates, |β| < 1"),
-        _panel("Camera", [
-            _sock("INPUT", "Projection", "NodeSocketMenu", default="Perspective"),
-            _sock("INPUT", "Rotation", "NodeSocketVector", subtype="EULER",
-                  default=(0.0, 0.0, 0.0),
-                  description="Camera world rotation, Euler XYZ (the object's world "
-                              "rotation)"),
-            _sock("INPUT", "Scale X", "NodeSocketFloat", default=s,
-                  description="Image plane at z = −1: x = (px + ½)·Scale X + Offset X"),
-            _sock("INPUT", "Scale Y", "NodeSocketFloat", default=s,
-                  description="Image plane at z = −1: y = (py + ½)·Scale Y + Offset Y"),
-            _sock("INPUT", "Offset X", "NodeSocketFloat", default=-960 * s),
-            _sock("INPUT", "Offset Y", "NodeSocketFloat", default=-540 * s),
-        ]),
-        _panel("Doppler LUT", [
-            _sock("INPUT", "LUT", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
-                  description="Float image of DopplerLUT.to_image_rows(): row j = ratio "
-                              "R_j, row n + j = cross term Q_j"),
-            _sock("INPUT", "LUT log D min", "NodeSocketFloat", default=-4.0,
-                  description="ln D at the centre of the LUT's first texel"),
-            _sock("INPUT", "LUT log D max", "NodeSocketFloat", default=4.0,
-                  description="ln D at the centre of the LUT's last texel"),
-            _sock("INPUT", "LUT Luminance", "NodeSocketVector",
-                  default=(0.2126390, 0.7151687, 0.0721923),
-                  description="Luminance weights w of the working space (cross terms "
-                              "(w·c_j) Q_j)"),
-        ]),
+        *lens._look_and_camera_sockets(s),
+        lens._lut_panel(),
     ]
 
 

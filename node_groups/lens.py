@@ -624,20 +624,10 @@ _LENS_INPUTS = ("Canvas", "Interpolation", "Exposure", "Effects", "Beta", "Proje
                 "LUT log D min", "LUT log D max", "LUT Luminance")
 
 
-def _lens_spec(map_names):
-    # A 36 mm / 50 mm camera at 1920 × 1080 until lens_inputs() sets the real plane.
-    s = 36.0 / (1920 * 50.0)
+def _look_and_camera_sockets(s):
+    """Exposure, Effects, Beta and the Camera panel: the inputs the lens and the direct
+    method's Doppler group share (``s``: the default image-plane scale)."""
     return [
-        _sock("OUTPUT", "Image", "NodeSocketColor"),
-        _sock("OUTPUT", "Doppler Factor", "NodeSocketFloat"),
-        *[_sock("INPUT", n, "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
-                description="Equirectangular radiance map of this basis (world-aligned, "
-                            "scene-linear, Non-Color)") for n in map_names],
-        _sock("INPUT", "Canvas", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
-              description="Any image of the output resolution (the render resolution): "
-                          "its size is the output's"),
-        _sock("INPUT", "Interpolation", "NodeSocketMenu", default="Bilinear",
-              description="How the radiance maps are sampled"),
         _sock("INPUT", "Exposure", "NodeSocketFloat", default=0.0,
               description="Exposure in stops (× 2^Exposure)"),
         _sock("INPUT", "Effects", "NodeSocketMenu", default="All",
@@ -658,6 +648,43 @@ def _lens_spec(map_names):
             _sock("INPUT", "Offset X", "NodeSocketFloat", default=-960 * s),
             _sock("INPUT", "Offset Y", "NodeSocketFloat", default=-540 * s),
         ]),
+    ]
+
+
+def _lut_panel():
+    """The Doppler LUT panel, shared by the lens and the Doppler group."""
+    return (
+        _panel("Doppler LUT", [
+            _sock("INPUT", "LUT", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
+                  description="Float image of DopplerLUT.to_image_rows(): row j = ratio "
+                              "R_j, row n + j = cross term Q_j"),
+            _sock("INPUT", "LUT log D min", "NodeSocketFloat", default=-4.0,
+                  description="ln D at the centre of the LUT's first texel"),
+            _sock("INPUT", "LUT log D max", "NodeSocketFloat", default=4.0,
+                  description="ln D at the centre of the LUT's last texel"),
+            _sock("INPUT", "LUT Luminance", "NodeSocketVector",
+                  default=(0.2126390, 0.7151687, 0.0721923),
+                  description="Luminance weights w of the working space (cross terms "
+                              "(w·c_j) Q_j)"),
+        ])
+    )
+
+
+def _lens_spec(map_names):
+    # A 36 mm / 50 mm camera at 1920 × 1080 until lens_inputs() sets the real plane.
+    s = 36.0 / (1920 * 50.0)
+    return [
+        _sock("OUTPUT", "Image", "NodeSocketColor"),
+        _sock("OUTPUT", "Doppler Factor", "NodeSocketFloat"),
+        *[_sock("INPUT", n, "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+                description="Equirectangular radiance map of this basis (world-aligned, "
+                            "scene-linear, Non-Color)") for n in map_names],
+        _sock("INPUT", "Canvas", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+              description="Any image of the output resolution (the render resolution): "
+                          "its size is the output's"),
+        _sock("INPUT", "Interpolation", "NodeSocketMenu", default="Bilinear",
+              description="How the radiance maps are sampled"),
+        *_look_and_camera_sockets(s),
         _panel("Map", [
             _sock("INPUT", "Map Beta", "NodeSocketVector", subtype="XYZ",
                   default=(0.0, 0.0, 0.0),
@@ -675,19 +702,7 @@ def _lens_spec(map_names):
             _sock("INPUT", "Map Offset", "NodeSocketVector", default=(0.0, 0.0, 0.0),
                   description="Window offset (z unused)"),
         ], closed=True),
-        _panel("Doppler LUT", [
-            _sock("INPUT", "LUT", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
-                  description="Float image of DopplerLUT.to_image_rows(): row j = ratio "
-                              "R_j, row n + j = cross term Q_j"),
-            _sock("INPUT", "LUT log D min", "NodeSocketFloat", default=-4.0,
-                  description="ln D at the centre of the LUT's first texel"),
-            _sock("INPUT", "LUT log D max", "NodeSocketFloat", default=4.0,
-                  description="ln D at the centre of the LUT's last texel"),
-            _sock("INPUT", "LUT Luminance", "NodeSocketVector",
-                  default=(0.2126390, 0.7151687, 0.0721923),
-                  description="Luminance weights w of the working space (cross terms "
-                              "(w·c_j) Q_j)"),
-        ]),
+        _lut_panel(),
     ]
 
 
