@@ -16,7 +16,7 @@ import math
 import os
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import bpy
 import numpy as np
@@ -396,10 +396,11 @@ def black_frame_warning(ctx, lut):
         return None
     from ..core import optics
 
-    d = ctx.camera.world_directions()
-    step_y = max(1, d.shape[0] // 32)
-    step_x = max(1, d.shape[1] // 32)
-    dop = optics.doppler_factor(d[::step_y, ::step_x], ctx.velocity.beta)
+    cam = ctx.camera
+    # The same view on a grid of at most 32 columns (not the full frame's rays, every frame).
+    w = min(cam.width, 32)
+    coarse = replace(cam, width=w, height=max(1, round(cam.height * w / cam.width)))
+    dop = optics.doppler_factor(coarse.world_directions(), ctx.velocity.beta)
     best = max(float(np.max(np.abs(lut.lookup(dop, j)))) for j in range(lut.n_basis))
     if ctx.effects == "doppler":
         best *= float(np.max(dop)) ** 5
