@@ -83,7 +83,8 @@ def build_parser():
         sp.add_argument("--engine", choices=("cycles", "eevee"), default=None,
                         help="render engine for the capture (default: the scene's own)")
         sp.add_argument("--face-size", type=_positive_int, default=None, metavar="N",
-                        help="cube-face size in pixels (default: the output width / 2, ≥ 64)")
+                        help="cube-face size in pixels of a full capture (implies --capture "
+                             "full; default: matched to the view, 64-2048)")
         sp.add_argument("--samples", type=_positive_int, default=None, metavar="N",
                         help="render samples per pixel (default: the scene's own)")
 
@@ -100,7 +101,10 @@ def build_parser():
                    metavar=("BX", "BY", "BZ"),
                    help="world-frame velocity over c; overrides the scene's (animated) velocity")
     r.add_argument("--method", choices=("cubemap", "direct"), default="cubemap")
-    r.add_argument("--capture", choices=("adaptive", "full"), default="full")
+    r.add_argument("--capture", choices=("auto", "adaptive", "full"), default=None,
+                   help="adaptive: render only what the view needs; full: six cube faces; "
+                        "auto (default): adaptive with Cycles, full with Eevee or with "
+                        "--face-size")
     r.add_argument("--effects", choices=("geometry", "doppler", "all"), default="all")
     r.add_argument("--exposure", type=_finite_float, default=None,
                    help="exposure in stops (default: the camera's Starbow setting)")
@@ -135,12 +139,19 @@ def check_velocity(v):
     return b.tolist()
 
 
-def check_method(method, capture):
-    """Refuse rendering methods this version cannot run, before anything is loaded."""
+def check_method(method, capture, face_size=None):
+    """Refuse rendering methods this version cannot run, before anything is loaded.
+
+    ``capture`` None is the default (``'auto'``: adaptive with Cycles, full with Eevee or a
+    face size).
+    """
     if method not in ("cubemap", "direct"):
         raise StarbowError(f"unknown method {method!r}: use cubemap or direct")
-    if capture not in ("full", "adaptive"):
-        raise StarbowError(f"unknown capture {capture!r}: use full or adaptive")
+    if capture not in (None, "auto", "full", "adaptive"):
+        raise StarbowError(f"unknown capture {capture!r}: use auto, adaptive or full")
+    if capture == "adaptive" and face_size:
+        raise StarbowError("--face-size sets the cube faces of --capture full; the adaptive "
+                           "capture chooses its own resolution (drop one of them)")
 
 
 def check_blend(path):

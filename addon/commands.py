@@ -49,7 +49,7 @@ def _settings(args):
     return FrameSettings(
         velocity=tuple(args.velocity) if getattr(args, "velocity", None) else None,
         method=getattr(args, "method", "cubemap"),
-        capture=getattr(args, "capture", "full"),
+        capture=getattr(args, "capture", None),
         engine=args.engine,
         face_size=args.face_size,
         samples=args.samples,
@@ -71,7 +71,7 @@ def run(args):
     render = args.command == "render"
     if render:
         args.velocity = check_velocity(args.velocity)
-        check_method(args.method, args.capture)
+        check_method(args.method, args.capture, args.face_size)
     blend = check_blend(args.blend)
     output = check_output(args.output, exts=(".png", ".exr") if render else (".exr",))
     if render and getattr(args, "frames", None) and args.frames[0] != args.frames[1] \

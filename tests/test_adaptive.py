@@ -133,6 +133,74 @@ def test_adaptive_lens_inputs(sky):
     assert model.width == W
 
 
+def test_the_capture_setting_resolves():
+    from types import SimpleNamespace
+
+    from starbow.addon.blender import props
+
+    bpy.utils.register_class(props.StarbowCameraSettings)
+    try:  # cam.starbow.capture's default
+        rna = props.StarbowCameraSettings.bl_rna.properties["capture"]
+        assert rna.default == "auto"
+    finally:
+        bpy.utils.unregister_class(props.StarbowCameraSettings)
+    r, fs = pipeline.resolve_capture, pipeline.FrameSettings
+    for cam in (object(), SimpleNamespace(starbow=SimpleNamespace(capture="auto"))):
+        assert r(cam, fs()) == "adaptive"  # Cycles
+        assert r(cam, fs(), "BLENDER_EEVEE") == "full"  # per-render overhead
+        assert r(cam, fs(face_size=64)) == "full"  # faces mean full
+        assert r(cam, fs(capture="adaptive"), "BLENDER_EEVEE") == "adaptive"
+    cam = SimpleNamespace(starbow=SimpleNamespace(capture="full"))
+    assert r(cam, fs()) == "full"
+    assert r(cam, fs(capture="adaptive")) == "adaptive"
+    cam.starbow.capture = "adaptive"
+    assert r(cam, fs(), "BLENDER_EEVEE") == "adaptive"
+    with pytest.raises(pipeline.StarbowError, match="face-size"):
+        pipeline.check_method(fs(capture="adaptive", face_size=64))
+
+
+def test_engine_costs_and_the_faces_alternative():
+    cam = CameraModel(W, H, lens=35.0, rotation=look_at(VIEWS["forward"]))
+    cycles = adaptive.tile_cost("CYCLES", W * H)
+    eevee = adaptive.tile_cost("BLENDER_EEVEE", W * H)
+    assert cycles == cp.default_tile_cost(W * H) and eevee == adaptive.EEVEE_TILE_COST
+    many = cp.plan_capture(cam, 0.99 * MOTION, tile_cost=eevee)
+    assert len(many.tiles) > 6
+    n, cost = adaptive.faces_alternative(many, eevee)
+    # six faces fine enough for every tile's density, and cheaper by the planner's measure
+    assert 2.0 / n <= min(t.pixel for t in many.tiles)
+    assert cost < many.rendered_pixels + len(many.tiles) * eevee
+    assert adaptive.faces_alternative(many, cycles) is None  # cheap calls: the tiles
+    one = cp.plan_capture(aim_model(VIEWS["backward"]), 0.6 * MOTION, tile_cost=eevee)
+    assert len(one.tiles) == 1 and adaptive.faces_alternative(one, eevee) is None
+
+
+def aim_model(forward):
+    return CameraModel(W, H, lens=35.0, rotation=look_at(forward))
+
+
+def test_expensive_render_calls_fall_back_to_faces(sky, tmp_path, monkeypatch):
+    """Where each render call costs more than the pixels (Eevee), the adaptive capture renders
+    six faces at the plan's finest density: a full map, and as accurate as one."""
+    model = aim(sky, VIEWS["forward"])
+    beta = 0.9 * MOTION
+    monkeypatch.setattr(adaptive, "tile_cost", lambda engine, px: adaptive.EEVEE_TILE_COST)
+    plan = cp.plan_capture(model, beta, tile_cost=adaptive.EEVEE_TILE_COST)
+    n = adaptive.faces_alternative(plan, adaptive.EEVEE_TILE_COST)[0]
+    ctx = pipeline.frame_context(sky, 1, pipeline.FrameSettings(velocity=tuple(beta)))
+    rmap, extra = adaptive.capture(ctx, pipeline.FrameSettings(samples=1,
+                                                               cache_dir=str(tmp_path)))
+    assert extra == {} and rmap.method != "adaptive"
+    assert rmap.width == 4 * n and rmap.info["adaptive_choice"]["faces"] == n
+    path = tmp_path / "o.exr"
+    res = pipeline.render_frame(sky, 1, str(path), pipeline.FrameSettings(
+        velocity=tuple(beta), effects="geometry", samples=1, cache_dir=str(tmp_path)))
+    assert res.cache_hit  # the same faces, from the cache
+    exact = scenes.field(optics.obs_to_rest(model.world_directions(), beta))
+    bound_full = 2 * 2 * (2.0 / n) ** 2 * SKY_CURVATURE / 8 + 1e-3
+    assert np.abs(read_rgb(path) - exact).max() <= bound_full
+
+
 @pytest.mark.parametrize("projection, map_speed", [("PERSP", 0.9), ("PERSP", 0.85),
                                                   ("EQUIRECT", 0.9)])
 def test_lens_reads_observer_maps(tmp_path, projection, map_speed):

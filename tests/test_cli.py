@@ -183,3 +183,42 @@ def test_a_physically_black_view_is_reported(scenes, tmp_path):
                 "0", "0.5", "0", "--face-size", "16", "--samples", "1")
     assert "black at any exposure" not in p.stderr
 
+
+
+def _rgb(path):
+    from starbow.addon.core import exr
+
+    ch, _ = exr.read_exr(str(path))
+    return np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
+
+
+def test_adaptive_is_the_default_and_agrees_with_full_and_direct(scenes, tmp_path):
+    """The default capture is adaptive; converged, it agrees with the full capture and with
+    the direct method (the accuracy reference) on the sharp-edged checker sky.  At 2 samples
+    per pixel each differs from its converged self by 5-7 % here (pixel-filter noise on the
+    checker's edges): two such renders differ by ≈ 10 %, which is noise, not the capture."""
+    v = ("--velocity", "0", "0.6", "0")
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "a.exr", *v,
+                "--samples", "48")
+    assert p.returncode == 0, p.stderr
+    assert "adaptive capture, 1 tile," in p.stderr
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "f.exr", *v,
+                "--samples", "48", "--face-size", "64")  # a face size means full
+    assert p.returncode == 0, p.stderr
+    assert "adaptive capture" not in p.stderr
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "d.exr", *v,
+                "--samples", "128", "--method", "direct")
+    assert p.returncode == 0, p.stderr
+    a, f, d = (_rgb(tmp_path / n) for n in ("a.exr", "f.exr", "d.exr"))
+
+    def rel(x, y):
+        return float(np.abs(x - y).mean() / y.mean())
+
+    assert rel(a, d) < 0.04 and rel(f, d) < 0.04 and rel(a, f) < 0.04, \
+        (rel(a, d), rel(f, d), rel(a, f))
+
+
+def test_adaptive_capture_takes_no_face_size(scenes, tmp_path):
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
+                "--capture", "adaptive", "--face-size", "32")
+    assert_clean_failure(p, "--face-size", tmp_path)

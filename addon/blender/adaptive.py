@@ -18,13 +18,17 @@ at texel centres; Blender's compositor "Bicubic" is a smoothing B-spline).
 
 Each tile is one render call; every tile is a Blender perspective camera (``sensor_fit``
 HORIZONTAL, ``lens = 36 mm / plane width``, lens shift for the off-axis part), so the capture
-works with Cycles and Eevee alike.
+works with Cycles and Eevee alike.  The planner weighs every call by the engine's overhead
+(:func:`tile_cost`); where six cube faces at the plan's finest density cost less than its
+tiles (Eevee, whose calls cost seconds each, and views needing many tiles), the frame is
+captured as those faces instead (:func:`faces_alternative`): a full map, as fine as the tiles.
 """
 
 from __future__ import annotations
 
 import hashlib
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -35,10 +39,46 @@ from . import capture as _capture
 from .quiet import quiet_blender
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["capture", "capture_adaptive_map", "cached_adaptive_capture", "plan_key"]
+__all__ = ["capture", "capture_adaptive_map", "cached_adaptive_capture", "plan_key",
+           "tile_cost", "faces_alternative", "EEVEE_TILE_COST"]
 
 #: Map UV interpolation for adaptive maps: Bilinear reads texel centres exactly.
 INTERPOLATION = "Bilinear"
+
+#: Eevee's overhead per render call, in rendered pixels (the planner's ``tile_cost``).
+#: Measured on this project's CPU machines (Mesa llvmpipe): a render costs ≈ 2.6 s at 4
+#: samples and ≈ 8.5 s at 16 whatever its size, against ≈ 175 000 pixels/s at 16 samples, so
+#: a render call is worth ≈ 10⁶ pixels; a GPU lowers both, and the call still dominates.
+#: Cycles' per-call overhead is small (a 16-pixel tile: 0.01 s), and it gets
+#: :func:`.core.capture_plan.default_tile_cost`.
+EEVEE_TILE_COST = 1.0e6
+
+
+def tile_cost(engine, output_pixels):
+    """The planner's per-render overhead, in pixels, for ``engine`` (a ``scene.render.engine``)."""
+    if engine == "BLENDER_EEVEE":
+        return EEVEE_TILE_COST
+    return capture_plan.default_tile_cost(output_pixels)
+
+
+def faces_alternative(plan, cost):
+    """Six cube faces that sample every part of ``plan``'s view at least as finely as its
+    tiles, when they cost less: ``(face_size, cost)``, or ``None`` when the tiles are cheaper.
+
+    The cost of a capture is its rendered pixels plus ``cost`` per render call, the planner's
+    own measure (:func:`.core.capture_plan.plan_capture`).  A face of N pixels spans a plane
+    of width 2, so its pixels are 2/N at the centre (finer toward its edges); N = ⌈2 / the
+    finest tile pixel⌉ meets the plan's finest density everywhere.  Where each render call
+    is expensive (Eevee) and the view needs many tiles, six faces are the faster capture.
+    """
+    if not plan.tiles:
+        return None
+    n = int(np.ceil(2.0 / min(t.pixel for t in plan.tiles)))
+    if n > capture_plan.MAX_FACES_SIZE:
+        return None
+    faces = 6 * (n + 2) ** 2 + 6 * cost
+    tiles = plan.rendered_pixels + len(plan.tiles) * cost
+    return (n, faces) if faces < tiles else None
 
 
 def plan_key(plan):
@@ -157,11 +197,14 @@ def cached_adaptive_capture(scene, plan, *, frame=None, engine=None, samples=Non
 def capture(ctx, settings, progress=None):
     """The pipeline's adaptive capture of one frame (:func:`.pipeline._render_cubemap`).
 
+    Planned with the engine's per-call cost; six faces instead of the tiles where those are
+    cheaper (:func:`faces_alternative`).
+
     Returns
     -------
     tuple
         ``(rmap, extra_lens_inputs)``: the map and the lens inputs that say how to read it
-        (the *Map* panel and Bilinear interpolation).
+        (the *Map* panel and Bilinear interpolation; none for the faces, a full map).
     """
     from ...node_groups import lens
     from . import pipeline
@@ -172,12 +215,26 @@ def capture(ctx, settings, progress=None):
     s = getattr(cam, "starbow", None)
     default_t = float(s.default_temperature) if s is not None else 6504.0
     samples = settings.samples or (s.samples if s is not None and s.samples > 0 else None)
+    cost = tile_cost(engine, ctx.camera.width * ctx.camera.height)
     try:
-        plan = capture_plan.plan_capture(ctx.camera, ctx.velocity.beta)
+        plan = capture_plan.plan_capture(ctx.camera, ctx.velocity.beta, tile_cost=cost)
     except (ValueError, RuntimeError) as e:
         raise StarbowError(f"cannot plan the adaptive capture: {e}") from None
+    faces = faces_alternative(plan, cost)
+    if faces is not None:
+        # Fewer, larger renders are quicker here: the faces at the plan's finest density.
+        n = faces[0]
+        if progress:
+            progress(0.0, f"frame {ctx.frame}: adaptive capture as six {n}-px faces "
+                          f"(cheaper than {len(plan.tiles)} tiles with this engine)")
+        rmap = pipeline.bake_frame(scene, ctx.frame, replace(settings, face_size=n,
+                                                             capture="full"),
+                                   progress=progress, beta=ctx.velocity.beta)
+        rmap.info["adaptive_choice"] = {"faces": n, "tiles_planned": len(plan.tiles)}
+        return rmap, {}
     if progress:
-        progress(0.0, f"frame {ctx.frame}: adaptive capture, {len(plan.tiles)} tiles, "
+        n = len(plan.tiles)
+        progress(0.0, f"frame {ctx.frame}: adaptive capture, {n} tile{'s' * (n != 1)}, "
                       f"{plan.pixel_ratio:.2f}× the output's pixels")
     try:
         with quiet_blender():

@@ -39,7 +39,7 @@ class FrameSettings:
 
     velocity: tuple | None = None
     method: str = "cubemap"
-    capture: str = "full"
+    capture: str | None = None  # 'auto' | 'adaptive' | 'full'; None: see resolve_capture
     engine: str | None = None  # 'cycles' | 'eevee' | None (the scene's)
     face_size: int | None = None
     samples: int | None = None
@@ -124,6 +124,25 @@ def resolve_face_size(scene, cam, settings, beta=(0.0, 0.0, 0.0)):
     return auto_face_size(camera_bridge.camera_model(scene, cam), beta)
 
 
+def resolve_capture(cam, settings, engine="CYCLES"):
+    """The frame's capture, ``'adaptive'`` or ``'full'``.
+
+    The setting's own, else ``'full'`` when a face size is given (only a full capture has
+    faces), else the camera's Starbow Capture (default ``'auto'``).  ``'auto'`` is adaptive
+    with Cycles and full with Eevee, whose per-render overhead (seconds per call through a
+    software GL) makes the adaptive tiles 1.8-3.4× slower than six faces (README).
+    """
+    choice = settings.capture
+    if not choice:
+        if settings.face_size:
+            return "full"
+        s = _settings_of(cam)
+        choice = str(s.capture) if s is not None else "auto"
+    if choice == "auto":
+        return "adaptive" if engine == "CYCLES" else "full"
+    return choice
+
+
 def resolve_velocity(scene, cam, settings, frame):
     """The frame's world-frame β: the override, else the camera's (animated) settings."""
     if settings.velocity is not None:
@@ -157,7 +176,7 @@ def check_method(settings):
     """Refuse methods this version cannot run (see :func:`..cli.check_method`)."""
     from ..cli import check_method as _check
 
-    _check(settings.method, settings.capture)
+    _check(settings.method, settings.capture, settings.face_size)
 
 
 def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None):
@@ -449,7 +468,8 @@ def _render_cubemap(ctx, output, settings, progress):
         progress(0.0, f"frame {ctx.frame}: capture")
     t0 = time.perf_counter()
     extra_inputs = {}
-    if settings.capture == "adaptive":
+    engine = resolve_engine(ctx.scene, settings)
+    if resolve_capture(ctx.camera_object, settings, engine) == "adaptive":
         from . import adaptive
 
         rmap, extra_inputs = adaptive.capture(ctx, settings, progress)

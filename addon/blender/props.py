@@ -69,9 +69,12 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
     )
     capture: EnumProperty(
         name="Capture",
-        items=(("full", "Full", "Six full cube faces (the seed's method)"),
-               ("adaptive", "Adaptive", "Only the region and resolution the view needs")),
-        default="full",
+        items=(("auto", "Automatic", "Adaptive with Cycles; Full with Eevee, whose "
+                                     "per-render overhead makes many small renders slow"),
+               ("adaptive", "Adaptive", "Only the region and resolution the view needs"),
+               ("full", "Full", "Six full cube faces at Face Size (the seed's method; one map "
+                                "serves every velocity)")),
+        default="auto",
     )
     face_size: IntProperty(name="Face Size", description="Cube-face size in pixels (0: automatic)",
                            default=0, min=0, soft_max=4096)

@@ -73,8 +73,8 @@ this asks for is :math:`k^2 \sum \Omega_{pixel}/\delta^2`: the output's own pixe
 
 Measured (``benchmarks/bench_adaptive.py``; property test in ``tests/test_capture_plan.py``):
 at most 2× the output's pixels for every |β| ≤ 0.999 and view direction from about 160 pixels
-across; tiny outputs (≤ 100 px across) reach ~2.1× forward at β = 0.999, where some 200 tiles
-each pay for their rim and Blender's minimum size.
+across; tiny outputs reach more forward at β = 0.999 (64 × 48: 2.2×, 32 × 24: 3.0×), where
+each of up to some 200 tiles pays for its rim and Blender's minimum size.
 """
 
 from __future__ import annotations
@@ -107,6 +107,8 @@ __all__ = [
 MAX_TILE_ANGLE = math.radians(60.0)
 #: Extra pixels on every side of a tile beyond the pixel centres that bracket its texels.
 TILE_MARGIN = 0
+#: The largest cube face an adaptive plan may fall back to (the automatic face size's bound).
+MAX_FACES_SIZE = 2048
 #: Blender's smallest render resolution per side.
 MIN_TILE_PIXELS = 4
 

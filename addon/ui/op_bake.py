@@ -75,9 +75,11 @@ def frame_settings(cam, *, map_only=False):
     s = getattr(cam, "starbow", None)
     if s is None:
         return pipeline.FrameSettings()
+    capture = "full" if map_only else s.capture
     settings = pipeline.FrameSettings(
-        method="cubemap" if map_only else s.method, capture="full" if map_only else s.capture,
-        face_size=s.face_size or None, samples=s.samples or None)
+        method="cubemap" if map_only else s.method, capture=capture,
+        face_size=(s.face_size or None) if capture != "adaptive" else None,
+        samples=s.samples or None)
     pipeline.check_method(settings)
     return settings
 

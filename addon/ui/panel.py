@@ -51,8 +51,12 @@ class STARBOW_PT_camera(bpy.types.Panel):
 
         col = layout.column(heading="Capture")
         col.prop(s, "method")
-        col.prop(s, "capture")
-        col.prop(s, "face_size")
+        row = col.row()
+        row.active = s.method == "cubemap"
+        row.prop(s, "capture")
+        row = col.row()
+        row.active = s.method == "cubemap" and s.capture != "adaptive"
+        row.prop(s, "face_size")
         col.prop(s, "samples")
         col.prop(s, "interpolation")
 
