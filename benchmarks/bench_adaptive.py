@@ -2,7 +2,8 @@
 """Adaptive capture against the full capture: rendered pixels, time and accuracy.
 
 Run: ``.venv/bin/python benchmarks/bench_adaptive.py [--size 320 180] [--samples 16]
-[--accuracy-size 160 120] [--json OUT] [--quick]``.
+[--accuracy-size 160 120] [--json OUT] [--quick] [--no-blender | --timing-only]
+[--engine cycles|eevee]``.
 
 1. **Pixels** (planning only, pure numpy): rendered capture pixels per output pixel,
    :attr:`CapturePlan.pixel_ratio`, over β ∈ {0, 0.6, 0.9, 0.99, 0.999} and views forward,
@@ -10,7 +11,7 @@ Run: ``.venv/bin/python benchmarks/bench_adaptive.py [--size 320 180] [--samples
    edge (motion along +X), for a 1920 × 1080 50 mm camera, the ``--size`` camera and a 360°
    output; with the tile count and the planning time.  The full capture at face size N = W
    renders 6 (N + 2)² pixels: 10.8× a 16:9 output's.
-2. **Time** (Blender, Cycles CPU, ``--samples``): one frame of the tunnel sample scene
+2. **Time** (Blender, ``--engine`` on the CPU, ``--samples``): one frame of the tunnel sample scene
    (16 mm, three bases) end to end through :func:`pipeline.render_frame` (capture with a cold
    cache, LUT, compositor, EXR), full capture at ``--face-size`` = the output width against
    adaptive, at several β and views; capture and frame seconds and their ratios.
@@ -41,7 +42,7 @@ ROOT = os.path.join(HERE, os.pardir)
 sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 from starbow.addon.core import capture_plan as cp  # noqa: E402
-from starbow.addon.core import optics, remap, sphere  # noqa: E402
+from starbow.addon.core import optics  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
 
 BETAS = (0.0, 0.6, 0.9, 0.99, 0.999)
@@ -99,45 +100,10 @@ def print_pixel_table(title, rows, out):
 # 3b. Accuracy with filtered renders (numpy emulation)
 # --------------------------------------------------------------------------------------------
 
-def _bh_offsets(width=1.5, n=4):
-    t = (np.arange(n) + 0.5) / n
-    w = (0.35875 - 0.48829 * np.cos(2 * np.pi * t) + 0.14128 * np.cos(4 * np.pi * t)
-         - 0.01168 * np.cos(6 * np.pi * t))
-    return (t - 0.5) * width, w / w.sum()
-
-
-def _filtered_render(rotation, width, height, plane, to_rest=None):
-    """The field seen through a perspective camera with a 1.5 px Blackman–Harris filter."""
-    sx, sy, ox, oy = plane
-    offs, wts = _bh_offsets()
-    px = np.arange(width) + 0.5
-    py = np.arange(height)[::-1] + 0.5
-    acc = 0.0
-    for oi, wi in zip(offs, wts):
-        for oj, wj in zip(offs, wts):
-            xx, yy = np.meshgrid((px + oi) * sx + ox, (py + oj) * sy + oy)
-            d = np.stack([xx, yy, -np.ones_like(xx)], axis=-1)
-            d /= np.linalg.norm(d, axis=-1, keepdims=True)
-            d = d @ rotation.T
-            if to_rest is not None:
-                d = optics.obs_to_rest(d, to_rest)
-            acc = acc + wi * wj * field(d)
-    return acc
-
-
 def emulated_errors(cam, beta, n):
-    beta = np.asarray(beta, dtype=np.float64)
-    ref = _filtered_render(cam.rotation, cam.width, cam.height, cam.plane_params(), beta)
-    s = 2.0 / n
-    faces = {f.name: _filtered_render(f.rotation_matrix(), n + 2, n + 2,
-                                      (s, s, -(n / 2 + 1) * s, -(n / 2 + 1) * s))
-             for f in sphere.CUBE_FACES}
-    full = remap.relativistic_image([sphere.stitch_cube_to_equirect(faces, n, 1)], cam, beta,
-                                    effects="geometry")
-    plan = cp.plan_capture(cam, beta)
-    tiles = [_filtered_render(t.rotation, t.width, t.height, t.camera_model().plane_params())
-             for t in plan.tiles]
-    adaptive = plan.map.sample(plan.assemble(tiles), cam.world_directions(), beta)
+    from test_capture_plan import filtered_views
+
+    ref, full, adaptive, plan = filtered_views(cam, beta, n)
 
     def rms(a):
         return float(np.sqrt(np.mean((a - ref) ** 2)))
@@ -192,7 +158,7 @@ def blender_accuracy(size, views, betas):
     return rows
 
 
-def blender_timing(size, samples, cases):
+def blender_timing(size, samples, cases, engine="CYCLES"):
     import bpy
     import importlib.util
 
@@ -205,6 +171,8 @@ def blender_timing(size, samples, cases):
     rows = {}
     with tempfile.TemporaryDirectory() as d:
         sc = tunnel.build(resolution=tuple(size), samples=samples)
+        sc.render.engine = engine
+        sc.eevee.taa_render_samples = samples
         base = sc.camera.matrix_world.copy()
         for k, (b, view) in enumerate(cases):
             import mathutils
@@ -236,46 +204,51 @@ def main():
     ap.add_argument("--json", default=None)
     ap.add_argument("--quick", action="store_true", help="fewer cases")
     ap.add_argument("--no-blender", action="store_true")
+    ap.add_argument("--engine", choices=("cycles", "eevee"), default="cycles",
+                    help="engine of the timing part (Eevee: the adaptive capture may choose "
+                         "six faces)")
+    ap.add_argument("--timing-only", action="store_true")
     args = ap.parse_args()
     lines = []
     out = lines.append  # Blender logs every render: print the tables at the end
     results = {}
 
-    # 1. pixels
-    for title, kw in (("1920 × 1080, 50 mm", dict(width=1920, height=1080, lens=50.0)),
-                      (f"{args.size[0]} × {args.size[1]}, 16 mm (the tunnel's lens)",
-                       dict(width=args.size[0], height=args.size[1], lens=16.0)),
-                      ("360° 1024 × 512", dict(width=1024, height=512,
-                                                projection="EQUIRECT"))):
-        if args.quick and "1920" in title:
-            continue
-        rows = pixel_table(kw)
-        print_pixel_table(f"Rendered capture pixels per output pixel — {title} "
-                          "(full at face = width: "
-                          f"{6 * (kw['width'] + 2) ** 2 / (kw['width'] * kw['height']):.1f}×)",
-                          rows, out)
+    if not args.timing_only:
+        # 1. pixels
+        for title, kw in (("1920 × 1080, 50 mm", dict(width=1920, height=1080, lens=50.0)),
+                          (f"{args.size[0]} × {args.size[1]}, 16 mm (the tunnel's lens)",
+                           dict(width=args.size[0], height=args.size[1], lens=16.0)),
+                          ("360° 1024 × 512", dict(width=1024, height=512,
+                                                    projection="EQUIRECT"))):
+            if args.quick and "1920" in title:
+                continue
+            rows = pixel_table(kw)
+            print_pixel_table(f"Rendered capture pixels per output pixel — {title} "
+                              "(full at face = width: "
+                              f"{6 * (kw['width'] + 2) ** 2 / (kw['width'] * kw['height']):.1f}×)",
+                              rows, out)
+            out("")
+            results[f"pixels {title}"] = {f"{b} {v}": r for (b, v), r in rows.items()}
+
+        # 3b. accuracy, emulated filtered renders
+        w, h = args.accuracy_size
+        betas = (0.0, 0.6, 0.9, 0.99) if args.quick else (0.0, 0.6, 0.9, 0.99, 0.999)
+        views = ("forward", "sideways", "backward", "pole")
+        out(f"Accuracy, numpy-emulated renders with a 1.5 px Blackman-Harris filter, {w} × {h} "
+            "35 mm, RMS against the filtered exact frame:  full (face = width) | adaptive")
+        emu = {}
+        for b in betas:
+            cells = []
+            for v in views:
+                cam = CameraModel(w, h, lens=35.0, rotation=look_at(VIEWS[v]))
+                e = emulated_errors(cam, b * MOTION, w)
+                emu[f"{b} {v}"] = e
+                cells.append(f"{v} {e['full']:.5f} | {e['adaptive']:.5f}")
+            out(f"  β = {b:<5}  " + "   ".join(cells))
+        results["accuracy emulated filtered"] = emu
         out("")
-        results[f"pixels {title}"] = {f"{b} {v}": r for (b, v), r in rows.items()}
 
-    # 3b. accuracy, emulated filtered renders
-    w, h = args.accuracy_size
-    betas = (0.0, 0.6, 0.9, 0.99) if args.quick else (0.0, 0.6, 0.9, 0.99, 0.999)
-    views = ("forward", "sideways", "backward", "pole")
-    out(f"Accuracy, numpy-emulated renders with a 1.5 px Blackman-Harris filter, {w} × {h} "
-        "35 mm, RMS against the filtered exact frame:  full (face = width) | adaptive")
-    emu = {}
-    for b in betas:
-        cells = []
-        for v in views:
-            cam = CameraModel(w, h, lens=35.0, rotation=look_at(VIEWS[v]))
-            e = emulated_errors(cam, b * MOTION, w)
-            emu[f"{b} {v}"] = e
-            cells.append(f"{v} {e['full']:.5f} | {e['adaptive']:.5f}")
-        out(f"  β = {b:<5}  " + "   ".join(cells))
-    results["accuracy emulated filtered"] = emu
-    out("")
-
-    if not args.no_blender:
+    if not (args.no_blender or args.timing_only):
         rows = blender_accuracy((w, h), views, betas)
         out(f"Accuracy, Blender end to end (Cycles, point samples), {w} × {h} 35 mm: "
             "RMS / max error against the exact frame, and max |adaptive − full|")
@@ -287,12 +260,14 @@ def main():
         results["accuracy blender point"] = {f"{b} {v}": r for (b, v), r in rows.items()}
         out("")
 
+    if not args.no_blender:
         cases = [(0.0, "forward"), (0.6, "forward"), (0.9, "forward"), (0.99, "forward"),
                  (0.9, "sideways"), (0.9, "backward")]
         if args.quick:
             cases = cases[:1] + cases[2:3]
-        rows = blender_timing(args.size, args.samples, cases)
-        out(f"Time, tunnel scene {args.size[0]} × {args.size[1]} 16 mm, Cycles CPU "
+        engine = {"cycles": "CYCLES", "eevee": "BLENDER_EEVEE"}[args.engine]
+        rows = blender_timing(args.size, args.samples, cases, engine)
+        out(f"Time, tunnel scene {args.size[0]} × {args.size[1]} 16 mm, {args.engine} CPU "
             f"{args.samples} spp, {os.cpu_count()} cores, cold cache, one frame end to end "
             f"(full: face {args.size[0]}):")
         out(f"  {'β':>6} {'view':<9} {'full capture':>12} {'adaptive':>9} {'ratio':>6}   "

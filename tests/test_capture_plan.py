@@ -77,6 +77,51 @@ def rms(a, b):
     return float(np.sqrt(np.mean((np.asarray(a, np.float64) - b) ** 2)))
 
 
+def _bh_offsets(width=1.5, n=4):
+    t = (np.arange(n) + 0.5) / n
+    w = (0.35875 - 0.48829 * np.cos(2 * np.pi * t) + 0.14128 * np.cos(4 * np.pi * t)
+         - 0.01168 * np.cos(6 * np.pi * t))
+    return (t - 0.5) * width, w / w.sum()
+
+
+def filtered_render(camera, field=sky, to_rest=None):
+    """``field`` seen through ``camera`` with Cycles' default pixel filter (Blackman–Harris,
+    1.5 px, 4 × 4 sub-samples per pixel): what a render's pixel holds; ``to_rest``: the
+    moving observer's view at that β (the direct method's answer, the accuracy reference)."""
+    sx, sy, ox, oy = camera.plane_params()
+    offs, wts = _bh_offsets()
+    px = np.arange(camera.width) + 0.5
+    py = np.arange(camera.height)[::-1] + 0.5
+    rot = np.asarray(camera.rotation, dtype=np.float64)
+    acc = 0.0
+    for oi, wi in zip(offs, wts):
+        for oj, wj in zip(offs, wts):
+            xx, yy = np.meshgrid((px + oi) * sx + ox, (py + oj) * sy + oy)
+            d = np.stack([xx, yy, -np.ones_like(xx)], axis=-1)
+            d = (d / np.linalg.norm(d, axis=-1, keepdims=True)) @ rot.T
+            if to_rest is not None:
+                d = optics.obs_to_rest(d, to_rest)
+            acc = acc + wi * wj * field(d)
+    return acc
+
+
+def filtered_views(camera, beta, n, field=sky, **kw):
+    """Reference, full (face ``n``) and adaptive views, every render filtered as Cycles does."""
+    beta = np.asarray(beta, dtype=np.float64)
+    ref = filtered_render(camera, field, beta)
+    s = 2.0 / n
+    faces = {f.name: filtered_render(CameraModel(n + 2, n + 2, lens=36.0 / ((n + 2) * s),
+                                                 sensor_fit="HORIZONTAL",
+                                                 rotation=f.rotation_matrix()), field)
+             for f in sphere.CUBE_FACES}
+    full = remap.relativistic_image([sphere.stitch_cube_to_equirect(faces, n, 1)], camera,
+                                    beta, effects="geometry")
+    plan = cp.plan_capture(camera, beta, **kw)
+    tiles = [filtered_render(t.camera_model(), field) for t in plan.tiles]
+    adaptive = plan.map.sample(plan.assemble(tiles), camera.world_directions(), beta)
+    return ref, full, adaptive, plan
+
+
 MOTION = np.array([1.0, 0.0, 0.0])
 VIEWS = {"forward": (1.0, 0.0, 0.0), "sideways": (0.0, 1.0, 0.0),
          "backward": (-1.0, 0.0, 0.0), "pole": (0.0, 0.0, 1.0),
@@ -349,3 +394,27 @@ def test_adaptive_and_full_agree_within_the_resampling_error(speed, view):
     assert np.abs(a - f).max() <= bound_full + bound_adaptive
     if not (view == "forward" and speed >= 0.99):
         assert rms(a, exact) <= rms(f, exact)
+
+
+@pytest.mark.parametrize("speed, view", [(0.9, "forward"), (0.99, "forward"),
+                                         (0.999, "forward"), (0.999, "edge")])
+def test_adaptive_is_no_less_accurate_than_full_with_filtered_renders(speed, view):
+    """Against the filtered reference (what the direct method renders: the moving observer's
+    own pixel filter), adaptive is at least as accurate as full at face = output width, also
+    forward at β = 0.999, from 200 pixels across.  (Smaller outputs at β ≥ 0.99 spend the 2×
+    budget on tile rims; there the full capture can be the more accurate one.)"""
+    w, h = 200, 150
+    cam = CameraModel(w, h, lens=35.0, rotation=look_at(VIEWS[view]))
+    ref, full, adaptive, plan = filtered_views(cam, speed * MOTION, w)
+    assert plan.pixel_ratio <= 2.0
+    assert rms(adaptive, ref) <= rms(full, ref), (rms(adaptive, ref), rms(full, ref))
+
+
+def test_filtered_face_emulation_is_the_face_grid():
+    """The emulated filtered face renders sit on the full capture's face grid."""
+    n = 16
+    face = sphere.CUBE_FACES[0]
+    cm = CameraModel(n + 2, n + 2, lens=36.0 / ((n + 2) * 2.0 / n), sensor_fit="HORIZONTAL",
+                     rotation=face.rotation_matrix())
+    np.testing.assert_allclose(cm.world_directions(), sphere.face_directions(face, n, 1),
+                               atol=1e-12)
