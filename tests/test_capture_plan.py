@@ -312,7 +312,12 @@ def test_backward_needs_a_small_fine_region_and_forward_a_large_coarse_one():
     dirs = np.concatenate([t.camera_model().world_directions().reshape(-1, 3)
                            for t in fwd.tiles])
     assert np.degrees(np.arccos(np.clip(dirs @ MOTION, -1, 1))).max() > 140
-    assert max(t.pixel for t in fwd.tiles) > 10 * cam_f.plane_params()[0]
+    # ... coarsely: at the centre D = 1/14.1, less the extra density given to the minified sky
+    k = fwd.info["minified_oversample"]
+    assert k == cp.MAX_MINIFIED_OVERSAMPLE  # it fits the budget here
+    assert max(t.pixel for t in fwd.tiles) > 10 / k * cam_f.plane_params()[0]
+    plain = cp.plan_capture(cam_f, 0.99 * MOTION, minified_oversample=1.0)
+    assert max(t.pixel for t in plain.tiles) > 10 * cam_f.plane_params()[0]
 
 
 def test_plans_are_deterministic():

@@ -972,8 +972,9 @@ def plan_capture(camera, beta, *, oversample=1.0, margin=1, budget=2.0, tile_cos
         The refinement stops at this many cells.
     minified_oversample : float or 'auto'
         Extra density where the sky is strongly minified: × this at D ≤ 1/16, rising from 1 at
-        D = :data:`MINIFIED_FROM` (in log D).  'auto': plan at 1 first, then spend what is left of the budget there
-        (at most :data:`MAX_MINIFIED_OVERSAMPLE`) if that plan still fits.
+        D = :data:`MINIFIED_FROM` (in log D).  'auto': :data:`MAX_MINIFIED_OVERSAMPLE`, else
+        halfway to it, where that plan fits the budget; else the first if it renders at most
+        10 % more than the budget or the plain plan; else 1.
 
     Returns
     -------
@@ -1000,22 +1001,30 @@ def plan_capture(camera, beta, *, oversample=1.0, margin=1, budget=2.0, tile_cos
     if minified_oversample != "auto":
         return _plan(*args, minified_oversample)
     plan, tx = _plan(*args, 1.0, texels=True)
-    # Spare budget goes to the minified part of the view (forward): there the map's one
-    # texel per output pixel interpolates a sky squeezed to the output's own resolution, and
-    # the full capture's far finer map would otherwise be the more accurate one.
-    spare = 0.95 * budget / max(plan.pixel_ratio, 1e-9)
+    # Extra density for the minified part of the view (forward): there the map's one texel per
+    # output pixel interpolates a sky squeezed to the output's own resolution, and the full
+    # capture's far finer map would otherwise be the more accurate one.  A plan made for it
+    # often still fits the budget (the planner finds another partition), so it is tried at
+    # once.
     cost_px = np.array([t.pixels for t in plan.tiles], dtype=np.float64)
     lab = plan.labels[tx.rows, tx.cols]
     w_tile = np.bincount(lab, weights=tx.minified_weight, minlength=len(plan.tiles)) / \
         np.maximum(np.bincount(lab, minlength=len(plan.tiles)), 1)
     f_low = float((cost_px * w_tile).sum() / cost_px.sum())
-    if spare <= 1.02 or f_low < 0.05:
+    if f_low < 0.05:
         return plan
-    k_f = min(MAX_MINIFIED_OVERSAMPLE, math.sqrt(1.0 + (spare - 1.0) / f_low))
-    if k_f < 1.02:
-        return plan
-    boosted = _plan(*args, k_f)
-    return boosted if boosted.rendered_pixels <= budget * out_px else plan
+    fits = budget * out_px
+    boosted = {}
+    for k_f in (MAX_MINIFIED_OVERSAMPLE, 0.5 * (1.0 + MAX_MINIFIED_OVERSAMPLE)):
+        boosted[k_f] = _plan(*args, k_f)
+        if boosted[k_f].rendered_pixels <= fits:
+            return boosted[k_f]
+    # Neither fits: accuracy first (a tolerance; the budget is an aim) where it costs at most
+    # 10 % more than the budget or the plain plan, whichever is larger (tiny outputs).
+    best = boosted[MAX_MINIFIED_OVERSAMPLE]
+    if best.rendered_pixels <= 1.1 * max(fits, plan.rendered_pixels):
+        return best
+    return plan
 
 
 def _plan(camera, b, omap, axis, oversample, budget, cost, max_angle, min_texels, max_tiles,
