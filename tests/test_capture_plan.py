@@ -401,17 +401,19 @@ def test_adaptive_and_full_agree_within_the_resampling_error(speed, view):
         assert rms(a, exact) <= rms(f, exact)
 
 
-@pytest.mark.parametrize("speed, view", [(0.9, "forward"), (0.99, "forward"),
-                                         (0.999, "forward"), (0.999, "edge")])
-def test_adaptive_is_no_less_accurate_than_full_with_filtered_renders(speed, view):
+@pytest.mark.parametrize("size, speed, view", [
+    ((200, 150), 0.9, "forward"), ((200, 150), 0.99, "forward"), ((200, 150), 0.999, "forward"),
+    ((200, 150), 0.999, "edge"), ((160, 120), 0.999, "forward"), ((64, 48), 0.99, "forward"),
+    ((64, 48), 0.999, "forward")])
+def test_adaptive_is_no_less_accurate_than_full_with_filtered_renders(size, speed, view):
     """Against the filtered reference (what the direct method renders: the moving observer's
     own pixel filter), adaptive is at least as accurate as full at face = output width, also
-    forward at β = 0.999, from 200 pixels across.  (Smaller outputs at β ≥ 0.99 spend the 2×
-    budget on tile rims; there the full capture can be the more accurate one.)"""
-    w, h = 200, 150
+    forward at β = 0.999.  From 160 pixels across within 2× the pixels; smaller outputs spend
+    a little more (their tiles' rims), accuracy first."""
+    w, h = size
     cam = CameraModel(w, h, lens=35.0, rotation=look_at(VIEWS[view]))
     ref, full, adaptive, plan = filtered_views(cam, speed * MOTION, w)
-    assert plan.pixel_ratio <= 2.0
+    assert plan.pixel_ratio <= (2.0 if w >= 160 else 2.3)
     assert rms(adaptive, ref) <= rms(full, ref), (rms(adaptive, ref), rms(full, ref))
 
 

@@ -73,8 +73,9 @@ this asks for is :math:`k^2 \sum \Omega_{pixel}/\delta^2`: the output's own pixe
 
 Measured (``benchmarks/bench_adaptive.py``; property test in ``tests/test_capture_plan.py``):
 at most 2× the output's pixels for every |β| ≤ 0.999 and view direction from about 160 pixels
-across; tiny outputs reach more forward at β = 0.999 (64 × 48: 2.2×, 32 × 24: 3.0×), where
-each of up to some 200 tiles pays for its rim and Blender's minimum size.
+across; tiny outputs reach more forward at β = 0.999 (64 × 48: 2.3×, 32 × 24: 3.2×, with the
+extra minified density: accuracy first), where each of up to some 250 tiles pays for its rim
+and Blender's minimum size.
 """
 
 from __future__ import annotations
