@@ -149,6 +149,7 @@ def test_the_capture_setting_resolves():
         assert r(cam, fs()) == "adaptive"  # Cycles
         assert r(cam, fs(), "BLENDER_EEVEE") == "full"  # per-render overhead
         assert r(cam, fs(face_size=64)) == "full"  # faces mean full
+        assert r(cam, fs(capture="auto", face_size=64)) == "full"  # --capture auto too
         assert r(cam, fs(capture="adaptive"), "BLENDER_EEVEE") == "adaptive"
     cam = SimpleNamespace(starbow=SimpleNamespace(capture="full"))
     assert r(cam, fs()) == "full"

@@ -128,9 +128,9 @@ def resolve_capture(cam, settings, engine="CYCLES"):
     """The frame's capture, ``'adaptive'`` or ``'full'``.
 
     The setting's own, else ``'full'`` when a face size is given (only a full capture has
-    faces), else the camera's Starbow Capture (default ``'auto'``).  ``'auto'`` is adaptive
-    with Cycles and full with Eevee, whose per-render overhead (seconds per call through a
-    software GL) makes the adaptive tiles 1.8-3.4× slower than six faces (README).
+    faces), else the camera's Starbow Capture (default ``'auto'``).  ``'auto'`` is full with
+    a face size or with Eevee, whose per-render overhead (seconds per call through a software
+    GL) makes the adaptive tiles 1.8-3.4× slower than six faces (README); else adaptive.
     """
     choice = settings.capture
     if not choice:
@@ -139,7 +139,7 @@ def resolve_capture(cam, settings, engine="CYCLES"):
         s = _settings_of(cam)
         choice = str(s.capture) if s is not None else "auto"
     if choice == "auto":
-        return "adaptive" if engine == "CYCLES" else "full"
+        return "adaptive" if engine == "CYCLES" and not settings.face_size else "full"
     return choice
 
 
