@@ -44,29 +44,11 @@ sys.path.insert(0, os.path.join(ROOT, "tests"))
 from starbow.addon.core import capture_plan as cp  # noqa: E402
 from starbow.addon.core import optics  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
+# the camera aiming, views and sky (detail in every direction) of the tests
+from test_capture_plan import MOTION, VIEWS, filtered_views, look_at  # noqa: E402
+from test_capture_plan import sky as field  # noqa: E402
 
 BETAS = (0.0, 0.6, 0.9, 0.99, 0.999)
-MOTION = np.array([1.0, 0.0, 0.0])
-VIEWS = {"forward": (1.0, 0.0, 0.0), "sideways": (0.0, 1.0, 0.0),
-         "backward": (-1.0, 0.0, 0.0), "pole": (0.0, 0.0, 1.0),
-         "edge": (math.cos(0.33), math.sin(0.33), 0.0)}
-
-
-def look_at(forward, up=(0.0, 0.0, 1.0)):
-    f = np.asarray(forward, dtype=np.float64)
-    f = f / np.linalg.norm(f)
-    if abs(f @ np.asarray(up, dtype=np.float64)) > 0.99:
-        up = (1.0, 0.0, 0.0)
-    r = np.cross(f, up)
-    r /= np.linalg.norm(r)
-    return np.stack([r, np.cross(r, f), -f], axis=1)
-
-
-def field(d):
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    return np.stack([1 + 0.5 * np.sin(7 * x + 5 * y), 1 + 0.5 * np.cos(6 * y - 7 * z),
-                     1 + 0.4 * np.sin(5 * z + 4 * x)], axis=-1)
-
 
 # --------------------------------------------------------------------------------------------
 # 1. Pixels
@@ -101,8 +83,6 @@ def print_pixel_table(title, rows, out):
 # --------------------------------------------------------------------------------------------
 
 def emulated_errors(cam, beta, n):
-    from test_capture_plan import filtered_views
-
     ref, full, adaptive, plan = filtered_views(cam, beta, n)
 
     def rms(a):

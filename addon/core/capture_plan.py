@@ -1015,17 +1015,15 @@ def plan_capture(camera, beta, *, oversample=1.0, margin=1, budget=2.0, tile_cos
     if f_low < 0.05:
         return plan
     fits = budget * out_px
-    boosted = {}
+    first = None
     for k_f in (MAX_MINIFIED_OVERSAMPLE, 0.5 * (1.0 + MAX_MINIFIED_OVERSAMPLE)):
-        boosted[k_f] = _plan(*args, k_f)
-        if boosted[k_f].rendered_pixels <= fits:
-            return boosted[k_f]
+        boosted = _plan(*args, k_f)
+        if boosted.rendered_pixels <= fits:
+            return boosted
+        first = first or boosted
     # Neither fits: accuracy first (a tolerance; the budget is an aim) where it costs at most
     # 10 % more than the budget or the plain plan, whichever is larger (tiny outputs).
-    best = boosted[MAX_MINIFIED_OVERSAMPLE]
-    if best.rendered_pixels <= 1.1 * max(fits, plan.rendered_pixels):
-        return best
-    return plan
+    return first if first.rendered_pixels <= 1.1 * max(fits, plan.rendered_pixels) else plan
 
 
 def _plan(camera, b, omap, axis, oversample, budget, cost, max_angle, min_texels, max_tiles,
