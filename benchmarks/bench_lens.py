@@ -33,7 +33,7 @@ import bpy  # noqa: E402  (after numpy: bpy pins it)
 from starbow.addon.core import lut as lut_mod
 from starbow.addon.core import sphere
 from starbow.addon.core.camera import CameraModel
-from starbow.node_groups import lens
+from starbow.node_groups import images, lens
 
 
 def tune_malloc(mmap_max=0, trim_threshold=1 << 62):
@@ -81,13 +81,13 @@ def build_scene(maps, camera, beta, lut, effects, cross_terms=True):
     for j, m in enumerate(maps):
         img = tree.nodes.new("CompositorNodeImage")
         name = f"Bench Map {j}"
-        img.image = bpy.data.images.get(name) or lens.new_float_image(name, m)
+        img.image = bpy.data.images.get(name) or images.new_float_image(name, m)
         tree.links.new(img.outputs[0], node.inputs[f"Basis {j}"])
     canvas = tree.nodes.new("CompositorNodeImage")
-    canvas.image = lens.new_canvas_image(camera.width, camera.height, "Bench Canvas")
+    canvas.image = images.new_canvas_image(camera.width, camera.height, "Bench Canvas")
     tree.links.new(canvas.outputs[0], node.inputs["Canvas"])
     lut_node = tree.nodes.new("CompositorNodeImage")
-    lut_node.image = bpy.data.images.get("Bench LUT") or lens.new_lut_image(lut, "Bench LUT")
+    lut_node.image = bpy.data.images.get("Bench LUT") or images.new_lut_image(lut, "Bench LUT")
     tree.links.new(lut_node.outputs[0], node.inputs["LUT"])
     lens.set_lens_inputs(node, lens.lens_inputs(camera, beta, lut, effects))
     out = tree.nodes.new("NodeGroupOutput")
@@ -120,7 +120,7 @@ def _baseline(camera, runs):
     tree = bpy.data.node_groups.new("Bench Baseline", "CompositorNodeTree")
     tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
     img = tree.nodes.new("CompositorNodeImage")
-    img.image = lens.new_canvas_image(camera.width, camera.height, "Bench Baseline Canvas")
+    img.image = images.new_canvas_image(camera.width, camera.height, "Bench Baseline Canvas")
     out = tree.nodes.new("NodeGroupOutput")
     tree.links.new(img.outputs[0], out.inputs[0])
     scene.compositing_node_group = tree

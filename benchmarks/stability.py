@@ -226,14 +226,14 @@ def blender_study(workdir, width=64, height=36):
     spec.loader.exec_module(sky)
     rows = []
     # How is the LUT stored when packed into the .blend (a final render needs no Python)?
-    from starbow.node_groups import lens as lens_mod
+    from starbow.node_groups import images as images_mod
     from starbow.addon.core.exr import read_exr_header
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     packed = {}
     try:
-        img = lens_mod.new_lut_image(lut_mod.build_lut(TEMPS, working_space=SPACE),
-                                     "Stability LUT", pack=True)
+        img = images_mod.new_lut_image(lut_mod.build_lut(TEMPS, working_space=SPACE),
+                                       "Stability LUT", pack=True)
         pf = img.packed_file
         fn = os.path.join(workdir, "packed_lut.exr")
         with open(fn, "wb") as f:

@@ -7,7 +7,8 @@ appended without the add-on.  The add-on itself builds its groups with
 :func:`starbow.node_groups.lens.build_lens_group`; ``tests/test_lens_nodes.py`` checks that
 this file still matches that code.
 
-Run from the repository root (the file is committed; rebuild it after changing ``lens.py``)::
+Run from the repository root (the file is committed; rebuild it after changing ``lens.py`` or
+``subgroups.py``)::
 
     .venv/bin/python -m starbow.node_groups.build_library [OUTPUT.blend]
 
@@ -28,7 +29,7 @@ if not __package__:  # run as a file: run it as the module of the installed pack
 
 import bpy  # noqa: E402
 
-from . import lens  # noqa: E402
+from . import lens, subgroups  # noqa: E402
 
 LIBRARY_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "starbow_nodes.blend")
 
@@ -36,13 +37,16 @@ LIBRARY_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "starbow
 LENS_BASES = (1, 2, 3, 4)
 
 _SUB_GROUPS = (
-    (lens.CAMERA_RAY_GROUP_NAME, "Canvas pixel → unit viewing direction in world axes "
-                                 "(perspective or equirectangular camera)"),
-    (lens.ABERRATION_GROUP_NAME, "Relativistic aberration: observer-frame direction → "
-                                 "rest-frame direction, and the Doppler factor D"),
-    (lens.EQUIRECT_UV_GROUP_NAME, "World direction → equirectangular Map UV coordinates"),
-    (lens.LUT_POSITION_GROUP_NAME, "Doppler factor → texture u on a Starbow LUT's ln D grid"),
-    (lens.LUT_ROW_GROUP_NAME, "One row of a Starbow LUT image, linear in ln D"),
+    (subgroups.CAMERA_RAY_GROUP_NAME,
+     "Canvas pixel → unit viewing direction in world axes (perspective or equirectangular "
+     "camera)"),
+    (subgroups.ABERRATION_GROUP_NAME,
+     "Relativistic aberration: observer-frame direction → rest-frame direction, and the "
+     "Doppler factor D"),
+    (subgroups.EQUIRECT_UV_GROUP_NAME, "World direction → equirectangular Map UV coordinates"),
+    (subgroups.LUT_POSITION_GROUP_NAME,
+     "Doppler factor → texture u on a Starbow LUT's ln D grid"),
+    (subgroups.LUT_ROW_GROUP_NAME, "One row of a Starbow LUT image, linear in ln D"),
 )
 
 

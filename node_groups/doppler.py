@@ -28,15 +28,24 @@ itself a filter-weighted average of rays around the centre, over which D changes
 leaving an error of second order in the pixel's angular size (the cubemap lens evaluates D at
 pixel centres too).
 
-The sub-groups come from :mod:`.lens` (built or rebuilt in place by the builders there), so the
-cubemap lens and this group share one definition of the camera ray, the Doppler factor and the
-LUT lookup.  Precision: float32, as the lens.
+The sub-groups come from :mod:`.subgroups` (built or rebuilt in place by the builders there),
+so the cubemap lens and this group share one definition of the camera ray, the Doppler factor,
+the LUT lookup and the spectral step.  Precision: float32, as the lens.
 """
 
 from __future__ import annotations
 
-from . import lens
-from .lens import _Graph, _apply_interface, _finish, _panel, _reset_tree, _sock
+from .lens import basis_socket_names, lens_inputs
+from .subgroups import (
+    build_aberration_group,
+    build_camera_ray_group,
+    build_lut_position_group,
+    build_lut_row_group,
+    look_and_camera_sockets,
+    lut_panel,
+    spectral_step,
+)
+from .toolkit import Graph, apply_interface, finish, reset_tree, sock
 
 __all__ = [
     "DOPPLER_GROUP_NAME",
@@ -56,14 +65,14 @@ _DOPPLER_INPUTS = ("Exposure", "Effects", "Beta", "Projection", "Rotation", "Sca
 def _doppler_spec(map_names):
     s = 36.0 / (1920 * 50.0)  # a 36 mm / 50 mm camera at 1920 × 1080 until the inputs are set
     return [
-        _sock("OUTPUT", "Image", "NodeSocketColor"),
-        _sock("OUTPUT", "Doppler Factor", "NodeSocketFloat"),
-        *[_sock("INPUT", n, "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
-                description="This basis's channel as rendered by the aberrating camera at the "
-                            "output's pixels (scene-linear, Non-Color); the first one's size "
-                            "is the output's") for n in map_names],
-        *lens._look_and_camera_sockets(s),
-        lens._lut_panel(),
+        sock("OUTPUT", "Image", "NodeSocketColor"),
+        sock("OUTPUT", "Doppler Factor", "NodeSocketFloat"),
+        *[sock("INPUT", n, "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+               description="This basis's channel as rendered by the aberrating camera at the "
+                           "output's pixels (scene-linear, Non-Color); the first one's size "
+                           "is the output's") for n in map_names],
+        *look_and_camera_sockets(s),
+        lut_panel(),
     ]
 
 
@@ -93,14 +102,14 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     the basis channels ``c_j`` (colour images of the output size: the first one sets the size,
     and pixel positions are counted in it), ``Exposure`` (stops), ``Effects`` (menu: Geometry /
     Doppler / All), ``Beta`` (world frame); panel *Camera*: ``Projection``, ``Rotation``,
-    ``Scale X/Y``, ``Offset X/Y`` as the lens (:func:`.lens.build_camera_ray_group`); panel
+    ``Scale X/Y``, ``Offset X/Y`` as the lens (:func:`.subgroups.build_camera_ray_group`); panel
     *Doppler LUT* as the lens.  Fill them in with :func:`doppler_inputs` /
     :func:`set_doppler_inputs`.
     """
     n_basis = int(n_basis)
     if n_basis < 1:
         raise ValueError(f"the Doppler group needs at least one basis, got {n_basis}")
-    names = lens.basis_socket_names(n_basis, basis_names)
+    names = basis_socket_names(n_basis, basis_names)
     if set(_DOPPLER_INPUTS) & set(names):
         raise ValueError(f"basis names clash with the group's own inputs: {names}")
     if isinstance(cross_terms, bool):
@@ -110,15 +119,15 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         if len(cross) != n_basis:
             raise ValueError(f"cross_terms needs one flag per basis ({n_basis}), got {cross}")
 
-    ray_tree = lens.build_camera_ray_group()
-    aberration_tree = lens.build_aberration_group()
-    pos_tree = lens.build_lut_position_group()
-    row_tree = lens.build_lut_row_group()
+    ray_tree = build_camera_ray_group()
+    aberration_tree = build_aberration_group()
+    pos_tree = build_lut_position_group()
+    row_tree = build_lut_row_group()
 
     spec = _doppler_spec(names)
-    tree = _reset_tree(name)
-    _apply_interface(tree, spec)
-    g = _Graph(tree)
+    tree = reset_tree(name)
+    apply_interface(tree, spec)
+    g = Graph(tree)
 
     # -- the pixel's observer-frame ray and its Doppler factor --------------------------------
     g.frame("Frame Rays", "Pixel → observer ray d_obs → D = γ (1 − β·d_obs)", 0, 0)
@@ -143,15 +152,15 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.end_frame()
 
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
-    img = lens.spectral_step(g, n_basis, cross, row_tree, pos,
-                             lambda j, gim, r0: gim[names[j]],
-                             lambda j: f"{names[j]}: c_j ⊙ R_j(D)")
+    img = spectral_step(g, n_basis, cross, row_tree, pos,
+                        lambda j, gim, r0: gim[names[j]],
+                        lambda j: f"{names[j]}: c_j ⊙ R_j(D)")
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
     g.set(go["Doppler Factor"], dop)
-    return _finish(tree, spec, f"Starbow Doppler–searchlight step of the direct method, "
-                               f"{n_basis} basis channel(s): D from each pixel's own ray")
+    return finish(tree, spec, f"Starbow Doppler–searchlight step of the direct method, "
+                              f"{n_basis} basis channel(s): D from each pixel's own ray")
 
 
 def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
@@ -182,7 +191,7 @@ def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
     ValueError
         As :func:`.lens.lens_inputs`.
     """
-    values = lens.lens_inputs(camera, beta, lut, effects, exposure)
+    values = lens_inputs(camera, beta, lut, effects, exposure)
     values.pop("Interpolation")
     return values
 

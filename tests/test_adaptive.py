@@ -208,7 +208,7 @@ def test_lens_reads_observer_maps(tmp_path, projection, map_speed):
     """The lens's Map panel against its numpy twin (ObserverMap.sample), also with a map made
     for another β (a preview whose velocity changed after the capture)."""
     import test_lens_nodes as tln
-    from starbow.node_groups import lens
+    from starbow.node_groups import images, lens
 
     rot = look_at((0.3, 1.0, 0.2))
     cam = (CameraModel(96, 64, lens=35.0, rotation=rot) if projection == "PERSP"
@@ -220,8 +220,8 @@ def test_lens_reads_observer_maps(tmp_path, projection, map_speed):
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = lens.build_lens_group(1)
-        comp.link(comp.image(lens.new_float_image("Test Map 0", img)), node.inputs["Basis 0"])
-        comp.link(comp.image(lens.new_canvas_image(cam.width, cam.height, "Test Canvas")),
+        comp.link(comp.image(images.new_float_image("Test Map 0", img)), node.inputs["Basis 0"])
+        comp.link(comp.image(images.new_canvas_image(cam.width, cam.height, "Test Canvas")),
                   node.inputs["Canvas"])
         lens.set_lens_inputs(node, lens.lens_inputs(cam, beta, effects="geometry",
                                                     observer_map=m))

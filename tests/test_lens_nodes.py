@@ -27,7 +27,7 @@ import mathutils  # noqa: E402  (comes with bpy)
 from starbow.addon.core import lut as lut_mod  # noqa: E402
 from starbow.addon.core import optics, remap, sphere  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
-from starbow.node_groups import lens  # noqa: E402
+from starbow.node_groups import images, lens  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -126,12 +126,12 @@ def render_lens(path, maps, camera, beta, lut=None, effects="all", exposure=0.0,
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
         for j, m in enumerate(maps):
-            comp.link(comp.image(lens.new_float_image(f"Test Map {j}", m)),
+            comp.link(comp.image(images.new_float_image(f"Test Map {j}", m)),
                       node.inputs[f"Basis {j}"])
-        comp.link(comp.image(lens.new_canvas_image(camera.width, camera.height, "Test Canvas")),
+        comp.link(comp.image(images.new_canvas_image(camera.width, camera.height, "Test Canvas")),
                   node.inputs["Canvas"])
         if lut is not None:
-            comp.link(comp.image(lens.new_lut_image(lut, "Test LUT", pack=False)),
+            comp.link(comp.image(images.new_lut_image(lut, "Test LUT", pack=False)),
                       node.inputs["LUT"])
         lens.set_lens_inputs(node, lens.lens_inputs(camera, beta, lut, effects, exposure,
                                                     interpolation))
@@ -172,7 +172,7 @@ def test_image_coordinates_outputs(tmp_path):
     comp = Compositor(w, h)
     try:
         ic = comp.node("CompositorNodeImageCoordinates")
-        comp.link(comp.image(lens.new_canvas_image(w, h, "Test Canvas")), ic.inputs[0])
+        comp.link(comp.image(images.new_canvas_image(w, h, "Test Canvas")), ic.inputs[0])
         got = {k: comp.render(tmp_path / f"{k}.exr", ic.outputs[k])[..., :3]
                for k in ("Pixel", "Normalized", "Uniform")}
     finally:
@@ -197,14 +197,14 @@ def test_map_uv_is_the_numpy_bilinear_sampler(tmp_path):
     comp = Compositor(w, h)
     try:
         ic = comp.node("CompositorNodeImageCoordinates")
-        comp.link(comp.image(lens.new_canvas_image(w, h, "Test Canvas")), ic.inputs[0])
+        comp.link(comp.image(images.new_canvas_image(w, h, "Test Canvas")), ic.inputs[0])
         aff = comp.node("ShaderNodeVectorMath")
         aff.operation = "MULTIPLY_ADD"
         comp.link(ic.outputs["Normalized"], aff.inputs[0])
         aff.inputs[1].default_value = (1.37, 1.4, 0.0)
         aff.inputs[2].default_value = (-0.3, -0.2, 1.0)
         muv = comp.node("CompositorNodeMapUV")
-        comp.link(comp.image(lens.new_float_image("Test Src", src)), muv.inputs["Image"])
+        comp.link(comp.image(images.new_float_image("Test Src", src)), muv.inputs["Image"])
         comp.link(aff.outputs[0], muv.inputs["UV"])
         muv.inputs["Interpolation"].default_value = "Bilinear"
         muv.inputs["Extension X"].default_value = "Repeat"
@@ -248,8 +248,8 @@ def test_vector_rotate_euler_is_blenders_object_euler(tmp_path):
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
-        comp.link(comp.image(lens.new_float_image("Test Map", maps[0])), node.inputs["Basis 0"])
-        comp.link(comp.image(lens.new_canvas_image(48, 32, "Test Canvas")),
+        comp.link(comp.image(images.new_float_image("Test Map", maps[0])), node.inputs["Basis 0"])
+        comp.link(comp.image(images.new_canvas_image(48, 32, "Test Canvas")),
                   node.inputs["Canvas"])
         lens.set_lens_inputs(node, lens.lens_inputs(camera, (0, 0, 0), effects="geometry"))
         node.inputs["Rotation"].default_value = euler  # straight from the object
@@ -366,9 +366,9 @@ def test_output_has_the_canvas_size_whatever_the_maps(tmp_path):
             node = comp.node("CompositorNodeGroup")
             node.node_tree = group
             for j, m in enumerate(maps):
-                comp.link(comp.image(lens.new_float_image(f"Test Map {j}", m)),
+                comp.link(comp.image(images.new_float_image(f"Test Map {j}", m)),
                           node.inputs[f"Basis {j}"])
-            comp.link(comp.image(lens.new_canvas_image(w, h, "Test Canvas")),
+            comp.link(comp.image(images.new_canvas_image(w, h, "Test Canvas")),
                       node.inputs["Canvas"])
             lens.set_lens_inputs(node, lens.lens_inputs(camera, (0.5, 0, 0), effects="geometry"))
             info = comp.node("CompositorNodeImageInfo")
@@ -387,9 +387,10 @@ def test_render_resolution_must_be_the_canvas(tmp_path):
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
-        comp.link(comp.image(lens.new_float_image("Test Map", make_maps(1)[0])),
+        comp.link(comp.image(images.new_float_image("Test Map", make_maps(1)[0])),
                   node.inputs["Basis 0"])
-        comp.link(comp.image(lens.new_canvas_image(48, 32, "Test Canvas")), node.inputs["Canvas"])
+        comp.link(comp.image(images.new_canvas_image(48, 32, "Test Canvas")),
+                  node.inputs["Canvas"])
         lens.set_lens_inputs(node, lens.lens_inputs(camera, (0, 0, 0), effects="geometry"))
         got = comp.render(tmp_path / "pad.exr", node.outputs["Image"])
     finally:
@@ -452,7 +453,7 @@ def test_rebuild_in_place_keeps_links(tmp_path):
         try:
             node = comp.node("CompositorNodeGroup")
             node.node_tree = g
-            comp.link(comp.image(lens.new_canvas_image(16, 16, "Test Canvas")),
+            comp.link(comp.image(images.new_canvas_image(16, 16, "Test Canvas")),
                       node.inputs["Canvas"])
             n_nodes = len(g.nodes)
             g2 = lens.build_lens_group(2, name="Test Lens")
@@ -532,7 +533,7 @@ def test_set_lens_inputs_rejects_unknown_names():
 
 def test_lut_image_layout(luts):
     lut = luts[3]
-    img = lens.new_lut_image(lut, "Test LUT Image", pack=True)
+    img = images.new_lut_image(lut, "Test LUT Image", pack=True)
     try:
         assert img.packed_file is not None and img.is_float
         assert img.colorspace_settings.name == "Non-Color"
