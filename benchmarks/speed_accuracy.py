@@ -59,6 +59,7 @@ Run:  ``.venv/bin/python benchmarks/speed_accuracy.py [--quick] [--json docs/spe
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import math
 import os
@@ -76,6 +77,9 @@ import bpy  # noqa: E402  (after numpy)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.abspath(os.path.join(HERE, os.pardir))
+sys.path.insert(0, os.path.join(ROOT, "sample_scenes"))
+
+import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
 
 from starbow.addon.blender import capture as capture_mod  # noqa: E402
 from starbow.addon.blender import direct, pipeline  # noqa: E402
@@ -94,66 +98,32 @@ INTERPOLATIONS = ("Bilinear", "Bicubic", "Anisotropic")
 # --------------------------------------------------------------------------------------------
 
 def _emission_material(name, temperature, strength, *, checker_scale=None, noise=False):
-    mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
+    mat = scene_kit.emission_material(name, temperature, strength=strength)
+    if not checker_scale:
+        return mat
     nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    bb = nt.nodes.new("ShaderNodeBlackbody")
-    bb.inputs["Temperature"].default_value = temperature
-    nt.links.new(bb.outputs[0], em.inputs["Color"])
-    if checker_scale:
-        tc = nt.nodes.new("ShaderNodeTexCoord")
-        ck = nt.nodes.new("ShaderNodeTexChecker")
-        ck.inputs["Scale"].default_value = checker_scale
-        ck.inputs["Color1"].default_value = (1, 1, 1, 1)
-        ck.inputs["Color2"].default_value = (0.15, 0.15, 0.15, 1)
-        nt.links.new(tc.outputs["Object"], ck.inputs["Vector"])
-        fac = ck.outputs["Fac"]
-        m1 = nt.nodes.new("ShaderNodeMath")
-        m1.operation = "MULTIPLY_ADD"  # fac * 0.85 + 0.15
-        m1.inputs[1].default_value = 0.85
-        m1.inputs[2].default_value = 0.15
-        nt.links.new(fac, m1.inputs[0])
-        fac = m1.outputs[0]
-        if noise:
-            nz = nt.nodes.new("ShaderNodeTexNoise")
-            nz.inputs["Scale"].default_value = 0.6
-            nz.inputs["Detail"].default_value = 6.0
-            nt.links.new(tc.outputs["Object"], nz.inputs["Vector"])
-            m2 = nt.nodes.new("ShaderNodeMath")
-            m2.operation = "MULTIPLY"
-            nt.links.new(fac, m2.inputs[0])
-            nt.links.new(nz.outputs["Fac"], m2.inputs[1])
-            fac = m2.outputs[0]
-        m3 = nt.nodes.new("ShaderNodeMath")
-        m3.operation = "MULTIPLY"
-        m3.inputs[1].default_value = strength
-        nt.links.new(fac, m3.inputs[0])
-        nt.links.new(m3.outputs[0], em.inputs["Strength"])
-    else:
-        em.inputs["Strength"].default_value = strength
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    ck = nt.nodes.new("ShaderNodeTexChecker")
+    ck.inputs["Scale"].default_value = checker_scale
+    ck.inputs["Color1"].default_value = (1, 1, 1, 1)
+    ck.inputs["Color2"].default_value = (0.15, 0.15, 0.15, 1)
+    nt.links.new(tc.outputs["Object"], ck.inputs["Vector"])
+    fac = scene_kit.math_node(nt, "MULTIPLY_ADD", ck.outputs["Fac"], 0.85, 0.15)
+    if noise:
+        nz = nt.nodes.new("ShaderNodeTexNoise")
+        nz.inputs["Scale"].default_value = 0.6
+        nz.inputs["Detail"].default_value = 6.0
+        nt.links.new(tc.outputs["Object"], nz.inputs["Vector"])
+        fac = scene_kit.math_node(nt, "MULTIPLY", fac, nz.outputs["Fac"])
+    nt.links.new(scene_kit.math_node(nt, "MULTIPLY", fac, strength),
+                 nt.nodes["Emission"].inputs["Strength"])
     return mat
 
 
 def build_fine(resolution, samples):
     """The synthetic fine-detail scene (module docstring), in a fresh file."""
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    scene.name = "Fine"
-    scene.render.engine = "CYCLES"
-    scene.cycles.samples = samples
-    scene.cycles.use_denoising = False
-    scene.cycles.device = "CPU"
-    scene.render.resolution_x, scene.render.resolution_y = resolution
-    scene.render.resolution_percentage = 100
-    scene.view_settings.view_transform = "Standard"
-    w = bpy.data.worlds.new("Black")
-    w.use_nodes = True
-    w.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
-    scene.world = w
+    scene = scene_kit.fresh_scene("Fine", resolution=resolution, samples=samples,
+                                  view_transform="Standard", world="Black")
     radius = 20.0
     bpy.ops.mesh.primitive_uv_sphere_add(radius=radius, segments=96, ring_count=48)
     sky = bpy.context.active_object
@@ -168,31 +138,14 @@ def build_fine(resolution, samples):
         v = v / np.linalg.norm(v) * 12.0
         bpy.ops.mesh.primitive_ico_sphere_add(radius=0.35, subdivisions=3, location=v.tolist())
         bpy.context.active_object.data.materials.append(hot)
-    cd = bpy.data.cameras.new("Camera")
-    cd.lens = 36.0
-    cd.clip_start = 0.05
-    cd.clip_end = 100.0
-    cam = bpy.data.objects.new("Camera", cd)
-    cam.rotation_euler = (math.pi / 2, 0, 0)  # look along +Y
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    scene_kit.add_camera(lens=36.0, clip=(0.05, 100.0))  # looking along +Y
     return scene
-
-
-def _load_sample(name):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(f"starbow_bench_{name}",
-                                                  os.path.join(ROOT, "sample_scenes", f"{name}.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def build_scene(name, resolution, samples):
     if name == "fine":
         return build_fine(resolution, samples)
-    mod = _load_sample(name)
+    mod = importlib.import_module(name)  # sample_scenes/<name>.py
     scene = mod.build(None, resolution=tuple(resolution), samples=samples)
     scene.view_settings.view_transform = "Standard"
     return scene

@@ -27,12 +27,13 @@ Build it and render the animation with::
         --output out/flythrough/frame_####.png
 """
 
-import argparse
-import importlib.util
 import os
 import sys
 
-import bpy
+if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
+    sys.path.insert(0, _HERE)  # for scene_kit and tunnel, also when loaded by path (demo)
+import scene_kit  # noqa: E402
+import tunnel  # noqa: E402
 
 FPS = 24
 FRAME_START = 1
@@ -40,17 +41,6 @@ FRAME_END = 73  # 3 s at 24 fps
 BETA_END = 0.99
 LIGHT_SPEED = 16.0  # scene units per second: the "c" that ties the camera's motion to β
 Y_START = 0.5
-
-
-def _tunnel():
-    """The sibling ``tunnel.py`` (works whether or not ``sample_scenes/`` is on ``sys.path``)."""
-    if "tunnel" in sys.modules and hasattr(sys.modules["tunnel"], "build"):
-        return sys.modules["tunnel"]
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "tunnel.py")
-    spec = importlib.util.spec_from_file_location("starbow_sample_tunnel", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _fcurve(obj, data_path, index=0):
@@ -102,7 +92,7 @@ def key_motion(cam, speed_curve, *, light_speed=LIGHT_SPEED, y_start=Y_START,
 
 def build(path=None, *, resolution=(480, 270), samples=8, beta_end=BETA_END, overlay=True):
     """Build the fly-through in a fresh file; save it to ``path`` when given."""
-    scene = _tunnel().build(None, resolution=resolution, samples=samples, beta=0.0)
+    scene = tunnel.build(None, resolution=resolution, samples=samples, beta=0.0)
     scene.name = "Fly-through"
     scene.render.fps = FPS
     scene.render.fps_base = 1.0
@@ -116,16 +106,12 @@ def build(path=None, *, resolution=(480, 270), samples=8, beta_end=BETA_END, ove
         key_motion(cam, curve)
         cam.starbow.show_overlay = overlay
     scene.frame_set(FRAME_START)
-    if path:
-        bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+    scene_kit.save(path)
     return scene
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--output", required=True, help="where to save the .blend")
-    p.add_argument("--resolution", nargs=2, type=int, default=(480, 270))
-    p.add_argument("--samples", type=int, default=8)
+    p = scene_kit.scene_parser(__doc__)
     p.add_argument("--beta-end", type=float, default=BETA_END, help="β reached at the end")
     p.add_argument("--no-overlay", action="store_true", help="no β/γ/time text on the frames")
     a = p.parse_args(argv)

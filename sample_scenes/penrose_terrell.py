@@ -26,11 +26,15 @@ or ``import penrose_terrell; penrose_terrell.build(path)`` from a script running
 enabled.
 """
 
-import argparse
 import math
+import os
 import sys
 
 import bpy
+
+if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
+    sys.path.insert(0, _HERE)  # for scene_kit, also when this file is loaded by path (demo)
+import scene_kit  # noqa: E402
 
 BETA = 0.9  # the design speed: sphere positions are chosen for it
 DISTANCE = 3.0  # the row of spheres is at y = DISTANCE
@@ -68,29 +72,14 @@ def grid_material(name, temperature, strength, *, meridians=12, parallels=6, wid
     stays one Planck temperature (exact in Starbow's Doppler LUT) and never goes black: the
     silhouette stays closed for the circularity measurement.
     """
-    mat = bpy.data.materials.new(name)  # Blender 5: node-based from the start
+    mat = scene_kit.emission_material(name, temperature, strength=strength)
     nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = strength
-    bb = nt.nodes.new("ShaderNodeBlackbody")
-    bb.inputs["Temperature"].default_value = temperature
     coords = nt.nodes.new("ShaderNodeTexCoord")
     sep = nt.nodes.new("ShaderNodeSeparateXYZ")
     nt.links.new(coords.outputs["UV"], sep.inputs["Vector"])
 
-    def math_node(op, a, b=None):
-        n = nt.nodes.new("ShaderNodeMath")
-        n.operation = op
-        for i, v in enumerate((a, b)):
-            if v is None:
-                continue
-            if isinstance(v, (int, float)):
-                n.inputs[i].default_value = float(v)
-            else:
-                nt.links.new(v, n.inputs[i])
-        return n.outputs[0]
+    def math_node(op, *inputs):
+        return scene_kit.math_node(nt, op, *inputs)
 
     def on_line(coord, count):
         # distance to the nearest grid line, in cells: |fract(u·n + ½) − ½| < width
@@ -105,10 +94,10 @@ def grid_material(name, temperature, strength, *, meridians=12, parallels=6, wid
     mix.data_type = "RGBA"
     mix.blend_type = "MULTIPLY"
     mix.inputs["Factor"].default_value = 1.0
-    nt.links.new(bb.outputs["Color"], mix.inputs["A"])
+    # Blackbody → Mix → Emission (the last link replaces Blackbody → Emission)
+    nt.links.new(nt.nodes["Blackbody"].outputs["Color"], mix.inputs["A"])
     nt.links.new(level, mix.inputs["B"])
-    nt.links.new(mix.outputs["Result"], em.inputs["Color"])
-    nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
+    nt.links.new(mix.outputs["Result"], nt.nodes["Emission"].inputs["Color"])
     return mat
 
 
@@ -120,19 +109,8 @@ def build(path=None, *, resolution=(480, 270), samples=8, beta=BETA, lens=18.0,
     ``lens`` the focal length in mm on a 36 mm sensor (18 mm: a 90° wide view; longer lenses
     zoom in on :data:`HERO`, which stays at the centre).
     """
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    scene.name = "Penrose-Terrell"
-    scene.render.engine = "CYCLES"
-    scene.cycles.samples = samples
-    scene.cycles.use_denoising = False
-    scene.cycles.device = "CPU"
-    scene.render.resolution_x, scene.render.resolution_y = resolution
-    scene.render.resolution_percentage = 100
-    scene.view_settings.view_transform = "AgX"
-    world = bpy.data.worlds.new("Black")
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
-    scene.world = world
+    scene = scene_kit.fresh_scene("Penrose-Terrell", resolution=resolution, samples=samples,
+                                  view_transform="AgX", world="Black")
 
     mat = grid_material(f"Blackbody {temperature:.0f}K grid", temperature, strength)
     for name, loc in sphere_positions().items():
@@ -144,30 +122,18 @@ def build(path=None, *, resolution=(480, 270), samples=8, beta=BETA, lens=18.0,
         ob.data.materials.append(mat)
         bpy.ops.object.shade_smooth()
 
-    cam_data = bpy.data.cameras.new("Camera")
-    cam_data.lens = lens
-    cam_data.sensor_width = 36.0
-    cam_data.clip_start = 0.05
-    cam_data.clip_end = 200.0
-    cam = bpy.data.objects.new("Camera", cam_data)
-    cam.location = (0.0, 0.0, 0.0)
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # look along +Y, +Z up, +X to the right
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    # Looking along +Y, +Z up, +X to the right.
+    cam = scene_kit.add_camera(lens=lens, sensor_width=36.0, clip=(0.05, 200.0))
     if hasattr(cam, "starbow"):
         cam.starbow.velocity_mode = "WORLD"
         cam.starbow.velocity = (beta, 0.0, 0.0)
         cam.starbow.default_temperature = temperature
-    if path:
-        bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+    scene_kit.save(path)
     return scene
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--output", required=True, help="where to save the .blend")
-    p.add_argument("--resolution", nargs=2, type=int, default=(480, 270))
-    p.add_argument("--samples", type=int, default=8)
+    p = scene_kit.scene_parser(__doc__)
     p.add_argument("--beta", type=float, default=BETA, help="camera speed along +X")
     p.add_argument("--lens", type=float, default=18.0, help="focal length, mm (36 mm sensor)")
     a = p.parse_args(argv)

@@ -12,31 +12,18 @@ Build it with::
 or ``import tunnel; tunnel.build(path)`` from a script running with the add-on enabled.
 """
 
-import argparse
-import math
+import os
 import sys
 
 import bpy
 
+if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
+    sys.path.insert(0, _HERE)  # for scene_kit, also when this file is loaded by path (demo)
+import scene_kit  # noqa: E402
+
 LENGTH = 40.0  # tunnel length along +Y
 HALF = 2.0  # half-width of the square cross-section
 TILE = 1.0  # checker tile size
-
-
-def emission_material(name, temperature, strength):
-    """A pure-emission material whose colour is Blender's Blackbody node at ``temperature``."""
-    mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
-    nt = mat.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    bb = nt.nodes.new("ShaderNodeBlackbody")
-    bb.inputs["Temperature"].default_value = temperature
-    em.inputs["Strength"].default_value = strength
-    nt.links.new(bb.outputs["Color"], em.inputs["Color"])
-    nt.links.new(em.outputs["Emission"], out.inputs["Surface"])
-    return mat
 
 
 def mesh_object(name, quads, material):
@@ -69,20 +56,8 @@ def wall_quad(side, s0, s1, y0, y1, inset=0.0):
 
 def build(path=None, *, resolution=(480, 270), samples=8, beta=0.6):
     """Build the tunnel scene in a fresh file; save it to ``path`` when given."""
-    bpy.ops.wm.read_homefile(use_empty=True)
-    scene = bpy.context.scene
-    scene.name = "Tunnel"
-    scene.render.engine = "CYCLES"
-    scene.cycles.samples = samples
-    scene.cycles.use_denoising = False
-    scene.cycles.device = "CPU"
-    scene.render.resolution_x, scene.render.resolution_y = resolution
-    scene.render.resolution_percentage = 100
-    scene.view_settings.view_transform = "AgX"
-    world = bpy.data.worlds.new("Black")
-    world.use_nodes = True
-    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
-    scene.world = world
+    scene = scene_kit.fresh_scene("Tunnel", resolution=resolution, samples=samples,
+                                  view_transform="AgX", world="Black")
 
     tiles, rings_warm, rings_hot = [], [], []
     n_s = int(2 * HALF / TILE)
@@ -106,35 +81,23 @@ def build(path=None, *, resolution=(480, 270), samples=8, beta=0.6):
                 end.append([(x0, LENGTH, z0), (x0 + TILE, LENGTH, z0),
                             (x0 + TILE, LENGTH, z0 + TILE), (x0, LENGTH, z0 + TILE)])
 
-    mesh_object("Tiles 5900K", tiles, emission_material("Blackbody 5900K", 5900.0, 0.3))
-    mesh_object("Rings 3500K", rings_warm, emission_material("Blackbody 3500K", 3500.0, 1.5))
+    emission = scene_kit.emission_material
+    mesh_object("Tiles 5900K", tiles, emission("Blackbody 5900K", 5900.0, strength=0.3))
+    mesh_object("Rings 3500K", rings_warm, emission("Blackbody 3500K", 3500.0, strength=1.5))
     mesh_object("Rings 10000K", rings_hot + end,
-                emission_material("Blackbody 10000K", 10000.0, 1.0))
+                emission("Blackbody 10000K", 10000.0, strength=1.0))
 
-    cam_data = bpy.data.cameras.new("Camera")
-    cam_data.lens = 16.0
-    cam_data.clip_start = 0.05
-    cam_data.clip_end = 200.0
-    cam = bpy.data.objects.new("Camera", cam_data)
-    cam.location = (0.0, 0.5, 0.0)
-    cam.rotation_euler = (math.pi / 2, 0.0, 0.0)  # look along +Y, +Z up
-    scene.collection.objects.link(cam)
-    scene.camera = cam
+    cam = scene_kit.add_camera(location=(0.0, 0.5, 0.0), lens=16.0, clip=(0.05, 200.0))
     if hasattr(cam, "starbow"):
         cam.starbow.velocity_mode = "WORLD"
         cam.starbow.velocity = (0.0, beta, 0.0)
         cam.starbow.default_temperature = 5900.0
-    if path:
-        bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+    scene_kit.save(path)
     return scene
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--output", required=True, help="where to save the .blend")
-    p.add_argument("--resolution", nargs=2, type=int, default=(480, 270))
-    p.add_argument("--samples", type=int, default=8)
-    a = p.parse_args(argv)
+    a = scene_kit.scene_parser(__doc__).parse_args(argv)
     build(a.output, resolution=tuple(a.resolution), samples=a.samples)
     print(f"saved {a.output}")
 

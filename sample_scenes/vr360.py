@@ -25,25 +25,17 @@ Build it with::
 this way, e.g. :mod:`flythrough` with this camera, is a 360° video.)
 """
 
-import argparse
-import importlib.util
 import math
 import os
 import sys
 
+if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
+    sys.path.insert(0, _HERE)  # for its siblings, also when this file is loaded by path (demo)
+import penrose_terrell  # noqa: E402
+import scene_kit  # noqa: E402
+import tunnel  # noqa: E402
+
 BETA = 0.9
-
-
-def _sibling(name):
-    """A sibling sample-scene module (works whether or not ``sample_scenes/`` is on sys.path)."""
-    mod = sys.modules.get(name)
-    if mod is not None and hasattr(mod, "build"):
-        return mod
-    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), f"{name}.py")
-    spec = importlib.util.spec_from_file_location(f"starbow_sample_{name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def make_equirect(cam):
@@ -61,32 +53,25 @@ def build(path=None, *, resolution=(1024, 512), samples=8, beta=BETA, scene="tun
 
     ``resolution`` should be 2:1 (a full equirectangular frame).
     """
-    import bpy
-
     w, h = resolution
     if w != 2 * h:
         raise ValueError(f"an equirectangular frame is 2:1, got {w}×{h}")
     if scene == "tunnel":
-        tunnel = _sibling("tunnel")
         sc = tunnel.build(None, resolution=resolution, samples=samples, beta=beta)
         sc.camera.location = (0.0, tunnel.LENGTH / 2, 0.0)
     elif scene == "penrose_terrell":
-        sc = _sibling("penrose_terrell").build(None, resolution=resolution, samples=samples,
-                                               beta=beta)
+        sc = penrose_terrell.build(None, resolution=resolution, samples=samples, beta=beta)
     else:
         raise ValueError(f"unknown scene {scene!r}: use 'tunnel' or 'penrose_terrell'")
     sc.name = f"{sc.name} 360"
     make_equirect(sc.camera)
-    if path:
-        bpy.ops.wm.save_as_mainfile(filepath=str(path), compress=True)
+    scene_kit.save(path)
     return sc
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--output", required=True, help="where to save the .blend")
-    p.add_argument("--resolution", nargs=2, type=int, default=(1024, 512), help="2:1")
-    p.add_argument("--samples", type=int, default=8)
+    p = scene_kit.scene_parser(__doc__, resolution=(1024, 512),
+                               resolution_help="width and height in pixels, 2:1")
     p.add_argument("--beta", type=float, default=BETA)
     p.add_argument("--scene", choices=("tunnel", "penrose_terrell"), default="tunnel")
     a = p.parse_args(argv)

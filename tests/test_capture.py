@@ -16,6 +16,8 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+import conftest  # noqa: E402,F401  (sample_scenes/ on sys.path, also when run as a script)
+import scene_kit  # noqa: E402
 from starbow.addon.blender import capture, scene_analysis  # noqa: E402
 from starbow.addon.core import exr, sphere  # noqa: E402
 from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
@@ -32,20 +34,7 @@ def _clear_tree(nt):
 
 def emissive_material(name, temperature=None, rgb=None, strength=5.0):
     """Emission(Blackbody(T)) or Emission(rgb)."""
-    m = bpy.data.materials.new(name)
-    nt = m.node_tree
-    _clear_tree(nt)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = strength
-    if temperature is not None:
-        bb = nt.nodes.new("ShaderNodeBlackbody")
-        bb.inputs["Temperature"].default_value = temperature
-        nt.links.new(bb.outputs[0], em.inputs["Color"])
-    else:
-        em.inputs["Color"].default_value = (*rgb, 1.0)
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
-    return m
+    return scene_kit.emission_material(name, temperature, rgb=rgb, strength=strength)
 
 
 #: name -> (temperature or None, rgb, direction from the observer at the origin)
@@ -59,15 +48,8 @@ LIGHT_T = 2000.0
 
 def emitters_scene(engine="CYCLES", samples=8, light=True):
     """Blackbody spheres at 3000 K and 9000 K, an RGB sphere, a floor, a 2000 K point light."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = engine
-    if engine == "CYCLES":
-        sc.cycles.samples = samples
-        sc.cycles.use_denoising = False
-        sc.cycles.device = "CPU"
-    else:
-        sc.eevee.taa_render_samples = samples
+    sc = scene_kit.fresh_scene(engine=engine, samples=samples, factory_settings=True)
+    if engine != "CYCLES":
         sc.eevee.use_shadows = False
         sc.eevee.use_raytracing = False
     for name, (t, rgb, d) in EMITTERS.items():
@@ -88,8 +70,7 @@ def emitters_scene(engine="CYCLES", samples=8, light=True):
     w = bpy.data.worlds.new("world")
     sc.world = w
     w.node_tree.nodes["Background"].inputs["Color"].default_value = (0.02, 0.02, 0.03, 1)
-    bpy.ops.object.camera_add(location=(0, 0, 0))
-    sc.camera = bpy.context.object
+    scene_kit.add_camera(rotation=(0.0, 0.0, 0.0))
     return sc
 
 
@@ -107,13 +88,8 @@ def field_world_scene(filter_width=0.01, samples=1):
     map is computed in numpy, independently of Blender.  With a tiny pixel filter and one
     sample, every pixel is the field at its centre.
     """
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = "CYCLES"
-    sc.cycles.samples = samples
-    sc.cycles.use_denoising = False
-    sc.cycles.use_adaptive_sampling = False
-    sc.cycles.filter_width = filter_width
+    sc = scene_kit.fresh_scene(samples=samples, adaptive_sampling=False,
+                               filter_width=filter_width, factory_settings=True)
     w = bpy.data.worlds.new("field")
     sc.world = w
     nt = w.node_tree
@@ -123,39 +99,19 @@ def field_world_scene(filter_width=0.01, samples=1):
     x, y, z = sep.outputs
 
     def lin(a, u, b, v):  # a u + b v
-        m1 = nt.nodes.new("ShaderNodeMath")
-        m1.operation = "MULTIPLY"
-        nt.links.new(u, m1.inputs[0])
-        m1.inputs[1].default_value = a
-        m2 = nt.nodes.new("ShaderNodeMath")
-        m2.operation = "MULTIPLY_ADD"
-        nt.links.new(v, m2.inputs[0])
-        m2.inputs[1].default_value = b
-        nt.links.new(m1.outputs[0], m2.inputs[2])
-        return m2.outputs[0]
+        return scene_kit.math_node(nt, "MULTIPLY_ADD", v, b,
+                                   scene_kit.math_node(nt, "MULTIPLY", u, a))
 
     def wave(op, arg, amp):  # 1 + amp op(arg)
-        s = nt.nodes.new("ShaderNodeMath")
-        s.operation = op
-        nt.links.new(arg, s.inputs[0])
-        m = nt.nodes.new("ShaderNodeMath")
-        m.operation = "MULTIPLY_ADD"
-        nt.links.new(s.outputs[0], m.inputs[0])
-        m.inputs[1].default_value = amp
-        m.inputs[2].default_value = 1.0
-        return m.outputs[0]
+        return scene_kit.math_node(nt, "MULTIPLY_ADD", scene_kit.math_node(nt, op, arg), amp, 1.0)
 
     comb = nt.nodes.new("ShaderNodeCombineXYZ")
     nt.links.new(wave("SINE", lin(7, x, 5, y), 0.5), comb.inputs[0])
     nt.links.new(wave("COSINE", lin(6, y, -7, z), 0.5), comb.inputs[1])
     nt.links.new(wave("SINE", lin(5, z, 4, x), 0.4), comb.inputs[2])
     nt.links.new(comb.outputs[0], nt.nodes["Background"].inputs["Color"])
-    cd = bpy.data.cameras.new("cam")
-    co = bpy.data.objects.new("cam", cd)
-    sc.collection.objects.link(co)
-    co.location = (1.0, 2.0, 3.0)
-    co.rotation_euler = (0.3, 0.2, 0.1)  # the capture ignores the camera's rotation
-    sc.camera = co
+    # the capture ignores the camera's rotation
+    scene_kit.add_camera("cam", location=(1.0, 2.0, 3.0), rotation=(0.3, 0.2, 0.1))
     return sc
 
 

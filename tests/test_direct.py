@@ -20,6 +20,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+import scene_kit  # noqa: E402  (sample_scenes/, on sys.path through conftest.py)
 from starbow.addon.blender import direct, pipeline  # noqa: E402
 from starbow.addon.cli import check_method  # noqa: E402
 from starbow.addon.core import exr, optics  # noqa: E402
@@ -36,27 +37,13 @@ BETA_OBLIQUE = tuple((0.9 * np.array([0.4, 0.8, 0.3]) / np.linalg.norm([0.4, 0.8
 # --------------------------------------------------------------------------------------------
 
 def new_scene(width=32, height=24, samples=1, filter_width=0.01):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = "CYCLES"
-    sc.cycles.device = "CPU"
-    sc.cycles.samples = samples
-    sc.cycles.use_denoising = False
-    sc.cycles.use_adaptive_sampling = False
-    sc.cycles.filter_width = filter_width
-    sc.render.resolution_x, sc.render.resolution_y = width, height
-    sc.render.resolution_percentage = 100
-    return sc
+    return scene_kit.fresh_scene(resolution=(width, height), samples=samples,
+                                 adaptive_sampling=False, filter_width=filter_width,
+                                 factory_settings=True)
 
 
-def add_camera(sc, location=(0.0, 0.0, 0.0), rotation=(math.pi / 2, 0.0, 0.0)):
-    cd = bpy.data.cameras.new("cam")
-    co = bpy.data.objects.new("cam", cd)
-    sc.collection.objects.link(co)
-    co.location = location
-    co.rotation_euler = rotation
-    sc.camera = co
-    return co
+def add_camera(sc, location=(0.0, 0.0, 0.0), rotation=scene_kit.LOOK_ALONG_Y):
+    return scene_kit.add_camera("cam", location=location, rotation=rotation, scene=sc)
 
 
 def direction_world(sc):
@@ -65,12 +52,9 @@ def direction_world(sc):
     sc.world = w
     nt = w.node_tree
     tc = nt.nodes.new("ShaderNodeTexCoord")
-    vm = nt.nodes.new("ShaderNodeVectorMath")
-    vm.operation = "MULTIPLY_ADD"
-    nt.links.new(tc.outputs["Generated"], vm.inputs[0])
-    vm.inputs[1].default_value = (0.5, 0.5, 0.5)
-    vm.inputs[2].default_value = (0.5, 0.5, 0.5)
-    nt.links.new(vm.outputs[0], nt.nodes["Background"].inputs["Color"])
+    vm = scene_kit.math_node(nt, "MULTIPLY_ADD", tc.outputs["Generated"], (0.5, 0.5, 0.5),
+                             (0.5, 0.5, 0.5), vector=True)
+    nt.links.new(vm, nt.nodes["Background"].inputs["Color"])
 
 
 def blackbody_world(sc, temperature, pattern=True):
@@ -89,58 +73,25 @@ def blackbody_world(sc, temperature, pattern=True):
     x, y, z = sep.outputs
 
     def wave(op, a, u, b, v, amp):  # 1 + amp op(a u + b v)
-        m1 = nt.nodes.new("ShaderNodeMath")
-        m1.operation = "MULTIPLY"
-        nt.links.new(u, m1.inputs[0])
-        m1.inputs[1].default_value = a
-        m2 = nt.nodes.new("ShaderNodeMath")
-        m2.operation = "MULTIPLY_ADD"
-        nt.links.new(v, m2.inputs[0])
-        m2.inputs[1].default_value = b
-        nt.links.new(m1.outputs[0], m2.inputs[2])
-        s = nt.nodes.new("ShaderNodeMath")
-        s.operation = op
-        nt.links.new(m2.outputs[0], s.inputs[0])
-        m = nt.nodes.new("ShaderNodeMath")
-        m.operation = "MULTIPLY_ADD"
-        nt.links.new(s.outputs[0], m.inputs[0])
-        m.inputs[1].default_value = amp
-        m.inputs[2].default_value = 1.0
-        return m.outputs[0]
+        node = scene_kit.math_node
+        arg = node(nt, "MULTIPLY_ADD", v, b, node(nt, "MULTIPLY", u, a))
+        return node(nt, "MULTIPLY_ADD", node(nt, op, arg), amp, 1.0)
 
     comb = nt.nodes.new("ShaderNodeCombineXYZ")
     nt.links.new(wave("SINE", 3, x, 2, y, 0.5), comb.inputs[0])
     nt.links.new(wave("COSINE", 3, y, -2, z, 0.5), comb.inputs[1])
     nt.links.new(wave("SINE", 2, z, 3, x, 0.4), comb.inputs[2])
-    mul = nt.nodes.new("ShaderNodeVectorMath")
-    mul.operation = "MULTIPLY"
-    nt.links.new(comb.outputs[0], mul.inputs[0])
-    nt.links.new(bb.outputs[0], mul.inputs[1])
-    nt.links.new(mul.outputs[0], nt.nodes["Background"].inputs["Color"])
-
-
-def emission_material(name, temperature=None, rgb=None, strength=4.0):
-    m = bpy.data.materials.new(name)
-    nt = m.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    em.inputs["Strength"].default_value = strength
-    if temperature is not None:
-        bb = nt.nodes.new("ShaderNodeBlackbody")
-        bb.inputs["Temperature"].default_value = temperature
-        nt.links.new(bb.outputs[0], em.inputs["Color"])
-    else:
-        em.inputs["Color"].default_value = (*rgb, 1.0)
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
-    return m
+    mul = scene_kit.math_node(nt, "MULTIPLY", comb.outputs[0], bb.outputs[0], vector=True)
+    nt.links.new(mul, nt.nodes["Background"].inputs["Color"])
 
 
 def objects_scene(samples=16):
     """Blackbody and RGB spheres, a diffuse floor, a 2500 K point light, a dim RGB world."""
     sc = new_scene(48, 32, samples=samples, filter_width=1.5)
-    for name, loc, mat in (("hot", (-1.2, 5, 0), emission_material("hot", 3000.0)),
-                           ("rgb", (1.3, 6, 0.3), emission_material("rgb", rgb=(0.2, 0.8, 0.4)))):
+    emission = scene_kit.emission_material
+    for name, loc, mat in (("hot", (-1.2, 5, 0), emission("hot", 3000.0, strength=4.0)),
+                           ("rgb", (1.3, 6, 0.3), emission("rgb", rgb=(0.2, 0.8, 0.4),
+                                                           strength=4.0))):
         bpy.ops.mesh.primitive_uv_sphere_add(radius=0.8, location=loc, segments=16,
                                              ring_count=8)
         bpy.context.object.name = name

@@ -18,9 +18,16 @@ Use :func:`build` from a process that imports ``bpy``; run as a script
 """
 
 import math
+import os
 import sys
 
 import numpy as np
+
+#: sample_scenes/, for scene_kit (imported in :func:`build`: this module loads without bpy).
+_SCENES = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir,
+                                        os.pardir, "sample_scenes"))
+if _SCENES not in sys.path:
+    sys.path.insert(0, _SCENES)
 
 SKY_T = 5900.0
 DOT_T = 10000.0
@@ -65,59 +72,37 @@ def _sky_world(bpy):
     return w
 
 
-def _dot_material(bpy):
-    m = bpy.data.materials.new(f"Dot {int(DOT_T)}K")
+def _dot_material(kit):
+    """Transparent + Emission(Blackbody(DOT_T)) of strength DOT_STRENGTH · |N·I|^DOT_POWER."""
+    m = kit.emission_material(f"Dot {int(DOT_T)}K", DOT_T)
     nt = m.node_tree
-    for n in list(nt.nodes):
-        nt.nodes.remove(n)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
     add = nt.nodes.new("ShaderNodeAddShader")
     tr = nt.nodes.new("ShaderNodeBsdfTransparent")
-    em = nt.nodes.new("ShaderNodeEmission")
-    bb = nt.nodes.new("ShaderNodeBlackbody")
-    bb.inputs["Temperature"].default_value = DOT_T
     geo = nt.nodes.new("ShaderNodeNewGeometry")
-    dot = nt.nodes.new("ShaderNodeVectorMath")
-    dot.operation = "DOT_PRODUCT"
-    ab = nt.nodes.new("ShaderNodeMath")
-    ab.operation = "ABSOLUTE"
-    pw = nt.nodes.new("ShaderNodeMath")
-    pw.operation = "POWER"
-    pw.inputs[1].default_value = DOT_POWER
-    k = nt.nodes.new("ShaderNodeMath")
-    k.operation = "MULTIPLY"
-    k.inputs[1].default_value = DOT_STRENGTH
-    nt.links.new(geo.outputs["Normal"], dot.inputs[0])
-    nt.links.new(geo.outputs["Incoming"], dot.inputs[1])
-    nt.links.new(dot.outputs["Value"], ab.inputs[0])
-    nt.links.new(ab.outputs[0], pw.inputs[0])
-    nt.links.new(pw.outputs[0], k.inputs[0])
-    nt.links.new(k.outputs[0], em.inputs["Strength"])
-    nt.links.new(bb.outputs["Color"], em.inputs["Color"])
+    n_dot_i = kit.math_node(nt, "DOT_PRODUCT", geo.outputs["Normal"], geo.outputs["Incoming"],
+                            vector=True)
+    strength = kit.math_node(nt, "MULTIPLY", kit.math_node(
+        nt, "POWER", kit.math_node(nt, "ABSOLUTE", n_dot_i), DOT_POWER), DOT_STRENGTH)
+    em = nt.nodes["Emission"]
+    nt.links.new(strength, em.inputs["Strength"])
     nt.links.new(tr.outputs[0], add.inputs[0])
     nt.links.new(em.outputs[0], add.inputs[1])
-    nt.links.new(add.outputs[0], out.inputs["Surface"])
+    # Add Shader → Output (replaces Emission → Output)
+    nt.links.new(add.outputs[0], nt.nodes["Material Output"].inputs["Surface"])
     return m
 
 
 def build(resolution=(192, 128), samples=2, path=None):
     """Build the scene in a fresh file (factory settings); save it to ``path`` if given."""
     import bpy
+    import scene_kit
 
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    sc = bpy.context.scene
-    sc.render.engine = "CYCLES"
-    sc.cycles.device = "CPU"
-    sc.cycles.samples = samples
-    sc.cycles.use_denoising = False
-    sc.cycles.use_adaptive_sampling = False
-    sc.cycles.filter_width = 0.01
+    sc = scene_kit.fresh_scene(resolution=resolution, samples=samples, adaptive_sampling=False,
+                               filter_width=0.01, view_transform="Standard",
+                               factory_settings=True)
     sc.cycles.transparent_max_bounces = 8
-    sc.render.resolution_x, sc.render.resolution_y = resolution
-    sc.render.resolution_percentage = 100
-    sc.view_settings.view_transform = "Standard"
     sc.world = _sky_world(bpy)
-    mat = _dot_material(bpy)
+    mat = _dot_material(scene_kit)
     # Mesh radius so that the polygon silhouette's mean radius subtends DOT_RADIUS.
     r = DOT_DISTANCE * math.sin(DOT_RADIUS)
     segs, rings = 48, 24
@@ -131,16 +116,8 @@ def build(resolution=(192, 128), samples=2, path=None):
             sc.collection.objects.link(ob)
         ob.name = f"Dot {i:02d}"
         ob.location = tuple(float(c) * DOT_DISTANCE for c in d)
-    cd = bpy.data.cameras.new("Camera")
-    cd.lens = CAMERA_LENS
-    cd.sensor_width = CAMERA_SENSOR
-    cd.sensor_fit = "AUTO"
-    cd.clip_start = 0.1
-    cd.clip_end = 1000.0
-    cam = bpy.data.objects.new("Camera", cd)
-    cam.rotation_euler = CAMERA_EULER
-    sc.collection.objects.link(cam)
-    sc.camera = cam
+    scene_kit.add_camera(rotation=CAMERA_EULER, lens=CAMERA_LENS, sensor_width=CAMERA_SENSOR,
+                         clip=(0.1, 1000.0))  # sensor fit: AUTO
     if path:
         bpy.ops.wm.save_as_mainfile(filepath=str(path))
     return sc

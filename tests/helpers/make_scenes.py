@@ -7,56 +7,38 @@
 * ``ortho.blend``: the sky scene with an orthographic camera.
 """
 
-import math
 import os
 import sys
 
 import bpy
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, os.pardir,
+                                "sample_scenes"))
+import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
 
 out = sys.argv[1]
 os.makedirs(out, exist_ok=True)
 
 
 def emission(name, temperature, strength, pattern=False):
-    mat = bpy.data.materials.new(name)
-    mat.use_nodes = True
+    """Emission(Blackbody(T)); with ``pattern``, its strength a checker of 1 and 0."""
+    if not pattern:
+        return scene_kit.emission_material(name, temperature, strength=strength)
+    mat = scene_kit.emission_material(name, temperature)
     nt = mat.node_tree
-    nt.nodes.clear()
-    o = nt.nodes.new("ShaderNodeOutputMaterial")
-    e = nt.nodes.new("ShaderNodeEmission")
-    b = nt.nodes.new("ShaderNodeBlackbody")
-    b.inputs["Temperature"].default_value = temperature
-    nt.links.new(b.outputs[0], e.inputs["Color"])
-    if pattern:
-        tc = nt.nodes.new("ShaderNodeTexCoord")
-        ck = nt.nodes.new("ShaderNodeTexChecker")
-        ck.inputs["Scale"].default_value = 6.0
-        ck.inputs["Color1"].default_value = (1, 1, 1, 1)
-        ck.inputs["Color2"].default_value = (0.2, 0.2, 0.2, 1)
-        m = nt.nodes.new("ShaderNodeMath")
-        m.operation = "MULTIPLY"
-        m.inputs[1].default_value = strength
-        nt.links.new(tc.outputs["Generated"], ck.inputs["Vector"])
-        nt.links.new(ck.outputs["Fac"], m.inputs[0])
-        nt.links.new(m.outputs[0], e.inputs["Strength"])
-    else:
-        e.inputs["Strength"].default_value = strength
-    nt.links.new(e.outputs[0], o.inputs["Surface"])
+    tc = nt.nodes.new("ShaderNodeTexCoord")
+    ck = nt.nodes.new("ShaderNodeTexChecker")
+    ck.inputs["Scale"].default_value = 6.0
+    ck.inputs["Color1"].default_value = (1, 1, 1, 1)
+    ck.inputs["Color2"].default_value = (0.2, 0.2, 0.2, 1)
+    nt.links.new(tc.outputs["Generated"], ck.inputs["Vector"])
+    nt.links.new(scene_kit.math_node(nt, "MULTIPLY", ck.outputs["Fac"], strength),
+                 nt.nodes["Emission"].inputs["Strength"])
     return mat
 
 
-bpy.ops.wm.read_homefile(use_empty=True)
-scene = bpy.context.scene
-scene.render.engine = "CYCLES"
-scene.cycles.samples = 4
-scene.cycles.use_denoising = False
-scene.render.resolution_x, scene.render.resolution_y = 32, 24
-scene.render.resolution_percentage = 100
-scene.view_settings.view_transform = "Standard"
-w = bpy.data.worlds.new("W")
-w.use_nodes = True
-w.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
-scene.world = w
+scene = scene_kit.fresh_scene(resolution=(32, 24), samples=4, view_transform="Standard",
+                              world="W")
 bpy.ops.mesh.primitive_uv_sphere_add(radius=20, segments=32, ring_count=16)
 sky = bpy.context.active_object
 sky.data.materials.append(emission("Sky 5900K", 5900.0, 1.0, pattern=True))
@@ -64,11 +46,7 @@ bpy.ops.mesh.primitive_cube_add(size=2, location=(0, 6, 0))
 bpy.context.active_object.data.materials.append(emission("Box 3500K", 3500.0, 2.0))
 bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "nocam.blend"))
 
-cd = bpy.data.cameras.new("Camera")
-cam = bpy.data.objects.new("Camera", cd)
-cam.rotation_euler = (math.pi / 2, 0, 0)
-scene.collection.objects.link(cam)
-scene.camera = cam
+cd = scene_kit.add_camera().data  # looking along +Y
 bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "sky.blend"))
 scene.render.engine = "BLENDER_WORKBENCH"
 bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "workbench.blend"))
