@@ -1,9 +1,10 @@
-"""starbow.addon.core.exr: the pure-Python EXR reader/writer against the OpenEXR package (the
-independent reference) and against what Blender 5.0 writes and reads."""
+"""starbow.addon.core.exr: Starbow's layer over the OpenEXR package (atomic writes, typed
+attributes, one-line errors, Blender's multilayer files), checked against files the OpenEXR
+package writes and reads directly and against what Blender 5 writes and reads."""
 
 import os
-import struct
-import zlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -20,6 +21,9 @@ OE_COMP = {
     "zips": OpenEXR.ZIPS_COMPRESSION,
     "zip": OpenEXR.ZIP_COMPRESSION,
     "piz": OpenEXR.PIZ_COMPRESSION,
+    "zstd": OpenEXR.ZSTD_COMPRESSION,
+    "pxr24": OpenEXR.PXR24_COMPRESSION,
+    "b44": OpenEXR.B44_COMPRESSION,
     "dwaa": OpenEXR.DWAA_COMPRESSION,
 }
 STORE = {"half": np.float16, "float": np.float32}
@@ -90,7 +94,7 @@ SHAPES = [(1, 1), (17, 33), (40, 64)]
 # ours -> OpenEXR
 # ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("compression", ["none", "zips", "zip"])
+@pytest.mark.parametrize("compression", ["none", "rle", "zips", "zip", "piz", "zstd"])
 @pytest.mark.parametrize("pixel_type", ["half", "float"])
 @pytest.mark.parametrize("shape", SHAPES)
 @pytest.mark.parametrize("smooth", [False, True])
@@ -118,19 +122,32 @@ def test_ours_read_by_openexr(tmp_path, compression, pixel_type, shape, smooth):
         same(ours[n], ref[n].astype(np.float32))
 
 
-def test_zip_really_compresses_and_blocks_are_16_lines(tmp_path):
+@pytest.mark.parametrize("compression", ["zip", "zips", "zstd"])  # (PIZ suits half data)
+def test_compression_really_compresses(tmp_path, compression):
     chans = make_channels((50, 64), ["R", "G", "B"], smooth=True)
     raw = sum(a.nbytes for a in chans.values())
     path = tmp_path / "z.exr"
-    exr.write_exr(path, chans, compression="zip")
-    assert os.path.getsize(path) < raw / 2
-    data = path.read_bytes()
-    # single-part scan-line, ceil(50 / 16) = 4 chunks starting at y = 0, 16, 32, 48
-    _, pos, flags = exr._parse_headers(data)
-    assert flags == 2
-    offsets = np.frombuffer(data, "<u8", 4, pos)
-    assert [struct.unpack_from("<i", data, int(o))[0] for o in offsets] == [0, 16, 32, 48]
+    exr.write_exr(path, chans, compression=compression)
+    exr.write_exr(tmp_path / "n.exr", chans, compression="none")
+    assert os.path.getsize(path) < raw / 2 < os.path.getsize(tmp_path / "n.exr")
     same(oe_read(path)["G"], chans["G"])
+
+
+@pytest.mark.parametrize("compression, pixel_type", [
+    ("pxr24", "float"), ("b44", "half"), ("dwaa", "half")])
+def test_lossy_compressions_are_readable(tmp_path, compression, pixel_type):
+    y, x = np.mgrid[0:32, 0:48].astype(np.float32)
+    ramp = {"R": 1.0 + x / 48.0, "G": 1.0 + y / 32.0, "B": np.full_like(x, 0.5)}
+    path = tmp_path / "lossy.exr"
+    exr.write_exr(path, ramp, compression=compression, pixel_type=pixel_type)
+    got, attrs = exr.read_exr(path)
+    assert attrs["compression"] == compression
+    ref = oe_read(path)
+    for k in ramp:
+        same(got[k], ref[k].astype(np.float32))  # we read what the library reads
+        assert np.allclose(got[k], ramp[k], rtol=0.01)
+    if compression == "pxr24":  # 24-bit floats: 15 mantissa bits kept
+        assert np.allclose(got["R"], ramp["R"], rtol=2.0 ** -15, atol=0)
 
 
 def test_mixed_and_uint_pixel_types(tmp_path):
@@ -166,15 +183,15 @@ def test_long_channel_names(tmp_path):
     assert len(name) > 31
     chans = {name: nasty((3, 4), 0), "G": nasty((3, 4), 1)}
     exr.write_exr(tmp_path / "long.exr", chans)
-    assert struct.unpack_from("<i", (tmp_path / "long.exr").read_bytes(), 4)[0] & 0x400
     same(oe_read(tmp_path / "long.exr")[name], chans[name])
+    same(exr.read_exr(tmp_path / "long.exr")[0][name], chans[name])
 
 
 # ---------------------------------------------------------------------------------------------
 # OpenEXR -> ours
 # ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("compression", ["none", "rle", "zips", "zip"])
+@pytest.mark.parametrize("compression", ["none", "rle", "zips", "zip", "piz"])
 @pytest.mark.parametrize("pixel_type", ["half", "float", "uint"])
 @pytest.mark.parametrize("shape", SHAPES)
 def test_openexr_read_by_ours(tmp_path, compression, pixel_type, shape):
@@ -216,13 +233,13 @@ def test_openexr_offset_data_window_and_decreasing_y(tmp_path):
 
 
 @pytest.mark.parametrize("compression", ["piz", "dwaa"])
-def test_unsupported_compression_is_named(tmp_path, compression):
+def test_header_alone(tmp_path, compression):
     path = tmp_path / "p.exr"
-    oe_write(path, make_channels((8, 8), ["R"]), compression)
-    with pytest.raises(ValueError, match=compression.upper()):
-        exr.read_exr(path)
-    # the header alone is still readable
-    assert exr.read_exr_header(path)["compression"] == compression
+    oe_write(path, make_channels((8, 8), ["R", "G"]), compression, {"note": "n"})
+    hdr = exr.read_exr_header(path)
+    assert hdr["compression"] == compression and hdr["note"] == "n"
+    assert hdr["channels"] == {"G": None, "R": None}  # no pixel types without the pixels
+    assert exr.read_exr(path)[1]["channels"] == {"G": "float", "R": "float"}
 
 
 def test_multipart_file_from_openexr(tmp_path):
@@ -293,18 +310,20 @@ def test_attributes_round_trip(tmp_path):
     assert got["compression"] == "zip" and got["lineOrder"] == "increasing_y"
     assert got["displayWindow"] == got["dataWindow"] == ((0, 0), (2, 1))
     assert got["screenWindowCenter"] == (0.0, 0.0) and got["screenWindowWidth"] == 1.0
-    types = exr.read_exr_parts(path)[0].attribute_types
-    assert types["starbow.beta"] == "double" and types["starbow.observer_f"] == "v3f"
-    assert types["starbow.faceSize"] == "float" and types["starbow.observer"] == "v3d"
-    assert exr.read_exr_header(path) == got
+    assert exr.read_exr_header(path) == got | {"channels": {"R": None}}
 
     ref = oe_header(path)
     assert ref["starbow.version"] == "0.1.0"
     assert ref["starbow.frame"] == 42
-    assert ref["starbow.beta"] == pytest.approx(0.123456789012345, abs=0, rel=1e-15)
-    assert ref["starbow.faceSize"] == 0.25
-    assert np.allclose(ref["starbow.observer"], (1.5, -2.25, 1e-7), rtol=1e-15)
+    # the OpenEXR package hands a double back as a float64 array of one value
+    assert ref["starbow.beta"].dtype == np.float64 and ref["starbow.beta"].tolist() == [
+        0.123456789012345]
+    assert isinstance(ref["starbow.faceSize"], float) and ref["starbow.faceSize"] == 0.25
+    assert ref["starbow.observer"].dtype == np.float64  # v3d
+    assert ref["starbow.observer"].tolist() == [1.5, -2.25, 1e-7]
+    assert ref["starbow.observer_f"].dtype == np.float32  # v3f
     assert np.array_equal(ref["starbow.observer_f"], np.array([1.5, -2.25, 3.0], np.float32))
+    assert ref["starbow.temps"] == [3000.0, 5900.0, 9000.0, 12000.0]  # floatvector
     assert list(ref["starbow.pixel"]) == [3, 4]
     assert list(ref["starbow.passes"]) == ["T3000", "T5900"]
     assert np.array_equal(np.array(ref["starbow.m"]).reshape(4, 4), np.eye(4))
@@ -321,11 +340,28 @@ def test_attributes_written_by_openexr_are_read(tmp_path):
         "hello", 7, 0.5, (1.0, 2.0, 3.0), ["a", "bc"])
 
 
+def test_short_float_and_string_vectors_keep_their_type(tmp_path):
+    """A radiance map with one temperature: a floatvector of one value stays a list (it must
+    not come back as a double), and so do short float vectors next to v2d/v3d."""
+    path = tmp_path / "fv.exr"
+    attrs = {"t1": exr.Attribute("floatvector", [5900.0]),
+             "t2": exr.Attribute("floatvector", [3000.0, 5900.0]),
+             "t3": exr.Attribute("floatvector", (3000, 5900, 6504)),
+             "v2": (0.5, 0.25), "d": 2.5, "s1": ["only"]}
+    exr.write_exr(path, {"R": np.zeros((2, 2))}, attributes=attrs)
+    _, got = exr.read_exr(path)
+    assert got["t1"] == [5900.0] and got["t2"] == [3000.0, 5900.0]
+    assert got["t3"] == [3000.0, 5900.0, 6504.0]
+    assert got["v2"] == (0.5, 0.25) and got["d"] == 2.5 and got["s1"] == ["only"]
+
+
 def test_bad_attributes_rejected_before_anything_is_written(tmp_path):
     path = tmp_path / "x.exr"
     one = {"R": np.zeros((2, 2))}
     for bad in ({"channels": "x"}, {"compression": 1}, {"dataWindow": (0, 0, 1, 1)},
-                {"x": object()}, {"x": []}, {"": "empty name"}, {"x": 2**40},
+                {"x": object()}, {"x": []}, {"": "empty name"}, {"x": 2**40}, {"x": -2**31 - 1},
+                {"x": exr.Attribute("int", 0.5)}, {"x": exr.Attribute("v2i", (0.5, 1))},
+                {"x": exr.Attribute("floatvector", [])}, {"x": exr.Attribute("string", 3)},
                 {"x": exr.Attribute("v3f", (1, 2))}, {"x": exr.Attribute("nonsense", 1)}):
         with pytest.raises(ValueError):
             exr.write_exr(path, one, attributes=bad)
@@ -414,12 +450,12 @@ def test_write_into_missing_directory(tmp_path):
     ({"": np.zeros((2, 2))}, {}),
     ({"a\0b": np.zeros((2, 2))}, {}),
     ({"x" * 256: np.zeros((2, 2))}, {}),
-    ({"R": np.zeros((2, 2))}, {"compression": "piz"}),
+    ({"R": np.zeros((2, 2))}, {"compression": "lzw"}),
+    ({"R": np.zeros((2, 2))}, {"compression": "num_compression_methods"}),
     ({"R": np.zeros((2, 2))}, {"pixel_type": "double"}),
     ({"R": np.zeros((2, 2))}, {"pixel_type": "uint"}),            # float data as uint
     ({"R": -np.ones((2, 2), int)}, {"pixel_type": "uint"}),       # negative uint
     ({"R": np.zeros((2, 2))}, {"pixel_type": {"G": "half"}}),     # names a missing channel
-    ({"R": np.zeros((2, 2))}, {"zip_level": 12}),
     ({"R": np.zeros((2, 2))}, {"attributes": {"displayWindow": exr.Attribute("v2i", (1, 2))}}),
 ])
 def test_write_rejects_bad_input(tmp_path, channels, kwargs):
@@ -447,15 +483,17 @@ def test_read_not_an_exr(tmp_path):
         exr.read_exr_header(p)
 
 
-def test_tiled_file_rejected(tmp_path):
+def test_tiled_file_is_read(tmp_path):
     p = tmp_path / "tiled.exr"
     tiles = OpenEXR.TileDescription()
     tiles.xSize = tiles.ySize = 8
     tiles.mode = OpenEXR.ONE_LEVEL
+    r = nasty((16, 20), 4)
     OpenEXR.File({"type": OpenEXR.tiledimage, "compression": OpenEXR.ZIP_COMPRESSION,
-                  "tiles": tiles}, {"R": np.zeros((16, 16), np.float32)}).write(str(p))
-    with pytest.raises(ValueError, match="tiled"):
-        exr.read_exr(p)
+                  "tiles": tiles}, {"R": r.copy()}).write(str(p))
+    got, attrs = exr.read_exr(p)
+    assert attrs["type"] == "tiledimage"
+    same(got["R"], r)
 
 
 @pytest.mark.parametrize("compression", ["none", "zip"])
@@ -465,16 +503,14 @@ def test_every_truncation_gives_a_clear_error(tmp_path, compression):
                   attributes={"note": "x" * 40}, compression=compression)
     data = src.read_bytes()
     cut = tmp_path / "cut.exr"
-    _, pos, _ = exr._parse_headers(data)
-    first_chunk = pos + 8 * (2 if compression == "zip" else 20)
-    # every cut in the header, offset table and first chunk header; then every 5th byte
-    for n in list(range(first_chunk + 16)) + list(range(first_chunk + 16, len(data), 5)):
+    # every cut in the first 700 bytes (header, offset table, first chunk); then every 7th byte
+    for n in list(range(700)) + list(range(700, len(data), 7)):
         cut.write_bytes(data[:n])
         with pytest.raises(ValueError) as info:
             exr.read_exr(cut)
         msg = str(info.value)
-        assert "\n" not in msg and str(cut) in msg
-        assert not isinstance(info.value.__cause__, struct.error)
+        assert "\n" not in msg and msg.startswith(str(cut)), msg
+        assert info.value.__cause__ is None
 
 
 def test_corrupted_bytes_never_leak_low_level_errors(tmp_path):
@@ -500,16 +536,27 @@ def test_corrupt_zip_stream(tmp_path):
     exr.write_exr(src, {"R": np.full((16, 16), 0.5)}, compression="zip")
     data = bytearray(src.read_bytes())
     assert len(data) < 16 * 16 * 4  # the chunk is really compressed
-    _, pos, _ = exr._parse_headers(bytes(data))
-    (off,) = struct.unpack_from("<Q", data, pos)
-    data[off + 8:off + 16] = b"\xff" * 8  # breaks the zlib header
+    # the one chunk (a short zlib stream) is the file's tail
+    data[-10:] = b"\xff" * 10
     src.write_bytes(bytes(data))
-    with pytest.raises(ValueError, match="corrupt"):
+    with pytest.raises(ValueError, match="corrupt") as info:
         exr.read_exr(src)
+    assert "\n" not in str(info.value)
+
+
+def test_import_is_cheap_and_lazy():
+    """import starbow.addon.core(.exr) does not import OpenEXR (nor bpy); writing does."""
+    code = ("import sys, numpy as np; from starbow.addon.core import exr, radiance_map; "
+            "assert 'OpenEXR' not in sys.modules and 'bpy' not in sys.modules; "
+            "import tempfile, os; d = tempfile.mkdtemp(); p = os.path.join(d, 'a.exr'); "
+            "exr.write_exr(p, {'R': np.zeros((2, 2))}); assert 'OpenEXR' in sys.modules")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert r.returncode == 0, r.stderr
 
 
 # ---------------------------------------------------------------------------------------------
-# helpers: pass grouping and Blender orientation
+# helpers: pass grouping
 # ---------------------------------------------------------------------------------------------
 
 def test_group_and_ungroup_passes():
@@ -540,15 +587,6 @@ def test_group_and_ungroup_passes():
     assert list(exr.ungroup_passes({"S.V": np.zeros((2, 2))})) == ["S.V.V"]
     with pytest.raises(ValueError):
         exr.ungroup_passes({"S.X": np.zeros((2, 2, 5))})
-
-
-def test_blender_pixel_helpers():
-    h, w = 3, 2
-    img = np.arange(h * w * 4, dtype=np.float32).reshape(h, w, 4)   # row 0 = top
-    flat = exr.to_blender_pixels(img)
-    assert flat.shape == (h * w * 4,)
-    assert np.array_equal(flat[:4], img[-1, 0])                     # Blender starts bottom-left
-    assert np.array_equal(exr.from_blender_pixels(flat, w, h), img)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -722,22 +760,3 @@ def test_blender_reads_two_token_names_as_multilayer(bpy, tmp_path):
     assert {"T5900", "T6500"} <= {o.name for o in node.outputs if o.enabled}
     bpy.data.images.remove(img)
     bpy.data.node_groups.remove(tree)
-
-
-def test_zip_transform_matches_reference_bytes():
-    """The predictor + interleave, checked against a literal transcription of the spec."""
-    rng = np.random.default_rng(9)
-    for n in (1, 2, 3, 10, 101):
-        raw = rng.integers(0, 256, n, dtype=np.uint8)
-        b = raw.tobytes()
-        t = b[0::2] + b[1::2]
-        ref = bytearray(t)
-        for i in range(n - 1, 0, -1):
-            ref[i] = (t[i] - t[i - 1] + 128) & 0xFF
-        got = exr._interleave_predict(raw, np.empty(n, np.uint8), np.empty(n, np.uint8))
-        assert got.tobytes() == bytes(ref)
-        out = np.empty(n, np.uint8)
-        exr._unpredict_deinterleave(got, out, np.empty(n, np.uint8))
-        assert out.tobytes() == b
-    # and a zlib stream of it is what a ZIP chunk holds
-    assert zlib.decompress(zlib.compress(bytes(ref))) == bytes(ref)
