@@ -1,6 +1,9 @@
-"""The extension: Blender's validator accepts it, the zip ships only what it needs, and it
-installs, enables and disables cleanly in an isolated bpy session."""
+"""The extension: Blender's validator accepts it, tools/build_extension.py builds one zip per
+platform with that platform's OpenEXR wheels, the zip ships only what it needs, and it installs,
+enables and disables cleanly in an isolated bpy session, where Starbow's EXR code runs on the
+OpenEXR unpacked from the bundled wheel (the environment's own OpenEXR is hidden there)."""
 
+import importlib.util
 import json
 import os
 import subprocess
@@ -13,32 +16,58 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def blender_ext_tool():
-    import importlib.util
+def _build_tool():
+    spec = importlib.util.spec_from_file_location("build_extension",
+                                                  ROOT / "tools" / "build_extension.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
 
-    spec = importlib.util.find_spec("bpy")
-    base = Path(spec.origin).parent
-    tool = next(base.glob("*/scripts/addons_core/bl_pkg/cli/blender_ext.py"), None)
-    assert tool is not None, "bpy wheel has no blender_ext.py"
-    return tool
+
+build_extension = _build_tool()
 
 
 @pytest.fixture(scope="module")
-def built_zip(tmp_path_factory):
+def built_zips(tmp_path_factory):
+    """All platform zips, built by tools/build_extension.py.  The wheels are downloaded into
+    wheels/ once (PyPI); without network and without them there, this fails, saying so: an
+    extension without its wheels cannot read or write EXR files, so skipping would hide that."""
     out = tmp_path_factory.mktemp("ext")
-    tool = blender_ext_tool()
-    v = subprocess.run([sys.executable, str(tool), "validate", str(ROOT)],
-                       capture_output=True, text=True)
-    assert v.returncode == 0, v.stdout + v.stderr
-    b = subprocess.run([sys.executable, str(tool), "build", "--source-dir", str(ROOT),
-                        "--output-dir", str(out)], capture_output=True, text=True)
-    assert b.returncode == 0, b.stdout + b.stderr
-    zips = list(out.glob("starbow-*.zip"))
-    assert len(zips) == 1
-    v2 = subprocess.run([sys.executable, str(tool), "validate", str(zips[0])],
-                        capture_output=True, text=True)
-    assert v2.returncode == 0, v2.stdout + v2.stderr
-    return zips[0]
+    try:
+        return build_extension.build(out, ROOT)
+    except build_extension.BuildError as exc:
+        pytest.fail(f"cannot build the extension: {exc}", pytrace=False)
+
+
+@pytest.fixture(scope="module")
+def built_zip(built_zips):
+    """The zip for the platform these tests run on."""
+    return built_zips[build_extension.this_platform()]
+
+
+def test_one_zip_per_platform_with_its_wheels(built_zips):
+    assert sorted(built_zips) == sorted(build_extension.PLATFORMS)
+    for plat, z in built_zips.items():
+        names = zipfile.ZipFile(z).namelist()
+        wheels = sorted(Path(n).name for n in names if n.endswith(".whl"))
+        assert len(wheels) == len(build_extension.PYTHON_VERSIONS), (plat, wheels)
+        for py in build_extension.PYTHON_VERSIONS:  # exactly one per Python, of this platform
+            assert sum(build_extension.wheel_matches(w, py, plat) for w in wheels) == 1, (
+                plat, py, wheels)
+        manifest = zipfile.ZipFile(z).read("blender_manifest.toml").decode()
+        assert f'platforms = ["{plat}"]' in manifest  # the tool's generated section
+
+
+def test_manifest_lists_the_wheels_that_were_downloaded():
+    import tomllib
+
+    m = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    assert sorted(m["platforms"]) == sorted(build_extension.PLATFORMS)
+    assert len(m["wheels"]) == len(build_extension.PLATFORMS) * len(
+        build_extension.PYTHON_VERSIONS)
+    for w in m["wheels"]:
+        assert w.startswith("./wheels/openexr-3.5.3-") and (ROOT / w).is_file(), w
 
 
 def test_zip_ships_only_the_extension(built_zip):
@@ -46,7 +75,7 @@ def test_zip_ships_only_the_extension(built_zip):
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "addon/core/data/cie1931_2deg.csv" in names
     for banned in ("tests/", "benchmarks/", "sample_scenes/", "tools/", ".ci/", ".venv/",
-                   "pyproject.toml", "setup.sh", "constraints.txt"):
+                   "dist/", "pyproject.toml", "setup.sh", "constraints.txt"):
         assert not any(n.startswith(banned) for n in names), banned
     assert not any("__pycache__" in n for n in names)
 
@@ -59,6 +88,8 @@ def test_manifest_fields():
     assert m["blender_version_min"] == "5.0.0"
     assert m["license"] == ["SPDX:GPL-3.0-or-later"]
     assert "files" in m["permissions"]
+    for excluded in ("/wheels/", "wheels/"):  # the wheels must go into the zips
+        assert excluded not in m["build"]["paths_exclude_pattern"]
 
 
 def test_no_bl_info_and_relative_imports_only():
@@ -86,3 +117,12 @@ def test_install_enable_disable_in_isolated_session(built_zip, tmp_path):
     assert r["reenabled"]
     # Installed into the isolated user folder, not next to the sources.
     assert any((tmp_path / "user").rglob("blender_manifest.toml"))
+    user = os.path.realpath(tmp_path / "user")
+    assert os.path.realpath(r["exr_module"]).startswith(user)
+    # The environment's OpenEXR (r["hidden"]: where it was) was hidden, so none was importable
+    # before the install; after it, the one from the extension's wheel is, and Starbow's EXR
+    # code wrote and read a file with it.
+    assert r["openexr_before_install"] is None
+    assert os.path.realpath(r["openexr_file"]).startswith(user), r["openexr_file"]
+    assert "site-packages" in r["openexr_file"] and r["openexr_version"] == "3.5.3"
+    assert r["exr_round_trip"] and r["exr_attribute"] == [5900.0]
