@@ -22,7 +22,9 @@ top of it:
 
 Every compression the OpenEXR library knows is read (NONE, RLE, ZIPS, ZIP, PIZ, PXR24, B44,
 B44A, DWAA, DWAB, ZSTD, HTJ2K), scan-line and tiled parts alike.  Any of them can be written;
-for float32 data only NONE, RLE, ZIPS, ZIP, PIZ and ZSTD are lossless.
+for float32 data only NONE, RLE, ZIPS, ZIP, PIZ and ZSTD are lossless, and Blender 5.0-5.3
+cannot read ZSTD files (its image loader fails to decode them), so files that Blender must open
+use one of the other five.
 
 Image orientation
 -----------------
@@ -395,7 +397,11 @@ def write_exr(
         header[key] = _to_openexr(key, _infer_attribute(key, value))
 
     # The package replaces the arrays in the dict it is given by Channel objects: pass a copy.
-    image = OpenEXR.File(header, dict(converted))
+    try:
+        image = OpenEXR.File(header, dict(converted))
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: OpenEXR refuses the image "
+                         f"({' '.join(str(exc).split()) or 'error'})") from None
     _atomic_write(path, image.write, fsync)
 
 
@@ -481,8 +487,10 @@ def _open(path: str, header_only: bool):
         raise ValueError(f"{path}: empty file, not an OpenEXR file")
     if not OpenEXR.isOpenExrFile(path):
         raise ValueError(f"{path}: not an OpenEXR file (bad magic number)")
-    # The package reports a part whose pixels it cannot read by printing a warning and leaving
-    # the part out; catch that text and turn it into the error.
+    # The package reports a part whose pixels it cannot read by printing a warning (to
+    # sys.stdout) and leaving the part out; catch that text and turn it into the error.  (While
+    # a file is read, other threads' prints go to the same buffer: Starbow reads on the main
+    # thread.  The library's C core also reports such errors on stderr, out of Python's reach.)
     said = io.StringIO()
     try:
         with contextlib.redirect_stdout(said):

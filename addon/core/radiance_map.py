@@ -204,6 +204,9 @@ class RadianceMap:
             if k in attrs:
                 raise ValueError(f"attribute {k!r} is written by RadianceMap itself")
             attrs[k] = v
+        # ZIP: of the lossless compressions Blender can open (ZSTD it cannot), the smallest on
+        # rendered maps (half of NONE; PIZ is larger) at ~5x NONE's write time
+        # (benchmarks/bench_exr.py).
         exr.write_exr(os.fspath(path), exr.ungroup_passes(passes), attributes=attrs,
                       compression="zip", pixel_type="float")
 
