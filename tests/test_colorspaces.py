@@ -1,9 +1,8 @@
-"""Tests for starbow.addon.core.colorspaces: Blender 5.0 working-space matrices, planck_rgb."""
+"""Tests for starbow.addon.core.colorspaces: Blender 5.x working-space matrices, planck_rgb."""
 
 from __future__ import annotations
 
 import pathlib
-import re
 
 import colour
 import numpy as np
@@ -80,70 +79,100 @@ def test_acescg_matches_ocio_builtin_ap1_to_xyz_d65_bfd():
     np.testing.assert_allclose(colorspaces.rgb_to_xyz_matrix("ACEScg"), ocio, atol=1e-6)
 
 
-# --- against Blender's own config.ocio (skipped if the bpy wheel has no datafiles) ---------------
-def _blender_config() -> pathlib.Path | None:
-    try:
-        import importlib.util
+# --- against the running Blender's own OpenColorIO config (skipped without the bpy wheel) -------
+# What Blender uses is the OCIO processor from its ``cie_xyz_d65_interchange`` role (the XYZ of
+# the Blackbody and Wavelength nodes) to the working space; the config's scene reference drops
+# out of it.  Blender 5.0's config (OCIO 2.4) had the reference ``Linear CIE-XYZ E`` and reached
+# each space through ``xyz_E_to_D65.spimtx``; 5.2's and 5.3's (OCIO 2.5) have ``ACES2065-1``,
+# reach Rec.709/Rec.2020 through ``UTILITY - ACES-AP0_to_CIE-XYZ-D65_BFD`` and define ACEScg
+# by ``ACEScg_to_ACES2065-1``.  The processors are the same to 1e-15 in all three, so one set
+# of matrices serves every supported Blender; these tests ask the bundled PyOpenColorIO.
+def _blender_ocio():
+    """(PyOpenColorIO, the config) of the installed bpy wheel, or None."""
+    import importlib.util
+    import sys
 
+    try:
         spec = importlib.util.find_spec("bpy")
     except (ImportError, ValueError):
         return None
     if spec is None or not spec.submodule_search_locations:
         return None
     for root in spec.submodule_search_locations:
-        hits = sorted(pathlib.Path(root).glob("*/datafiles/colormanagement/config.ocio"))
-        if hits:
-            return hits[-1]
+        versions = sorted(pathlib.Path(root).glob("[0-9]*.[0-9]*"))
+        if not versions:
+            continue
+        config = versions[-1] / "datafiles" / "colormanagement" / "config.ocio"
+        site = sorted(versions[-1].glob("python/lib/python3*/site-packages"))
+        if not config.is_file() or not site:
+            continue
+        if str(site[-1]) not in sys.path:
+            sys.path.append(str(site[-1]))
+        try:
+            import PyOpenColorIO as ocio
+        except ImportError:
+            return None
+        return ocio, ocio.Config.CreateFromFile(str(config))
     return None
 
 
-CONFIG = _blender_config()
-needs_config = pytest.mark.skipif(CONFIG is None, reason="Blender's config.ocio not found")
+OCIO = _blender_ocio()
+needs_ocio = pytest.mark.skipif(OCIO is None, reason="bpy's OpenColorIO config not found")
 
 
-def _config_matrix(text: str, name: str) -> np.ndarray:
-    block = text.split(f"name: {name}\n", 1)[1].split("!<ColorSpace>", 1)[0]
-    m = re.search(r"MatrixTransform> \{matrix: \[([^\]]*)\]", block)
-    nums = [float(v) for v in m.group(1).split(",")]
-    return np.array(nums).reshape(4, 4)[:3, :3]
+def _processor_matrix(src: str, dst: str) -> np.ndarray:
+    """The 3 × 3 matrix of Blender's OCIO processor ``src`` → ``dst``, composed in float64.
+
+    OCIO expands builtin, file (.spimtx) and colour-space transforms into matrix ops; anything
+    else (a LUT, a curve) would make the space non-linear, and fails here.
+    """
+    ocio, config = OCIO
+    group = config.getProcessor(src, dst).createGroupTransform()
+    m = np.eye(4)
+    for t in group:
+        assert isinstance(t, ocio.MatrixTransform), f"{src} -> {dst}: {type(t).__name__}"
+        step = np.array(t.getMatrix(), dtype=np.float64).reshape(4, 4)
+        assert np.array_equal(step[3], [0, 0, 0, 1]) and not any(t.getOffset())
+        if t.getDirection() == ocio.TRANSFORM_DIR_INVERSE:
+            step = np.linalg.inv(step)
+        m = step @ m
+    return m[:3, :3]
 
 
-@needs_config
-@pytest.mark.parametrize("name", ["Linear Rec.709", "Linear Rec.2020"])
-def test_matrices_match_blender_config(name):
-    text = CONFIG.read_text(encoding="utf-8")
-    block = text.split(f"name: {name}\n", 1)[1].split("!<ColorSpace>", 1)[0]
-    # Both go through Blender's D65 XYZ first, then one matrix printed to 7 decimals.
-    assert "{src: Linear CIE-XYZ E, dst: Linear CIE-XYZ D65}" in block
-    np.testing.assert_allclose(
-        colorspaces.xyz_to_rgb_matrix(name), _config_matrix(text, name), rtol=0, atol=6e-8
-    )
+@needs_ocio
+@pytest.mark.parametrize("name", colorspaces.WORKING_SPACES)
+def test_matrices_match_the_running_blenders_ocio_processor(name):
+    ocio, config = OCIO
+    assert config.getColorSpace(name) is not None, f"Blender's config has no {name!r}"
+    got = _processor_matrix("cie_xyz_d65_interchange", name)
+    # Rec.709 and Rec.2020 are matrices printed to 7 decimals in the config (hence 6e-8);
+    # ACEScg comes from OCIO's builtins, in full double precision.
+    atol = 1e-12 if name == "ACEScg" else 6e-8
+    np.testing.assert_allclose(colorspaces.xyz_to_rgb_matrix(name), got, rtol=0, atol=atol)
+    # ... and OCIO's float32 CPU path, which Blender runs, agrees to float32 precision.
+    cpu = config.getProcessor("cie_xyz_d65_interchange", name).getDefaultCPUProcessor()
+    cols = np.array([cpu.applyRGB(list(e)) for e in np.eye(3)]).T
+    np.testing.assert_allclose(cols, got, rtol=0, atol=1e-6)
 
 
-@needs_config
-def test_acescg_definition_in_blender_config():
-    text = CONFIG.read_text(encoding="utf-8")
-    block = text.split("name: ACEScg\n", 1)[1].split("!<ColorSpace>", 1)[0]
-    assert "{src: Linear CIE-XYZ E, dst: Linear CIE-XYZ D65}" in block
-    assert 'UTILITY - ACES-AP1_to_CIE-XYZ-D65_BFD", direction: inverse' in block
+@needs_ocio
+def test_blenders_cie_xyz_role_is_d65_adapted():
+    # D65 white (Y = 1) through Blender's own processor is RGB (1, 1, 1) in every space: its XYZ
+    # is the colorimetric, D65-adapted one that CMF integration gives.
+    ocio, config = OCIO
+    assert config.getRoleColorSpace("cie_xyz_d65_interchange") == "Linear CIE-XYZ D65"
+    assert config.getRoleColorSpace("scene_linear") == colorspaces.DEFAULT_WORKING_SPACE
+    white = colour.xy_to_XYZ(D65)
+    for name in colorspaces.WORKING_SPACES:
+        np.testing.assert_allclose(_processor_matrix("cie_xyz_d65_interchange", name) @ white,
+                                   [1.0, 1.0, 1.0], atol=1e-6)
 
 
-@needs_config
-def test_blender_scene_reference_e_to_d65_is_bradford():
-    # The scene reference is XYZ-E; Linear CIE-XYZ D65 is reached by xyz_E_to_D65.spimtx, which
-    # is Bradford E → D65.  Every linear space goes E → D65 first, so the E white cancels and
-    # CMF-integrated (D65-colorimetric) XYZ goes straight through our matrices.
-    text = CONFIG.read_text(encoding="utf-8")
-    assert "reference: Linear CIE-XYZ E" in text
-    assert "cie_xyz_d65_interchange: Linear CIE-XYZ D65" in text
-    spimtx = (CONFIG.parent / "luts" / "xyz_E_to_D65.spimtx").read_text().split()
-    m = np.array([float(v) for v in spimtx]).reshape(3, 4)[:, :3]
-    # Bradford to the ASTM E308 D65 white (0.95047, 1, 1.08883), i.e. xy (0.312727, 0.329023):
-    # it cancels out of every E -> D65 -> RGB chain, so its white does not matter to us.
-    bradford = colour.adaptation.matrix_chromatic_adaptation_VonKries(
-        np.ones(3), np.array([0.95047, 1.0, 1.08883]), "Bradford"
-    )
-    np.testing.assert_allclose(m, bradford, atol=1e-8)
+@needs_ocio
+def test_blenders_luma_is_rec709_luminance():
+    _, config = OCIO
+    np.testing.assert_allclose(config.getDefaultLumaCoefs(),
+                               colorspaces.luminance_weights("Linear Rec.709"), atol=5e-5)
 
 
 # --- API ------------------------------------------------------------------------------------------

@@ -3,19 +3,69 @@
 from __future__ import annotations
 
 import decimal
+import math
 import warnings
 
 import colour
 import numpy as np
 import pytest
-import scipy.constants as sc
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.optimize import minimize_scalar
 
 from starbow.addon.core import spectra
 
 CMFS_NAME = "CIE 1931 2 Degree Standard Observer"
+
+# The 2019 SI defines h, c and k exactly; σ and Wien's b follow from them (computed below in
+# 50-digit arithmetic), so no constants table (scipy.constants) is needed.
+H, C, K = decimal.Decimal("6.62607015e-34"), decimal.Decimal(299792458), decimal.Decimal(
+    "1.380649e-23")
+
+
+def _si_derived():
+    """(σ, b) from h, c, k: σ = 2π⁵k⁴/(15h³c²); b = hc/(k x), x = 5(1 − e^−x) (x ≈ 4.965)."""
+    with decimal.localcontext() as ctx:
+        ctx.prec = 50
+        pi = decimal.Decimal("3.14159265358979323846264338327950288419716939937511")
+        sigma = 2 * pi**5 * K**4 / (15 * H**3 * C**2)
+        x = decimal.Decimal(5)
+        for _ in range(200):  # a contraction with factor 5e^-x ≈ 0.035
+            x = 5 * (1 - (-x).exp())
+        return float(sigma), float(H * C / (K * x))
+
+
+SIGMA_SI, WIEN_SI = _si_derived()
+
+
+def _trapezoid(y, x):
+    """∫ y dx by the trapezoidal rule (numpy 2 removed ``trapz``; ``trapezoid`` is new in 2.0)."""
+    y, x = np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64)
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(x)))
+
+
+def _argmax_log(f, lo, hi, tol=1e-13):
+    """The maximiser of a unimodal f on [lo, hi] by golden-section search (to ``tol``)."""
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = lo, hi
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > tol:
+        if fc > fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    return 0.5 * (a + b)
+
+
+def _peak_wavelength(t: float) -> float:
+    """The wavelength where ``spectra.planck(·, t)`` peaks, found numerically in ln λ."""
+    u = _argmax_log(lambda u: float(np.log(spectra.planck(math.exp(u), t))),
+                    math.log(0.3 * spectra.WIEN_B / t), math.log(3 * spectra.WIEN_B / t))
+    return math.exp(u)
 
 
 # --- CMF table ------------------------------------------------------------------------------
@@ -44,11 +94,14 @@ def test_cmf_table_is_cached_and_read_only():
 
 # --- constants --------------------------------------------------------------------------------
 def test_constants_match_codata():
-    assert spectra.C1L == pytest.approx(2 * sc.h * sc.c**2, rel=1e-15)
-    assert spectra.C2 == pytest.approx(sc.h * sc.c / sc.k, rel=1e-15)
-    assert spectra.C2 == pytest.approx(1.438776877e-2, rel=1e-9)
-    assert spectra.WIEN_B == pytest.approx(sc.Wien, rel=1e-9)
-    assert spectra.STEFAN_BOLTZMANN == pytest.approx(sc.Stefan_Boltzmann, rel=1e-9)
+    h, c, k = float(H), float(C), float(K)
+    assert spectra.C1L == pytest.approx(2 * h * c**2, rel=1e-15)
+    assert spectra.C2 == pytest.approx(h * c / k, rel=1e-15)
+    assert spectra.C2 == pytest.approx(1.438776877e-2, rel=1e-9)  # CODATA 2018
+    assert spectra.WIEN_B == pytest.approx(WIEN_SI, rel=1e-9)
+    assert spectra.WIEN_B == pytest.approx(2.897771955e-3, rel=1e-10)  # CODATA 2018
+    assert spectra.STEFAN_BOLTZMANN == pytest.approx(SIGMA_SI, rel=1e-9)
+    assert spectra.STEFAN_BOLTZMANN == pytest.approx(5.670374419e-8, rel=1e-10)  # CODATA 2018
 
 
 # --- Planck's law -------------------------------------------------------------------------------
@@ -57,9 +110,7 @@ def _planck_decimal(wl: float, t: float) -> float:
     with decimal.localcontext() as ctx:
         ctx.prec = 50
         ctx.Emax = 10**9  # e^{1.4e7} at 0.1 nm and 10 K
-        h, c, k = decimal.Decimal("6.62607015e-34"), decimal.Decimal(299792458), decimal.Decimal(
-            "1.380649e-23"
-        )
+        h, c, k = H, C, K
         lam, tt = decimal.Decimal(wl), decimal.Decimal(t)
         x = h * c / (lam * k * tt)
         return float(2 * h * c**2 / lam**5 / (x.exp() - 1))
@@ -132,13 +183,7 @@ def test_planck_rejects_bad_wavelength(wl):
 
 @pytest.mark.parametrize("t", [10.0, 300.0, 1000.0, 5772.0, 40000.0, 1e6, 1e8])
 def test_wien_displacement(t):
-    res = minimize_scalar(
-        lambda u: -np.log(spectra.planck(np.exp(u), t)),
-        bounds=(np.log(0.3 * spectra.WIEN_B / t), np.log(3 * spectra.WIEN_B / t)),
-        method="bounded",
-        options={"xatol": 1e-12},
-    )
-    assert np.exp(res.x) * t == pytest.approx(2.897771955e-3, rel=1e-7)
+    assert _peak_wavelength(t) * t == pytest.approx(WIEN_SI, rel=1e-7)
 
 
 @pytest.mark.parametrize("t", [10.0, 300.0, 1000.0, 5772.0, 40000.0, 1e6, 1e8])
@@ -146,21 +191,11 @@ def test_stefan_boltzmann(t):
     # π ∫ B dλ = σ T⁴ over a grid wide enough for this T: x = hc/(λkT) from 1e-4 to 1e3.
     lam = np.geomspace(spectra.C2 / (1e3 * t), spectra.C2 / (1e-4 * t), 200_001)
     b = spectra.planck(lam, t)
-    integral = np.trapz(b * lam, np.log(lam))  # ∫ B dλ = ∫ B λ d(ln λ)
-    assert np.pi * integral == pytest.approx(spectra.STEFAN_BOLTZMANN * t**4, rel=1e-6)
+    integral = _trapezoid(b * lam, np.log(lam))  # ∫ B dλ = ∫ B λ d(ln λ)
+    assert np.pi * integral == pytest.approx(SIGMA_SI * t**4, rel=1e-6)
 
 
 # --- DESIGN check 6 -------------------------------------------------------------------------------
-def _peak_wavelength(t: float) -> float:
-    res = minimize_scalar(
-        lambda u: -np.log(spectra.planck(np.exp(u), t)),
-        bounds=(np.log(0.3 * spectra.WIEN_B / t), np.log(3 * spectra.WIEN_B / t)),
-        method="bounded",
-        options={"xatol": 1e-12},
-    )
-    return float(np.exp(res.x))
-
-
 @pytest.mark.parametrize("d", [0.0070711, 0.2294, 0.4359, 1.0, 2.2942, 4.359, 141.42])
 @pytest.mark.parametrize("t", [1000.0, 5772.0, 40000.0])
 def test_check6_planck_closure(t, d):

@@ -1,25 +1,35 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""CIE XYZ → scene-linear RGB for Blender 5.0's three working spaces.
+"""CIE XYZ → scene-linear RGB for Blender 5.x's three working spaces.
 
 Pure numpy; never imports bpy or colour-science.
 
-How Blender 5.0 defines them (``datafiles/colormanagement/config.ocio``): the scene reference
-is ``Linear CIE-XYZ E`` and every linear space first goes ``Linear CIE-XYZ E`` → ``Linear
-CIE-XYZ D65`` (the Bradford E→D65 matrix ``xyz_E_to_D65.spimtx``), then
+What Blender applies is the OpenColorIO processor from the config's ``cie_xyz_d65_interchange``
+role (``Linear CIE-XYZ D65``: the XYZ of the Blackbody and Wavelength nodes) to the working
+space, so the config's scene reference cancels out.  The configs differ in how they get there
+(``datafiles/colormanagement/config.ocio``):
+
+- Blender 5.0 (OCIO 2.4): reference ``Linear CIE-XYZ E``; every linear space goes E → D65 by
+  the Bradford matrix ``xyz_E_to_D65.spimtx``, then one matrix; ACEScg is OCIO's builtin
+  ``UTILITY - ACES-AP1_to_CIE-XYZ-D65_BFD`` inverted.
+- Blender 5.2 LTS and 5.3 (OCIO 2.5): reference ``ACES2065-1``; Rec.709 and Rec.2020 go
+  through the builtin ``UTILITY - ACES-AP0_to_CIE-XYZ-D65_BFD`` and then the same matrices;
+  ACEScg is the builtin ``ACEScg_to_ACES2065-1`` (AP1 → AP0, same ACES white).
+
+Composed, the XYZ (D65) → RGB processors of the three versions agree to 1e-15, and these
+matrices match them to 4.8e-8 for Rec.709 and Rec.2020 (the config prints 7 decimals) and to
+3e-15 for ACEScg.  They are the same physical spaces:
 
 - ``Linear Rec.709``: the ITU-R BT.709 / sRGB matrix from its primaries and D65
-  (x, y) = (0.3127, 0.3290), printed in the config to 7 decimals;
+  (x, y) = (0.3127, 0.3290);
 - ``Linear Rec.2020``: the ITU-R BT.2020 matrix from its primaries and the same D65;
-- ``ACEScg``: OCIO's builtin ``UTILITY - ACES-AP1_to_CIE-XYZ-D65_BFD`` inverted, i.e. AP1
-  primaries with the ACES white (0.32168, 0.33767), Bradford-adapted to D65.
+- ``ACEScg``: AP1 primaries with the ACES white (0.32168, 0.33767), Bradford-adapted to D65.
 
-Blender's own XYZ (the Blackbody and Wavelength nodes, ``cie_xyz_d65_interchange``) is the
-D65-adapted one: colorimetric CIE 1931 XYZ, in which D65 has chromaticity (0.3127, 0.3290).
+Blender's XYZ is colorimetric CIE 1931 XYZ in which D65 has chromaticity (0.3127, 0.3290).
 That is exactly what integrating a spectrum against the CMFs gives, so the matrices below
-take CMF-integrated XYZ straight to Blender's scene-linear RGB; the E-white reference cancels
-out.  The constants were generated once with colour-science (``normalised_primary_matrix``
-and ``matrix_chromatic_adaptation_VonKries(..., 'Bradford')``); ``tests/test_colorspaces.py``
-re-derives them and checks them against the numbers printed in Blender's config.
+take CMF-integrated XYZ straight to Blender's scene-linear RGB.  The constants were generated
+once with colour-science (``normalised_primary_matrix`` and
+``matrix_chromatic_adaptation_VonKries(..., 'Bradford')``); ``tests/test_colorspaces.py``
+re-derives them and checks them against the running Blender's own OCIO processors.
 """
 
 from __future__ import annotations
@@ -59,7 +69,7 @@ _XYZ_TO_RGB = {
     ),
 }
 
-#: Blender 5.0's scene-linear working spaces, by ``bpy.data.colorspace.working_space`` name.
+#: Blender 5.x's scene-linear working spaces, by ``bpy.data.colorspace.working_space`` name.
 WORKING_SPACES = tuple(_XYZ_TO_RGB)
 
 
