@@ -153,12 +153,18 @@ def test_lens_effect_is_what_f12_renders_and_uninstall_gives_the_artists_back(sc
         np.testing.assert_allclose(f12(scene), (0.1, 0.7, 0.2), atol=1e-6)
     else:
         assert displaced == artist
-    compat.uninstall_lens_effect(scene, displaced)
+    compat.uninstall_lens_effect(scene, displaced, lens=lens)
     assert stack_state(scene) == before
     assert compat.compositor_group(scene) == artist
     np.testing.assert_allclose(f12(scene), (0.9, 0.1, 0.3), atol=1e-6)
-    compat.uninstall_lens_effect(scene, displaced)  # twice: harmless
+    compat.uninstall_lens_effect(scene, displaced, lens=lens)  # twice: harmless
     assert stack_state(scene) == before
+    # As Remove Compositor does it: the lens tree is deleted first, then uninstall.
+    compat.install_lens_effect(scene, lens)
+    bpy.data.node_groups.remove(lens)
+    compat.uninstall_lens_effect(scene, displaced)
+    assert stack_state(scene) == before
+    np.testing.assert_allclose(f12(scene), (0.9, 0.1, 0.3), atol=1e-6)
 
 
 # --------------------------------------------------------------------------------------------

@@ -277,7 +277,7 @@ def install_lens_effect(scene, tree, name: str = LENS_EFFECT):
     return None
 
 
-def uninstall_lens_effect(scene, previous=None) -> None:
+def uninstall_lens_effect(scene, previous=None, lens=None) -> None:
     """Undo :func:`install_lens_effect`: the scene's compositor is the artist's again.
 
     Parameters
@@ -285,7 +285,10 @@ def uninstall_lens_effect(scene, previous=None) -> None:
     scene : bpy.types.Scene
     previous : bpy.types.NodeTree or None
         5.0/5.2: the group :func:`install_lens_effect` returned; it becomes the scene's
-        compositor again (None clears it).  Unused on 5.3.
+        compositor again when the scene has none (the lens tree was removed first) or it is
+        still ``lens``.  Unused on 5.3.
+    lens : bpy.types.NodeTree or None
+        5.0/5.2: the lens tree, when it has not been removed.  Unused on 5.3.
 
     Notes
     -----
@@ -294,12 +297,14 @@ def uninstall_lens_effect(scene, previous=None) -> None:
     active.  Safe to call when nothing was installed.
     """
     if not has_compositor_stack():
-        scene.compositing_node_group = previous
+        current = scene.compositing_node_group
+        if current is None or (lens is not None and current == lens):
+            scene.compositing_node_group = previous
         return
     effects = scene.compositor_effects
-    lens = _lens_effect(scene)
-    if lens is not None:
-        effects.remove(lens)
+    effect = _lens_effect(scene)
+    if effect is not None:
+        effects.remove(effect)
     try:
         disabled = json.loads(scene.get(DISABLED_KEY, "{}"))
     except (TypeError, ValueError):
