@@ -132,10 +132,10 @@ def test_lens_effect_is_what_f12_renders_and_uninstall_gives_the_artists_back(sc
     before = stack_state(scene)
     lens = flat_tree("Lens", (0.2, 0.4, 0.6))
     displaced = compat.install_lens_effect(scene, lens)
+    assert displaced == artist
     assert compat.compositor_group(scene) == lens and lens in compat.compositor_groups(scene)
     np.testing.assert_allclose(f12(scene), (0.2, 0.4, 0.6), atol=1e-6)
     if compat.has_compositor_stack():
-        assert displaced is None
         effects = scene.compositor_effects
         first = effects[0]
         assert (first.name, first.node_group) == (compat.LENS_EFFECT, lens)
@@ -148,11 +148,9 @@ def test_lens_effect_is_what_f12_renders_and_uninstall_gives_the_artists_back(sc
         assert compat.compositor_group(scene) == lens
         # A second bake re-points the same effect.
         lens2 = flat_tree("Lens 2", (0.1, 0.7, 0.2))
-        compat.install_lens_effect(scene, lens2)
+        assert compat.install_lens_effect(scene, lens2) == lens
         assert [e.node_group for e in effects] == [lens2, artist]
         np.testing.assert_allclose(f12(scene), (0.1, 0.7, 0.2), atol=1e-6)
-    else:
-        assert displaced == artist
     compat.uninstall_lens_effect(scene, displaced, lens=lens)
     assert stack_state(scene) == before
     assert compat.compositor_group(scene) == artist

@@ -241,10 +241,10 @@ def install_lens_effect(scene, tree, name: str = LENS_EFFECT):
     Returns
     -------
     bpy.types.NodeTree or None
-        The group this displaced as the scene's compositor: 5.0/5.2 the previous
-        ``compositing_node_group`` (the caller keeps it to give it back), 5.3 always None
-        (nothing is displaced; the other effects are only switched off and
-        :func:`uninstall_lens_effect` switches them back on).
+        The group that was the scene's compositor (:func:`compositor_group`) before, unless
+        it is ``tree``: the caller keeps it (an ID pointer keeps it alive) to give it back.
+        On 5.3 it stays in its effect, only switched off, and :func:`uninstall_lens_effect`
+        switches it back on.
 
     Notes
     -----
@@ -257,6 +257,7 @@ def install_lens_effect(scene, tree, name: str = LENS_EFFECT):
         previous = scene.compositing_node_group
         scene.compositing_node_group = tree
         return previous if previous != tree else None
+    previous = compositor_group(scene)
     effects = scene.compositor_effects
     lens = _lens_effect(scene)
     if lens is None:
@@ -274,7 +275,7 @@ def install_lens_effect(scene, tree, name: str = LENS_EFFECT):
             disabled[e.name] = [bool(e.enable_for_render), bool(e.enable_for_preview)]
             e.enable_for_render = e.enable_for_preview = False
     scene[DISABLED_KEY] = json.dumps(disabled, sort_keys=True)
-    return None
+    return previous if previous != tree else None
 
 
 def uninstall_lens_effect(scene, previous=None, lens=None) -> None:
