@@ -8,12 +8,12 @@ physics and colour code in :mod:`.addon.core` must stay usable without Blender.
 
 
 def register():
-    from .addon import registration
+    from .addon import registration  # lazily: importing the package must not import bpy
 
     registration.register()
 
 
 def unregister():
-    from .addon import registration
+    from .addon import registration  # lazily, as in register()
 
     registration.unregister()

@@ -1,26 +1,17 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Register and unregister Starbow's Blender classes (called from the extension's __init__)."""
 
-import importlib
+import bpy
 
-# Modules with CLASSES tuples or register()/unregister(), in registration order.
-_MODULES = (
-    ".blender.props",
-    ".ui.op_bake",
-    ".ui.op_setup_compositor",
-    ".ui.op_render",
-    ".ui.panel",
-)
+from .blender import props
+from .ui import op_bake, op_render, op_setup_compositor, panel
 
-
-def _modules():
-    return [importlib.import_module(m, __package__) for m in _MODULES]
+#: Modules with CLASSES tuples or register()/unregister(), in registration order.
+MODULES = (props, op_bake, op_setup_compositor, op_render, panel)
 
 
 def register():
-    import bpy
-
-    for mod in _modules():
+    for mod in MODULES:
         if hasattr(mod, "register"):
             mod.register()
         else:
@@ -29,9 +20,7 @@ def register():
 
 
 def unregister():
-    import bpy
-
-    for mod in reversed(_modules()):
+    for mod in reversed(MODULES):
         if hasattr(mod, "unregister"):
             mod.unregister()
         else:

@@ -7,7 +7,7 @@ the default face size, i.e. the output width, 1920; and 512), the time of each s
 
 * ``capture``: everything :func:`pipeline.bake_frame` does, split into
 
-  - ``cache key``: :func:`capture.capture_key` (a snapshot of the file's state, hashed), run
+  - ``cache key``: :func:`cache.capture_key` (a snapshot of the file's state, hashed), run
     before the capture and again after it;
   - ``render`` / ``read`` / ``stitch`` / ``split`` / ``setup``: the ``info['timings']`` of
     :func:`capture.capture_radiance_map` (the six Cycles face renders, reading their EXRs,
@@ -15,8 +15,8 @@ the default face size, i.e. the output width, 1920; and 512), the time of each s
   - ``cache write``: saving the map to the cache (:meth:`RadianceMap.save`, twice: under the
     key before and after the capture);
 
-* ``lut``: :func:`pipeline.build_lut`;
-* ``compositor setup``: :class:`pipeline._Compositor` (building the lens group, uploading the
+* ``lut``: :func:`frame.build_lut`;
+* ``compositor setup``: :func:`compositor.lens_compositor` (building the lens group, uploading the
   maps, the canvas and the LUT as Blender images) — not in ``FrameResult.timings``;
 * ``composite``: the compositor evaluating the lens (``render()``, no file);
 * ``write``: saving the result (EXR, 32-bit float, ZIP);
@@ -64,7 +64,8 @@ ROOT = os.path.join(HERE, os.pardir)
 sys.path.insert(0, HERE)
 
 from bench_lens import tune_malloc  # noqa: E402
-from starbow.addon.blender import capture, pipeline  # noqa: E402
+from starbow.addon.blender import cache, capture, compositor, frame, pipeline  # noqa: E402
+from starbow.node_groups import lens  # noqa: E402
 from starbow.addon.core import sphere  # noqa: E402
 from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
 
@@ -146,14 +147,14 @@ def instrument(meter):
         return rmap
 
     pipeline.bake_frame = meter.wrap("capture", pipeline.bake_frame)
-    capture.capture_key = meter.wrap("cache key", capture.capture_key)
+    cache.capture_key = meter.wrap("cache key", cache.capture_key)
     capture.capture_radiance_map = meter.wrap("capture renders", crm)
     sphere.stitch_cube_to_equirect = meter.wrap("stitch", sphere.stitch_cube_to_equirect)
     RadianceMap.save = meter.wrap("cache write", RadianceMap.save)
-    pipeline.build_lut = meter.wrap("lut", pipeline.build_lut)
-    pipeline._Compositor.__init__ = meter.wrap("compositor setup", pipeline._Compositor.__init__)
-    pipeline.write_composite = meter.wrap("composite + write", pipeline.write_composite)
-    pipeline._Compositor.close = meter.wrap("close", pipeline._Compositor.close)
+    frame.build_lut = meter.wrap("lut", frame.build_lut)
+    pipeline.lens_compositor = meter.wrap("compositor setup", pipeline.lens_compositor)
+    compositor.write_composite = meter.wrap("composite + write", compositor.write_composite)
+    compositor.Compositor.remove = meter.wrap("close", compositor.Compositor.remove)
     return captured
 
 
@@ -236,8 +237,10 @@ def composite_ab(scene, face, runs, folder, map_width=None):
             break
     if rmap is None:
         rmap = pipeline.bake_frame(scene, ctx.frame, settings)
-    lut = pipeline.build_lut(rmap.temperatures)
-    comp = pipeline._Compositor(scene, rmap, lut, ctx.interpolation)
+    lut = frame.build_lut(rmap.temperatures)
+    comp = compositor.lens_compositor(scene, rmap, lut)
+    values = lens.lens_inputs(ctx.camera, ctx.velocity.beta, lut, ctx.effects, ctx.exposure,
+                              interpolation=ctx.interpolation)
     out = os.path.join(folder, "ab.exr")
     res = {"map": list(np.shape(rmap.basis[0])[:2][::-1])}
     try:
@@ -245,8 +248,7 @@ def composite_ab(scene, face, runs, folder, map_width=None):
             ts, cpu, sys_ = [], [], []
             for _ in range(runs + 1):
                 c0, s0 = _cpu_s(), _sys_s()
-                ts.append(comp.render(ctx.camera, ctx.velocity.beta, lut, ctx.effects,
-                                      ctx.exposure, out)["composite"])
+                ts.append(comp.render(scene, values, out)["composite"])
                 cpu.append(_cpu_s() - c0)  # composite + write
                 sys_.append(_sys_s() - s0)
             res[label] = {"first_s": ts[0], "median_s": statistics.median(ts[1:]),
@@ -262,7 +264,7 @@ def composite_ab(scene, face, runs, folder, map_width=None):
         tune_malloc(mmap_max=65536, trim_threshold=128 * 1024)
         series("A': defaults restored")
     finally:
-        comp.close()
+        comp.remove()
     return res
 
 

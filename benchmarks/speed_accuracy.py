@@ -81,7 +81,8 @@ sys.path.insert(0, os.path.join(ROOT, "sample_scenes"))
 
 import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
 
-from starbow.addon.blender import capture as capture_mod  # noqa: E402
+from starbow.addon.blender import cache as cache_mod  # noqa: E402
+from starbow.addon.blender import frame as frame_mod  # noqa: E402
 from starbow.addon.blender import direct, pipeline  # noqa: E402
 from starbow.addon.core import colorspaces, optics  # noqa: E402
 from starbow.addon.core import lut as lut_mod  # noqa: E402
@@ -283,10 +284,10 @@ class Bench:
             samples=samples if method == "direct" else a.capture_samples, effects="all",
             exposure=0.0, interpolation=interpolation,
             cache_dir=os.path.join(self.workdir, "cache"), overlay=False)
-        saved_build = pipeline.build_lut
+        saved_build = frame_mod.build_lut
         if lut_size:
-            pipeline.build_lut = lambda temps: lut_mod.build_lut(
-                temps, working_space=pipeline.working_space(), size=int(lut_size))
+            frame_mod.build_lut = lambda temps: lut_mod.build_lut(
+                temps, working_space=frame_mod.working_space(), size=int(lut_size))
         reset_peak()
         rss0 = _status_kb("VmRSS") / 1024.0
         try:
@@ -303,7 +304,7 @@ class Bench:
             self.runs.append(rec)
             return rec
         finally:
-            pipeline.build_lut = saved_build
+            frame_mod.build_lut = saved_build
         rec["peak_rss_mb"] = peak_mb()
         rec["peak_over_start_mb"] = rec["peak_rss_mb"] - rss0
         t = {k: float(v) for k, v in res.timings.items() if isinstance(v, (int, float))}
@@ -339,7 +340,7 @@ class Bench:
         path = os.path.join(self.workdir, f"{sname}.blend")
         bpy.ops.wm.save_as_mainfile(filepath=path, compress=False)
         bpy.ops.wm.open_mainfile(filepath=path)
-        capture_mod.FILE_BACKED[0] = os.path.abspath(path)
+        cache_mod.mark_file_backed(path)
         scene = bpy.context.scene
         fwd = lambda b: (0.0, float(b), 0.0)  # noqa: E731
         b0 = fwd(a.beta)

@@ -214,7 +214,7 @@ def blender_study(workdir, width=64, height=36):
     import bpy
     import mathutils
 
-    from starbow.addon.blender import capture as capture_mod
+    from starbow.addon.blender import cache as cache_mod
     from starbow.addon.blender import pipeline
     from starbow.addon.core.errors import StarbowError
     from starbow.addon.core.exr import read_exr
@@ -265,7 +265,7 @@ def blender_study(workdir, width=64, height=36):
         path = os.path.join(workdir, f"sky_{view}.blend")
         bpy.ops.wm.save_as_mainfile(filepath=path, compress=False)
         bpy.ops.wm.open_mainfile(filepath=path)
-        capture_mod.FILE_BACKED[0] = os.path.abspath(path)
+        cache_mod.mark_file_backed(path)
         scene = bpy.context.scene
         c0 = None
         for method in ("cubemap", "direct"):

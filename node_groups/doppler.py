@@ -45,7 +45,7 @@ from .subgroups import (
     lut_panel,
     spectral_step,
 )
-from .toolkit import Graph, apply_interface, finish, reset_tree, sock
+from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
 __all__ = [
     "DOPPLER_GROUP_NAME",
@@ -196,11 +196,5 @@ def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
     return values
 
 
-def set_doppler_inputs(node, values):
-    """Set ``values`` (from :func:`doppler_inputs`) on a Doppler group node's input sockets."""
-    for key, value in values.items():
-        try:
-            socket = node.inputs[key]
-        except KeyError:
-            raise KeyError(f"the Doppler group has no input {key!r}") from None
-        socket.default_value = value
+#: Set ``values`` (from :func:`doppler_inputs`) on a Doppler group node's input sockets.
+set_doppler_inputs = set_inputs

@@ -72,6 +72,7 @@ from __future__ import annotations
 
 import math
 
+import bpy  # noqa: F401  (first: in the bpy module, mathutils exists once bpy is imported)
 import mathutils
 import numpy as np
 
@@ -87,7 +88,7 @@ from .subgroups import (
     lut_panel,
     spectral_step,
 )
-from .toolkit import Graph, apply_interface, finish, panel, reset_tree, sock
+from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
 __all__ = [
     "LENS_GROUP_NAME",
@@ -446,11 +447,5 @@ def map_inputs(observer_map=None):
             "Map Offset": tuple(float(x) for x in v["Map Offset"])}
 
 
-def set_lens_inputs(node, values):
-    """Set ``values`` (from :func:`lens_inputs`) on a lens group node's input sockets."""
-    for key, value in values.items():
-        try:
-            socket = node.inputs[key]
-        except KeyError:
-            raise KeyError(f"the lens group has no input {key!r}") from None
-        socket.default_value = value
+#: Set ``values`` (from :func:`lens_inputs`) on a lens group node's input sockets.
+set_lens_inputs = set_inputs

@@ -31,6 +31,7 @@ __all__ = [
     "interface_signature",
     "reset_tree",
     "finish",
+    "set_inputs",
 ]
 
 
@@ -349,3 +350,20 @@ def finish(tree, spec, description):
     _apply_menu_defaults(tree, spec)
     tree.interface_update(bpy.context)
     return tree
+
+
+def set_inputs(node, values):
+    """Set ``values`` (``{input name: value}``) on a group node's input sockets.
+
+    Raises
+    ------
+    KeyError
+        The group has no input of that name.
+    """
+    for key, value in values.items():
+        try:
+            socket = node.inputs[key]
+        except KeyError:
+            group = getattr(getattr(node, "node_tree", None), "name", node.name)
+            raise KeyError(f"the group {group!r} has no input {key!r}") from None
+        socket.default_value = value

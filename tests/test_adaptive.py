@@ -22,7 +22,7 @@ bpy = pytest.importorskip("bpy")
 
 import mathutils  # noqa: E402
 
-from starbow.addon.blender import adaptive, capture, pipeline  # noqa: E402
+from starbow.addon.blender import adaptive, cache, capture, pipeline  # noqa: E402
 from starbow.addon.core import capture_plan as cp  # noqa: E402
 from starbow.addon.core import exr, optics  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
@@ -125,7 +125,7 @@ def test_adaptive_and_full_agree(sky, tmp_path, speed, view):
 def test_adaptive_lens_inputs(sky):
     model = aim(sky, VIEWS["sideways"])
     ctx = pipeline.frame_context(sky, 1, pipeline.FrameSettings(velocity=(0.6, 0.0, 0.0)))
-    rmap, extra = adaptive.capture(ctx, pipeline.FrameSettings(samples=1))
+    rmap, extra = pipeline.capture_map(ctx, pipeline.FrameSettings(samples=1))
     assert extra["Interpolation"] == "Bilinear"  # the map is read at its texel centres
     assert extra["Map Projection"] == "Perspective"
     assert extra["Map Beta"] == pytest.approx((0.6, 0.0, 0.0))
@@ -157,7 +157,7 @@ def test_the_capture_setting_resolves():
     cam.starbow.capture = "adaptive"
     assert r(cam, fs(), "BLENDER_EEVEE") == "adaptive"
     with pytest.raises(pipeline.StarbowError, match="face-size"):
-        pipeline.check_method(fs(capture="adaptive", face_size=64))
+        fs(capture="adaptive", face_size=64)
 
 
 def test_engine_costs_and_the_faces_alternative():
@@ -189,8 +189,8 @@ def test_expensive_render_calls_fall_back_to_faces(sky, tmp_path, monkeypatch):
     plan = cp.plan_capture(model, beta, tile_cost=adaptive.EEVEE_TILE_COST)
     n = adaptive.faces_alternative(plan, adaptive.EEVEE_TILE_COST)[0]
     ctx = pipeline.frame_context(sky, 1, pipeline.FrameSettings(velocity=tuple(beta)))
-    rmap, extra = adaptive.capture(ctx, pipeline.FrameSettings(samples=1,
-                                                               cache_dir=str(tmp_path)))
+    rmap, extra = pipeline.capture_map(ctx, pipeline.FrameSettings(samples=1,
+                                                                   cache_dir=str(tmp_path)))
     assert extra == {} and rmap.method != "adaptive"
     assert rmap.width == 4 * n and rmap.info["adaptive_choice"]["faces"] == n
     path = tmp_path / "o.exr"
@@ -291,7 +291,7 @@ def test_cache_hits_and_misses(tmp_path):
     other = cp.plan_capture(model, 0.8 * MOTION)
     assert not adaptive.cached_adaptive_capture(sc, other, **kw).info["cache"]["hit"]
     # a full capture of the same scene is another entry
-    full = capture.cached_capture(sc, face_size=16, cache_dir=str(tmp_path), samples=1)
+    full = cache.cached_capture(sc, face_size=16, cache_dir=str(tmp_path), samples=1)
     assert not full.info["cache"]["hit"] and full.method == "cube"
     assert adaptive.cached_adaptive_capture(sc, plan, **kw).info["cache"]["hit"]
 
@@ -333,11 +333,11 @@ def test_eevee_adaptive_capture_in_a_subprocess(tmp_path):
 
 
 def test_command_line_accepts_adaptive():
-    from starbow.addon import cli
+    from starbow.addon.core import settings
 
-    cli.check_method("cubemap", "adaptive")  # no longer refused
-    with pytest.raises(cli.StarbowError):
-        cli.check_method("cubemap", "partial")
+    settings.check_method("cubemap", "adaptive")  # no longer refused
+    with pytest.raises(settings.StarbowError):
+        settings.check_method("cubemap", "partial")
 
 
 def test_bad_plans_are_refused(sky):

@@ -18,7 +18,7 @@ bpy = pytest.importorskip("bpy")
 
 import conftest  # noqa: E402,F401  (sample_scenes/ on sys.path, also when run as a script)
 import scene_kit  # noqa: E402
-from starbow.addon.blender import capture, scene_analysis  # noqa: E402
+from starbow.addon.blender import cache, capture, scene_analysis  # noqa: E402
 from starbow.addon.core import exr, sphere  # noqa: E402
 from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
 
@@ -498,21 +498,21 @@ def test_cache_reuses_and_invalidates(tmp_path):
     blend = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
     sc = bpy.context.scene
-    assert capture.cache_dir_for(sc) == str(tmp_path / "starbow_cache" / "shot")
+    assert cache.cache_dir_for(sc) == str(tmp_path / "starbow_cache" / "shot")
     kw = dict(face_size=8)
 
-    first = capture.cached_capture(sc, **kw)
+    first = cache.cached_capture(sc, **kw)
     assert not first.info["cache"]["hit"]
     assert os.path.dirname(first.info["cache"]["path"]) == str(tmp_path / "starbow_cache" / "shot")
-    again = capture.cached_capture(sc, **kw)
+    again = cache.cached_capture(sc, **kw)
     assert again.info["cache"]["hit"]
     np.testing.assert_array_equal(again.combined, first.combined)
     assert again.temperatures == first.temperatures and again.observer == first.observer
     assert again.info["warnings"] == first.info["warnings"]
-    assert capture.cached_capture(sc, **kw).info["cache"]["hit"]
+    assert cache.cached_capture(sc, **kw).info["cache"]["hit"]
 
     def miss(**over):
-        return not capture.cached_capture(sc, **{**kw, **over}).info["cache"]["hit"]
+        return not cache.cached_capture(sc, **{**kw, **over}).info["cache"]["hit"]
 
     assert miss(face_size=10)
     assert miss(samples=1)
@@ -521,7 +521,7 @@ def test_cache_reuses_and_invalidates(tmp_path):
     assert miss(frame=2)
     bpy.data.materials["hot"].node_tree.nodes["Blackbody"].inputs[0].default_value = 3500.0
     assert miss()
-    assert capture.cached_capture(sc, **kw).temperatures == (3500.0, 6504.0, 9000.0)
+    assert cache.cached_capture(sc, **kw).temperatures == (3500.0, 6504.0, 9000.0)
     sc.camera.location.x = 0.25  # the observer moved
     assert miss()
     sc.objects["floor"].location.z = -2.0  # the scene changed
@@ -531,12 +531,12 @@ def test_cache_reuses_and_invalidates(tmp_path):
     folder = tmp_path / "starbow_cache" / "shot"
     names = os.listdir(folder)
     assert all(n.endswith(".exr") and n.startswith("frame_") for n in names)
-    assert sum(n.startswith("frame_00001_") for n in names) <= capture.CACHE_ENTRIES_PER_FRAME
+    assert sum(n.startswith("frame_00001_") for n in names) <= cache.CACHE_ENTRIES_PER_FRAME
     # A corrupt entry is recaptured, not trusted.
-    hit = capture.cached_capture(sc, **kw)
+    hit = cache.cached_capture(sc, **kw)
     with open(hit.info["cache"]["path"], "wb") as f:
         f.write(b"not an exr")
-    redo = capture.cached_capture(sc, **kw)
+    redo = cache.cached_capture(sc, **kw)
     assert not redo.info["cache"]["hit"]
     np.testing.assert_allclose(redo.combined, hit.combined, rtol=0, atol=0)
 
@@ -551,13 +551,13 @@ def test_cache_key_of_a_saved_unmodified_file_is_its_content_hash(tmp_path, monk
     # The bpy module always reports is_dirty = True (measured), so a dirty file is keyed by a
     # snapshot of its state ...
     assert bpy.data.is_dirty
-    assert capture.scene_state_fingerprint().startswith("session:")
-    assert capture.scene_state_fingerprint() == capture.scene_state_fingerprint()
+    assert cache.scene_state_fingerprint().startswith("session:")
+    assert cache.scene_state_fingerprint() == cache.scene_state_fingerprint()
     # ... and a clean one (as in Blender's UI right after saving) by the file's content.
     fake = types.SimpleNamespace(data=types.SimpleNamespace(
         filepath=str(blend), is_saved=True, is_dirty=False), ops=bpy.ops)
-    monkeypatch.setattr(capture, "bpy", fake)
-    state = capture.scene_state_fingerprint()
+    monkeypatch.setattr(cache, "bpy", fake)
+    state = cache.scene_state_fingerprint()
     assert state == "file:" + hashlib.sha256(blend.read_bytes()).hexdigest()
 
 
@@ -572,7 +572,7 @@ def test_bad_input_gives_one_line_value_errors(tmp_path):
     with pytest.raises(ValueError, match="has no camera"):
         capture.capture_radiance_map(sc, face_size=8)
     with pytest.raises(ValueError, match="has no camera"):
-        capture.cached_capture(sc, face_size=8, cache_dir=str(tmp_path))
+        cache.cached_capture(sc, face_size=8, cache_dir=str(tmp_path))
     sc.camera = cam
     cases = [
         (dict(face_size=0), "face_size"),

@@ -373,7 +373,7 @@ def test_catmull_rom():
     smooth = f(xc, yc)[..., None].astype(np.float32)
     xi, yi = rng.uniform(2, 9, 400), rng.uniform(2, 7, 400)
     e_cubic = np.abs(cp.catmull_rom(smooth, xi, yi)[..., 0] - f(xi, yi)).max()
-    e_lin = np.abs(sphere._bilinear(smooth, xi, yi, False)[..., 0] - f(xi, yi)).max()
+    e_lin = np.abs(sphere.bilinear(smooth, xi, yi, False)[..., 0] - f(xi, yi)).max()
     assert e_cubic < 0.3 * e_lin
 
 

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def starbow(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout)
 
 
@@ -156,7 +156,7 @@ def test_speeds_beyond_the_lut_are_refused(scenes, tmp_path):
 
 
 def test_auto_face_size_follows_the_doppler_factor():
-    from starbow.addon.blender.pipeline import auto_face_size
+    from starbow.addon.blender.frame import auto_face_size
     from starbow.addon.core.camera import CameraModel
 
     rot = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]])  # looks along +Y

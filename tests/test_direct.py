@@ -22,7 +22,9 @@ bpy = pytest.importorskip("bpy")
 
 import scene_kit  # noqa: E402  (sample_scenes/, on sys.path through conftest.py)
 from starbow.addon.blender import direct, pipeline  # noqa: E402
-from starbow.addon.cli import check_method  # noqa: E402
+from starbow.addon.core.settings import check_method  # noqa: E402
+from starbow.addon.blender import compositor, frame  # noqa: E402
+from starbow.node_groups import doppler, lens  # noqa: E402
 from starbow.addon.core import exr, optics  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
 from starbow.addon.core.errors import StarbowError  # noqa: E402
@@ -278,15 +280,16 @@ def test_direct_agrees_with_the_cubemap_method(tmp_path):
     cube = pipeline.FrameSettings(method="cubemap", samples=1, face_size=256,
                                   cache_dir=str(tmp_path / "cache"))
     rmap = pipeline.bake_frame(sc, 1, cube)
-    lut = pipeline.build_lut(rmap.temperatures)
+    lut = frame.build_lut(rmap.temperatures)
     assert rmap.width == 1024 and rmap.temperatures == (5000.0,)
     for name, beta in (("sideways 0.6", (0.6, 0.0, 0.0)), ("oblique 0.9", BETA_OBLIQUE)):
         a, _ = render_direct(sc, tmp_path / "direct.exr", velocity=beta, samples=1)
-        comp = pipeline._Compositor(sc, rmap, lut, "Bilinear")
+        comp = compositor.lens_compositor(sc, rmap, lut)
         try:
-            comp.render(model(sc), beta, lut, "all", 0.0, str(tmp_path / "cube.exr"))
+            comp.render(sc, lens.lens_inputs(model(sc), beta, lut, "all", 0.0,
+                                             interpolation="Bilinear"), str(tmp_path / "cube.exr"))
         finally:
-            comp.close()
+            comp.remove()
         b = read_rgb(tmp_path / "cube.exr")
         rel = np.abs(a - b) / np.abs(b).max()
         value = psnr(a, b)
@@ -310,24 +313,25 @@ def test_doppler_factor_per_pixel_is_the_optics(tmp_path, projection):
     ctx = pipeline.frame_context(sc, 1, settings)
     passes = direct.render_passes(ctx, settings)
     assert passes["temperatures"] == [4000.0]
-    lut = pipeline.build_lut(passes["temperatures"])
+    lut = frame.build_lut(passes["temperatures"])
     want_d = optics.doppler_factor(ctx.camera.world_directions(), BETA_OBLIQUE)
-    comp = direct._DopplerCompositor(sc, passes["temperatures"], passes["basis"], lut)
+    comp = direct.doppler_compositor(sc, passes["temperatures"], passes["basis"], lut)
     try:
-        comp.render(ctx.camera, BETA_OBLIQUE, lut, "all", 0.0, str(tmp_path / "d.exr"),
-                    socket="Doppler Factor")
+        comp.render(sc, doppler.doppler_inputs(ctx.camera, BETA_OBLIQUE, lut, "all", 0.0),
+                    str(tmp_path / "d.exr"), socket="Doppler Factor")
         got_d = read_rgb(tmp_path / "d.exr")[..., 0]
         assert np.abs(got_d / want_d - 1).max() < 5e-6  # 3e-7 / 9e-7 measured
         assert want_d.min() < 0.3 and want_d.max() > 1.0 or projection == "PERSP"
         for effects in ("all", "doppler"):
-            comp.render(ctx.camera, BETA_OBLIQUE, lut, effects, 1.0, str(tmp_path / "i.exr"))
+            comp.render(sc, doppler.doppler_inputs(ctx.camera, BETA_OBLIQUE, lut, effects, 1.0),
+                        str(tmp_path / "i.exr"))
             got = read_rgb(tmp_path / "i.exr")
             want = 2.0 * lut.apply(np.stack(passes["basis"]), want_d, effects)
             # Relative to each pixel's largest channel (the float32 LUT lookup; 2e-5 measured).
             err = np.abs(got - want).max(axis=-1) / want.max(axis=-1)
             assert err.max() < 1e-4, (effects, err.max())
     finally:
-        comp.close()
+        comp.remove()
 
 
 # --------------------------------------------------------------------------------------------
@@ -414,7 +418,7 @@ def test_command_line(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
 
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "starbow.addon.cli", "render", str(blend),
+        return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", "render", str(blend),
                                *args], capture_output=True, text=True, timeout=300)
 
     out = tmp_path / "out" / "frame.png"

@@ -39,7 +39,7 @@ bpy = pytest.importorskip("bpy")
 OpenEXR = pytest.importorskip("OpenEXR")
 colour = pytest.importorskip("colour")
 
-from starbow.addon.blender import camera_bridge, pipeline  # noqa: E402
+from starbow.addon.blender import camera_bridge, frame, pipeline  # noqa: E402
 from starbow.addon.core import colorspaces, optics  # noqa: E402
 
 pytestmark = pytest.mark.blender
@@ -368,7 +368,7 @@ def measure(sky, name, effects="all"):
 
 def test_the_capture_sees_the_world_and_the_dots_as_two_bases(sky):
     """The World's Blackbody is a basis of its own; the dots are the bump model assumed here."""
-    assert pipeline.working_space() == SPACE
+    assert frame.working_space() == SPACE
     sky.frame("rest")
     entries = sorted(Path(sky.cache).glob("frame_*.exr"), key=os.path.getmtime)
     assert entries, "render_frame cached no map"

@@ -28,13 +28,13 @@ RENDER = ["--frames", f"1-{FRAMES}", "--face-size", "16", "--samples", "1",
 
 
 def starbow(*args, env=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout,
                           env={**os.environ, **(env or {})})
 
 
 def starbow_bg(*args):
-    return subprocess.Popen([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+    return subprocess.Popen([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -218,7 +218,7 @@ def test_map_uv_is_the_numpy_bilinear_sampler(tmp_path):
     u = (np.arange(w) + 0.5) / w * 1.37 - 0.3
     v = (np.arange(h)[::-1] + 0.5) / h * 1.4 - 0.2
     uu, vv = np.meshgrid(u, v)
-    ref = sphere._bilinear(src, uu * 16, (1 - vv) * 8, wrap_x=True)
+    ref = sphere.bilinear(src, uu * 16, (1 - vv) * 8, wrap_x=True)
     np.testing.assert_allclose(got[..., :3], ref, atol=3e-6)
     assert np.all(masked == 0.0)
 

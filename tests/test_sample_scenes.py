@@ -27,7 +27,7 @@ import pytest
 
 from starbow.addon.core import optics, remap, sphere
 from starbow.addon.core.camera import CameraModel
-from starbow.addon.demo import outline_circle
+from starbow.addon.core.circle_fit import outline_circle
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "sample_scenes"
@@ -41,7 +41,7 @@ LOOK_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
 def starbow(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.cli", *map(str, args)],
+    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
                           capture_output=True, text=True, timeout=timeout, cwd=ROOT)
 
 
@@ -112,7 +112,7 @@ def predicted_outline(camera, centre, radius, beta):
 
 
 def fit_points(x, y):
-    from starbow.addon.demo import fit_circle
+    from starbow.addon.core.circle_fit import fit_circle
 
     cx, cy, r, res = fit_circle(x, y)
     return cx, cy, r, float(np.abs(res).max())
@@ -256,7 +256,7 @@ FLY_PROBE = textwrap.dedent("""
     import json, sys
     import bpy
     from bpy_extras import anim_utils
-    from starbow.addon.blender import pipeline
+    from starbow.addon.blender import frame, pipeline
     from starbow.addon.blender.props import evaluate_velocity
 
     blend, out_dir = sys.argv[1], sys.argv[2]
@@ -287,7 +287,7 @@ FLY_PROBE = textwrap.dedent("""
     info = dict(fps=sc.render.fps / sc.render.fps_base, start=sc.frame_start, end=sc.frame_end,
                 mode=cam.starbow.velocity_mode, overlay=cam.starbow.show_overlay,
                 light_speed=cam.starbow.light_speed, keys=keys, rows=rows,
-                font=sc.render.stamp_font_size, text=pipeline.overlay_text(
+                font=sc.render.stamp_font_size, text=frame.overlay_text(
                     sc, sc.frame_end, evaluate_velocity(sc, cam, sc.frame_end)))
     json.dump(info, open(f"{out_dir}/probe.json", "w"))
 """)

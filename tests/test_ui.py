@@ -327,8 +327,8 @@ for f in (1, 2, 3):
     r["motion"].append([got, list(props.evaluate_velocity(scene, cam, f).beta)])
 r["trees"] = sorted(t.name for t in bpy.data.node_groups if osc.TAG in t)
 r["lens_groups"] = sorted(t.name for t in bpy.data.node_groups if osc.PART_TAG in t)
-from starbow.addon.blender import capture
-r["map_files"] = sorted(n for n in os.listdir(capture.cache_dir_for(scene))
+from starbow.addon.blender import cache
+r["map_files"] = sorted(n for n in os.listdir(cache.cache_dir_for(scene))
                         if n.startswith("compositor_"))
 r["map_in_use"] = os.path.basename(
     bpy.path.abspath(scene.compositing_node_group.nodes["Starbow Map"].image.filepath))
@@ -570,7 +570,7 @@ def test_cli_render_follows_keyframed_velocity(scenes, tmp_path):
 
     run_script(tmp_path, "keyed", KEYED_SCENE, scenes / "sky.blend", tmp_path / "keyed.blend")
     out = tmp_path / "out" / "k_####.exr"
-    p = subprocess.run([sys.executable, "-m", "starbow.addon.cli", "render",
+    p = subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", "render",
                         str(tmp_path / "keyed.blend"), "--output", str(out), "--frames", "1-2",
                         "--face-size", "16", "--samples", "1"],
                        capture_output=True, text=True, timeout=300)

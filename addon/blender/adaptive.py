@@ -5,11 +5,11 @@
 directions the view needs and at what density (the aberration map's local scale factor D), and
 covers them with perspective tiles in the rest frame, each at the resolution its part of the
 view needs.  This module renders those tiles with the capture's own machinery
-(:class:`.capture._Session`: the temporary camera at the observer, the scene's engine and
+(:class:`.capture.CaptureSession`: the temporary camera at the observer, the scene's engine and
 samples, one light group per basis in Cycles or the emission AOVs in Eevee, everything restored
 afterwards), resamples them into the plan's observer map (:meth:`CapturePlan.assemble`),
 splits the basis channels exactly as the full capture does, and caches the map like the full
-capture (:func:`.capture.cached_capture`; the key covers the plan).
+capture (:func:`.cache.cached`; the key covers the plan).
 
 The map is stored in the frame of an observer moving with the frame's β, on the output's own
 pixel grid, so the lens reads it at texel centres: the lens's *Map* inputs
@@ -28,18 +28,20 @@ from __future__ import annotations
 
 import hashlib
 import time
-from dataclasses import replace
 
 import numpy as np
 
+from ...node_groups import lens
 from ..core import capture_plan
 from ..core.errors import StarbowError
 from ..core.radiance_map import RadianceMap
-from . import capture as _capture
+from . import cache, capture, scene_state
+from .frame import capture_defaults, resolve_engine
 from .quiet import quiet_blender
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["capture", "capture_adaptive_map", "cached_adaptive_capture", "plan_key",
+__all__ = ["plan_frame", "capture_frame", "capture_adaptive_map", "cached_adaptive_capture",
+           "plan_key",
            "tile_cost", "faces_alternative", "EEVEE_TILE_COST"]
 
 #: Map UV interpolation for adaptive maps: Bilinear reads texel centres exactly.
@@ -115,21 +117,22 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
     RuntimeError
         A render failed.
     """
-    engine = _capture._check_arguments(scene, 2, 1, engine, "cube", default_temperature,
+    engine = capture.check_arguments(scene, 2, 1, engine, "cube", default_temperature,
                                       samples)
-    vl = _capture._pick_view_layer(scene, view_layer)
+    vl = scene_state.pick_view_layer(scene, view_layer)
     t_start = time.perf_counter()
     frame = int(scene.frame_current if frame is None else frame)
     tiles = plan.tiles
     if not tiles:
         raise ValueError("the adaptive plan has no tiles")
 
-    def configure(cam_data):
+    def configure(session):
+        cam_data = session.cam_data
         cam_data.type = "PERSP"
         cam_data.sensor_fit = "HORIZONTAL"
         return tiles[0].width, tiles[0].height
 
-    session = _capture._Session(scene, vl, engine, frame, samples, default_temperature,
+    session = capture.CaptureSession(scene, vl, engine, frame, samples, default_temperature,
                                configure, t_start)
     timings = session.timings
     try:
@@ -158,7 +161,7 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
                        face_size=max(1, plan.map.height // 2), frame=frame, engine=engine,
                        method="adaptive", residual=residual,
                        info=dict(timings=timings, warnings=session.warnings, plan=session.plan,
-                                 samples=_capture._effective_samples(scene, engine, samples),
+                                 samples=capture.effective_samples(scene, engine, samples),
                                  capture_plan=plan, rendered_pixels=plan.rendered_pixels,
                                  pixel_ratio=plan.pixel_ratio, tiles=len(tiles)))
 
@@ -168,11 +171,11 @@ def cached_adaptive_capture(scene, plan, *, frame=None, engine=None, samples=Non
                             cache_dir=None, progress=None):
     """:func:`capture_adaptive_map`, reusing a map cached on disk when nothing changed.
 
-    The cache is the full capture's (:func:`.capture.cached_capture`: same folder, same rules);
+    The cache is the full capture's (:func:`.cache.cached`: same folder, same rules);
     the key adds the plan (:func:`plan_key`), so a new β or view direction is a new map.
     """
     frame = int(scene.frame_current if frame is None else frame)
-    engine = _capture._check_arguments(scene, 2, 1, engine, "cube", default_temperature,
+    engine = capture.check_arguments(scene, 2, 1, engine, "cube", default_temperature,
                                       samples)
     args = dict(frame=frame, face_size=max(2, plan.map.height // 2), margin=1, engine=engine,
                 samples=samples, method="cube", default_temperature=default_temperature,
@@ -187,51 +190,49 @@ def cached_adaptive_capture(scene, plan, *, frame=None, engine=None, samples=Non
         return rmap.method == "adaptive" and rmap.combined.shape[:2] == \
             (plan.map.height, plan.map.width)
 
-    rmap = _capture._cached(scene, args, cache_dir, make, valid)
+    rmap = cache.cached(scene, args, cache_dir, make, valid)
     rmap.info["capture_plan"] = plan
     rmap.info.setdefault("rendered_pixels", plan.rendered_pixels)
     rmap.info.setdefault("pixel_ratio", plan.pixel_ratio)
     return rmap
 
 
-def capture(ctx, settings, progress=None):
-    """The pipeline's adaptive capture of one frame (:func:`.pipeline._render_cubemap`).
-
-    Planned with the engine's per-call cost; six faces instead of the tiles where those are
-    cheaper (:func:`faces_alternative`).
+def plan_frame(ctx, engine):
+    """Plan the adaptive capture of one frame with the engine's per-call cost.
 
     Returns
     -------
     tuple
-        ``(rmap, extra_lens_inputs)``: the map and the lens inputs that say how to read it
-        (the *Map* panel and Bilinear interpolation; none for the faces, a full map).
-    """
-    from ...node_groups import lens
-    from . import pipeline
+        ``(plan, faces)``: the :class:`~..core.capture_plan.CapturePlan`, and the face size of
+        six cube faces at the plan's finest density where those are cheaper than its tiles
+        (:func:`faces_alternative`), else None.
 
-    scene = ctx.scene
-    cam = ctx.camera_object
-    engine = pipeline.resolve_engine(scene, settings)
-    s = getattr(cam, "starbow", None)
-    default_t = float(s.default_temperature) if s is not None else 6504.0
-    samples = settings.samples or (s.samples if s is not None and s.samples > 0 else None)
+    Raises
+    ------
+    StarbowError
+        The view cannot be planned.
+    """
     cost = tile_cost(engine, ctx.camera.width * ctx.camera.height)
     try:
         plan = capture_plan.plan_capture(ctx.camera, ctx.velocity.beta, tile_cost=cost)
     except (ValueError, RuntimeError) as e:
         raise StarbowError(f"cannot plan the adaptive capture: {e}") from None
     faces = faces_alternative(plan, cost)
-    if faces is not None:
-        # Fewer, larger renders are quicker here: the faces at the plan's finest density.
-        n = faces[0]
-        if progress:
-            progress(0.0, f"frame {ctx.frame}: adaptive capture as six {n}-px faces "
-                          f"(cheaper than {len(plan.tiles)} tiles with this engine)")
-        rmap = pipeline.bake_frame(scene, ctx.frame, replace(settings, face_size=n,
-                                                             capture="full"),
-                                   progress=progress, beta=ctx.velocity.beta)
-        rmap.info["adaptive_choice"] = {"faces": n, "tiles_planned": len(plan.tiles)}
-        return rmap, {}
+    return plan, (None if faces is None else faces[0])
+
+
+def capture_frame(ctx, settings, plan, progress=None):
+    """The pipeline's adaptive capture of one frame along ``plan`` (:func:`plan_frame`).
+
+    Returns
+    -------
+    tuple
+        ``(rmap, extra_lens_inputs)``: the map and the lens inputs that say how to read it
+        (the *Map* panel and Bilinear interpolation).
+    """
+    scene = ctx.scene
+    engine = resolve_engine(scene, settings)
+    default_t, samples = capture_defaults(ctx.camera_object, settings)
     if progress:
         n = len(plan.tiles)
         progress(0.0, f"frame {ctx.frame}: adaptive capture, {n} tile{'s' * (n != 1)}, "

@@ -41,14 +41,15 @@ Everything the capture changes is restored in a ``finally`` block (camera, frame
 render and image settings, passes, light groups, AOVs, lightgroup assignments, temporary nodes);
 the temporary camera and files are removed.
 
-:func:`cached_capture` keeps captured maps next to the .blend and reuses them when nothing they
-depend on has changed.
+:class:`CaptureSession` is the public machinery under every capture (the full one here, the
+adaptive tiles of :mod:`.adaptive`, the direct method's OSL camera in :mod:`.direct`): one
+temporary camera at the observer, the render settings, the basis passes, and one
+:class:`.scene_state.Changes` stack that undoes it all.  The disk cache of maps is
+:mod:`.cache`.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 import shutil
@@ -60,22 +61,25 @@ import mathutils
 import numpy as np
 
 from ..core import exr, sphere
-from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
-from . import scene_analysis
+from ..core.radiance_map import RadianceMap
+from ..core.settings import SUPPORTED_ENGINES as ENGINES
+from . import scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE, basis_name
 
 __all__ = [
     "capture_radiance_map",
-    "cached_capture",
-    "cache_dir_for",
-    "capture_key",
-    "scene_state_fingerprint",
+    "CaptureSession",
+    "check_arguments",
+    "effective_samples",
+    "observer_position",
+    "setup_lightgroups",
+    "render_still",
+    "read_passes",
+    "close_light_groups",
     "PANORAMA_ROTATION",
     "ENGINES",
 ]
 
-#: Engines a capture can use.
-ENGINES = ("CYCLES", "BLENDER_EEVEE")
 METHODS = ("cube", "equirect")
 
 #: World rotation of a Cycles equirectangular camera whose image is exactly a Starbow map
@@ -88,65 +92,22 @@ USE_PERSISTENT_DATA = True
 
 _PREFIX = "starbow_"
 _CAMERA_NAME = "Starbow capture"
-
-
-# --------------------------------------------------------------------------------------------
-# Restoring what we change
-# --------------------------------------------------------------------------------------------
-
-class _Changes:
-    """A stack of undo actions, run in reverse order by :meth:`restore`."""
-
-    def __init__(self):
-        self._undo = []
-
-    def set(self, obj, attr, value):
-        old = getattr(obj, attr)
-        if old == value:
-            return
-        setattr(obj, attr, value)
-        self._undo.append(lambda: setattr(obj, attr, old))
-
-    def push(self, fn):
-        self._undo.append(fn)
-
-    def restore(self):
-        errors = []
-        while self._undo:
-            fn = self._undo.pop()
-            try:
-                fn()
-            except Exception as exc:  # keep restoring the rest
-                errors.append(exc)
-        if errors:
-            raise RuntimeError(f"Starbow could not restore {len(errors)} scene setting(s): "
-                               f"{errors[0]}")
-
-
-def _save_image_settings(changes, settings):
-    keep = {k: getattr(settings, k) for k in
-            ("media_type", "file_format", "color_depth", "exr_codec", "color_mode")}
-
-    def restore():
-        for k in ("media_type", "file_format", "color_depth", "exr_codec", "color_mode"):
-            try:
-                setattr(settings, k, keep[k])
-            except (TypeError, ValueError, AttributeError):
-                pass
-
-    changes.push(restore)
-    settings.media_type = "MULTI_LAYER_IMAGE"
-    settings.file_format = "OPEN_EXR_MULTILAYER"
-    settings.color_depth = "32"
-    settings.exr_codec = "ZIP"
-    settings.color_mode = "RGBA"
+#: The longest temporary file name of a view (:meth:`CaptureSession.render_view`).
+NAME_MAX = 8
 
 
 # --------------------------------------------------------------------------------------------
 # Checks
 # --------------------------------------------------------------------------------------------
 
-def _check_arguments(scene, face_size, margin, engine, method, default_temperature, samples):
+def check_arguments(scene, face_size, margin, engine, method, default_temperature, samples):
+    """Check a capture's arguments; returns the engine (``engine`` or the scene's).
+
+    Raises
+    ------
+    ValueError
+        One line naming the bad argument.
+    """
     if scene is None:
         raise ValueError("no scene to capture")
     if scene.camera is None:
@@ -174,21 +135,8 @@ def _check_arguments(scene, face_size, margin, engine, method, default_temperatu
     return engine
 
 
-def _pick_view_layer(scene, view_layer):
-    if isinstance(view_layer, str):
-        vl = scene.view_layers.get(view_layer)
-        if vl is None:
-            raise ValueError(f"scene {scene.name!r} has no view layer {view_layer!r}")
-        return vl
-    if view_layer is not None:
-        return view_layer
-    ctx = getattr(bpy.context, "view_layer", None)
-    if bpy.context.scene == scene and ctx is not None:
-        return ctx
-    return next((vl for vl in scene.view_layers if vl.use), scene.view_layers[0])
-
-
-def _effective_samples(scene, engine, samples):
+def effective_samples(scene, engine, samples):
+    """The samples a capture renders with: ``samples``, else the scene's for ``engine``."""
     if samples is not None:
         return int(samples)
     return int(scene.cycles.samples if engine == "CYCLES" else scene.eevee.taa_render_samples)
@@ -198,20 +146,13 @@ def _effective_samples(scene, engine, samples):
 # The capture
 # --------------------------------------------------------------------------------------------
 
-def _observer_position(scene, frame):
+def observer_position(scene, frame):
+    """The scene camera's world position at ``frame`` (the scene is left at that frame)."""
     scene.frame_set(int(frame))
     return tuple(scene.camera.matrix_world.translation)
 
 
-def _unique(names, wanted):
-    name, k = wanted, 1
-    while name in names:
-        k += 1
-        name = f"{wanted}_{k}"
-    return name
-
-
-def _setup_lightgroups(changes, scene, vl, plan, temps, default, warnings):
+def setup_lightgroups(changes, scene, vl, plan, temps, default, warnings):
     """Cycles: one light group per basis (+ one for the rest); returns {T: pass name}."""
     existing = {lg.name for lg in vl.lightgroups}
     groups = {}
@@ -249,7 +190,7 @@ def _setup_aovs(changes, scene, vl, plan, temps, warnings):
     existing = {a.name for a in vl.aovs}
     aov_of = {}
     for t in sorted(set(plan.material_temperatures.values())):
-        name = _unique(existing, _PREFIX + basis_name(t))
+        name = scene_state.unique_name(existing, _PREFIX + basis_name(t))
         existing.add(name)
         aov = vl.aovs.add()
         aov.name = name
@@ -281,45 +222,18 @@ def _setup_aovs(changes, scene, vl, plan, temps, warnings):
     return aov_of
 
 
-def _render_settings(changes, scene, engine, samples, res_x, res_y, path):
-    r = scene.render
-    changes.set(r, "engine", engine)
-    changes.set(r, "resolution_x", res_x)
-    changes.set(r, "resolution_y", res_y)
-    changes.set(r, "resolution_percentage", 100)
-    changes.set(r, "pixel_aspect_x", 1.0)
-    changes.set(r, "pixel_aspect_y", 1.0)
-    for attr in ("use_border", "film_transparent", "use_motion_blur", "use_compositing",
-                 "use_sequencer", "use_multiview", "use_freestyle", "use_stamp",
-                 "use_placeholder"):
-        changes.set(r, attr, False)
-    changes.set(r, "use_overwrite", True)
-    changes.set(r, "use_file_extension", True)
-    changes.set(r, "filepath", path)
-    # RenderSettings.filepath is a fixed-size char array saved whole in the .blend: restoring a
-    # shorter path leaves the rest of ours (a random temp name) after its NUL, which would make
-    # every capture change the saved state.  Overwrite it with a constant first.
-    longest = max(len(os.path.join(os.path.dirname(path), f"{name}.exr"))
-                  for name in ["equirect"] + [f.name for f in sphere.CUBE_FACES])
-    changes.push(lambda: setattr(r, "filepath", "-" * longest))
-    _save_image_settings(changes, r.image_settings)
-    if engine == "CYCLES":
-        changes.set(r, "use_persistent_data", USE_PERSISTENT_DATA)
-        if samples is not None:
-            changes.set(scene.cycles, "samples", int(samples))
-            changes.set(scene.cycles, "use_layer_samples", "IGNORE")
-    elif samples is not None:
-        changes.set(scene.eevee, "taa_render_samples", int(samples))
-
-
-def _render(scene, vl, path):
+def render_still(scene, vl, path):
+    """Render ``scene``'s view layer ``vl`` into the file ``path`` (its render settings'
+    format); RuntimeError when Blender does not finish or writes nothing."""
     scene.render.filepath = path
     result = bpy.ops.render.render(write_still=True, scene=scene.name, layer=vl.name)
     if "FINISHED" not in result or not os.path.isfile(path):
         raise RuntimeError(f"Starbow: rendering {os.path.basename(path)} failed ({result})")
 
 
-def _read_passes(path, vl, names):
+def read_passes(path, vl, names):
+    """The passes ``names`` of view layer ``vl`` from a multilayer EXR, stacked on the last axis
+    (RGB, or one channel for value passes); RuntimeError when one is missing."""
     channels, _ = exr.read_exr(path)
     passes = exr.group_passes(channels)
     prefix = vl.name + "."
@@ -342,7 +256,7 @@ def _luminance_share(parts):
     return w, ok
 
 
-def _close_cycles(combined, parts, temps, default):
+def close_light_groups(combined, parts, temps, default):
     """Make the light-group parts add up to combined; returns (parts, relative residual)."""
     r = combined - sum(parts, np.zeros_like(combined))
     scale = float(np.abs(combined).max()) or 1.0
@@ -416,15 +330,16 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     RuntimeError
         A render failed.
     """
-    engine = _check_arguments(scene, face_size, margin, engine, method, default_temperature,
+    engine = check_arguments(scene, face_size, margin, engine, method, default_temperature,
                               samples)
-    vl = _pick_view_layer(scene, view_layer)
+    vl = scene_state.pick_view_layer(scene, view_layer)
     t_start = time.perf_counter()
     frame = int(scene.frame_current if frame is None else frame)
     n = int(face_size)
     m = int(margin) if method == "cube" else 0
 
-    def configure(cam_data):
+    def configure(session):
+        cam_data = session.cam_data
         if method == "cube":
             cam_data.type = "PERSP"
             cam_data.angle = 2.0 * math.atan((n + 2 * m) / n)
@@ -435,7 +350,7 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
         cam_data.longitude_min, cam_data.longitude_max = -math.pi, math.pi
         return 4 * n, 2 * n
 
-    session = _Session(scene, vl, engine, frame, samples, default_temperature, configure,
+    session = CaptureSession(scene, vl, engine, frame, samples, default_temperature, configure,
                        t_start)
     timings = session.timings
     try:
@@ -461,16 +376,17 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
                        face_size=n, frame=frame, engine=engine, method=method,
                        residual=residual,
                        info=dict(timings=timings, warnings=session.warnings, plan=session.plan,
-                                 samples=_effective_samples(scene, engine, samples),
+                                 samples=effective_samples(scene, engine, samples),
                                  margin=m))
 
 
-class _Session:
+class CaptureSession:
     """One capture set-up: a temporary camera at the observer, render settings, passes.
 
-    Made by :func:`capture_radiance_map` and the adaptive capture (:mod:`.adaptive`): after
-    ``configure(cam_data)`` (which sets the camera's projection and returns the first render
-    resolution) every change is recorded, and :meth:`close` undoes them all and removes the
+    Made by :func:`capture_radiance_map`, the adaptive capture (:mod:`.adaptive`) and the
+    direct method (:mod:`.direct`): ``configure(session)`` sets up :attr:`cam_data` (the
+    projection; it may record more changes in :attr:`changes`) and returns the first render
+    resolution; every change is recorded, and :meth:`close` undoes them all and removes the
     camera and the temporary files.  :meth:`render_view` renders one view into a
     ``(H, W, C)`` stack of :attr:`names` passes, :meth:`split` makes the basis channels of a
     (resampled) stack.
@@ -481,7 +397,7 @@ class _Session:
         t_start = time.perf_counter() if t_start is None else t_start
         self.scene, self.vl, self.engine, self.frame = scene, vl, engine, int(frame)
         self.timings = dict(setup=0.0, render=0.0, read=0.0, stitch=0.0, split=0.0)
-        self.changes = changes = _Changes()
+        self.changes = changes = scene_state.Changes()
         self.tmpdir = tempfile.mkdtemp(prefix="starbow_capture_")
         self.warnings = warnings = []
         self.cam_ob = self.cam_data = None
@@ -489,7 +405,7 @@ class _Session:
         try:
             old_frame, old_sub = scene.frame_current, scene.frame_subframe
             changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
-            self.observer = _observer_position(scene, frame)
+            self.observer = observer_position(scene, frame)
             plan = self.plan = scene_analysis.analyse_scene(
                 scene, view_layer=vl, default_temperature=default_temperature, engine=engine)
             warnings += list(plan.warnings)
@@ -524,13 +440,16 @@ class _Session:
                 if marker.camera is not None:
                     changes.set(marker, "camera", None)
 
-            res_x, res_y = configure(cam_data)
-            _render_settings(changes, scene, engine, samples, res_x, res_y,
-                             os.path.join(self.tmpdir, "face.exr"))
+            res_x, res_y = configure(self)
+            scene_state.render_settings(
+                changes, scene, engine, samples, res_x, res_y,
+                os.path.join(self.tmpdir, "face.exr"),
+                longest_path=len(os.path.join(self.tmpdir, "x" * NAME_MAX + ".exr")),
+                persistent_data=USE_PERSISTENT_DATA)
             changes.set(vl, "use_pass_combined", True)
 
             if engine == "CYCLES":
-                lg_pass = _setup_lightgroups(changes, scene, vl, plan, temps, default, warnings)
+                lg_pass = setup_lightgroups(changes, scene, vl, plan, temps, default, warnings)
                 self.names = ["Combined"] + [lg_pass[t] for t in temps]
             else:
                 self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
@@ -548,17 +467,19 @@ class _Session:
     def render_view(self, rotation, name):
         """Render the camera at the observer with world ``rotation``; returns the pass stack.
 
-        ``name``: the temporary file's name (at most 8 characters: see
-        :func:`_render_settings`).
+        ``name``: the temporary file's name (at most :data:`NAME_MAX` characters: see
+        :func:`.scene_state.render_settings`).
         """
+        if len(name) > NAME_MAX:
+            raise ValueError(f"view name {name!r} is longer than {NAME_MAX} characters")
         path = os.path.join(self.tmpdir, f"{name}.exr")
         mat = mathutils.Matrix.Translation(self.observer) @ mathutils.Matrix(
             np.asarray(rotation).tolist()).to_4x4()
         self.cam_ob.matrix_world = mat
         t0 = time.perf_counter()
-        _render(self.scene, self.vl, path)
+        render_still(self.scene, self.vl, path)
         t1 = time.perf_counter()
-        img = _read_passes(path, self.vl, self.names)
+        img = read_passes(path, self.vl, self.names)
         t2 = time.perf_counter()
         self.timings["render"] += t1 - t0
         self.timings["read"] += t2 - t1
@@ -572,7 +493,7 @@ class _Session:
         temps = self.temps
         if self.engine == "CYCLES":
             parts = [stack[..., 3 + 3 * k:6 + 3 * k] for k in range(len(temps))]
-            basis, residual = _close_cycles(combined, parts, temps, self.default)
+            basis, residual = close_light_groups(combined, parts, temps, self.default)
         else:
             emission, environment = stack[..., 3:6], stack[..., 6:9]
             masks = {t: stack[..., 9 + k:10 + k] for k, t in enumerate(self.aov_of)}
@@ -595,293 +516,4 @@ class _Session:
                 self.cam_data = None
             shutil.rmtree(self.tmpdir, ignore_errors=True)
 
-
-# --------------------------------------------------------------------------------------------
-# Cache
-# --------------------------------------------------------------------------------------------
-
-_FILE_HASHES = {}
-
-
-def _sha256(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _file_sha256(path):
-    """SHA-256 of a file, remembered while its size and modification time stay the same."""
-    st = os.stat(path)
-    memo = (path, st.st_size, st.st_mtime_ns)
-    if memo not in _FILE_HASHES:
-        _FILE_HASHES[memo] = _sha256(path)
-    return _FILE_HASHES[memo]
-
-
-#: Set by the command line after it opens a .blend that nothing but Starbow will touch (render,
-#: bake, farm workers): the bpy module reports every file as modified, but there the scene's
-#: content is the file's, so its hash keys the cache across sessions.
-FILE_BACKED = [None]
-
-
-def scene_state_fingerprint():
-    """A hash of the open file's state.
-
-    * A saved, unmodified file (``bpy.data.is_saved and not bpy.data.is_dirty``, or the file the
-      command line opened, :data:`FILE_BACKED`): ``'file:'`` + the SHA-256 of the .blend on
-      disk; valid across sessions.
-    * Otherwise ``'session:'`` + the SHA-256 of a copy of the current state saved to a
-      temporary file.  Blender writes a few uninitialised bytes, so the same state gives the same
-      hash only within one Blender session; any change gives another hash.  (In the ``bpy``
-      module and in background mode ``is_dirty`` is always True, so this is the usual case
-      there.)
-
-    ``None`` when no snapshot can be saved (then :func:`cached_capture` does not cache).
-    """
-    path = bpy.data.filepath
-    if path and bpy.data.is_saved and os.path.isfile(path) and (
-            not bpy.data.is_dirty or os.path.abspath(path) == FILE_BACKED[0]):
-        return "file:" + _file_sha256(path)
-    with tempfile.TemporaryDirectory(prefix="starbow_state_") as d:
-        snap = os.path.join(d, "state.blend")
-        saved = _neutralise_look_settings()
-        try:
-            bpy.ops.wm.save_as_mainfile(filepath=snap, copy=True, compress=False,
-                                        relative_remap=False, check_existing=False)
-        except RuntimeError:
-            return None  # e.g. called where saving is not allowed: no caching
-        finally:
-            for settings, name, value in saved:
-                setattr(settings, name, value)
-        if not os.path.isfile(snap):
-            return None
-        return "session:" + _sha256(snap)
-
-
-#: Camera settings that change how a map is looked at, not what it holds: a new β, exposure or
-#: effect must reuse the cached map, so they are reset while the state is fingerprinted.
-LOOK_SETTINGS = ("velocity_mode", "velocity", "speed", "light_speed", "motion_velocity",
-                 "effects", "exposure", "method", "capture", "interpolation", "show_overlay")
-
-
-def _neutralise_look_settings():
-    saved = []
-    for ob in bpy.data.objects:
-        settings = getattr(ob, "starbow", None)
-        if settings is None:
-            continue
-        for name in LOOK_SETTINGS:
-            if not hasattr(settings, name):
-                continue
-            value = getattr(settings, name)
-            saved.append((settings, name, tuple(value) if hasattr(value, "__len__")
-                          and not isinstance(value, str) else value))
-            settings.property_unset(name)
-    return saved
-
-
-def _external_files():
-    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...)."""
-    out = []
-    for coll in (bpy.data.images, bpy.data.libraries, bpy.data.volumes, bpy.data.cache_files,
-                 bpy.data.movieclips):
-        for idb in coll:
-            fp = getattr(idb, "filepath", "")
-            if not fp or getattr(idb, "packed_file", None) is not None:
-                continue
-            lib = getattr(idb, "library", None)
-            p = bpy.path.abspath(fp, library=lib)
-            try:
-                st = os.stat(p)
-                out.append([p, st.st_size, st.st_mtime_ns])
-            except OSError:
-                out.append([p, None, None])
-    return sorted(out, key=lambda e: e[0])
-
-
-def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
-                default_temperature, view_layer=None, state=None, extra=None):
-    """The cache key (hex SHA-256) of a capture, and the JSON it hashes.
-
-    It covers the scene state (:func:`scene_state_fingerprint`), the files the scene reads, the
-    frame, the observer's position, the basis plan's temperatures, face size, margin, engine,
-    sample count, method, default temperature, Starbow's version and map format, and Blender's
-    version, and ``extra`` (JSON-able: whatever else a capture depends on, e.g. the adaptive
-    capture's plan).  ``(None, None)`` when the state cannot be fingerprinted.
-    """
-    engine = _check_arguments(scene, face_size, margin, engine, method, default_temperature,
-                              samples)
-    vl = _pick_view_layer(scene, view_layer)
-    old_frame, old_sub = scene.frame_current, scene.frame_subframe
-    try:
-        observer = _observer_position(scene, frame)
-        plan = scene_analysis.analyse_scene(scene, view_layer=vl,
-                                            default_temperature=default_temperature,
-                                            engine=engine)
-    finally:
-        scene.frame_set(old_frame, subframe=old_sub)
-    # The state is read after the frame round trip, which may itself touch runtime data once.
-    state = scene_state_fingerprint() if state is None else state
-    if state is None:
-        return None, None
-    desc = {
-        "state": state,
-        "external": _external_files(),
-        "scene": scene.name,
-        "view_layer": vl.name,
-        "frame": int(frame),
-        "observer": [round(x, 9) for x in observer],
-        "face_size": int(face_size),
-        "margin": int(margin) if method == "cube" else 0,
-        "engine": engine,
-        "samples": _effective_samples(scene, engine, samples),
-        "device": scene.cycles.device if engine == "CYCLES" else "",
-        "method": method,
-        "temperatures": list(plan.temperatures),
-        "default_temperature": plan.default_temperature,
-        "starbow": STARBOW_VERSION,
-        "format": FORMAT_VERSION,
-        "blender": bpy.app.version_string,
-    }
-    if extra is not None:
-        desc["extra"] = extra
-    text = json.dumps(desc, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest(), text
-
-
-def cache_dir_for(scene=None):
-    """``//starbow_cache/<blend name>/`` next to a saved .blend, else a folder in the temp dir."""
-    path = bpy.data.filepath
-    if path:
-        stem = os.path.splitext(os.path.basename(path))[0]
-        return os.path.join(os.path.dirname(os.path.abspath(path)), "starbow_cache", stem)
-    return os.path.join(tempfile.gettempdir(), "starbow_cache", "untitled")
-
-
-def _entry_name(frame, key):
-    return f"frame_{int(frame):05d}_{key[:24]}.exr"
-
-
-#: Cached maps kept per frame (the most recently used ones).
-CACHE_ENTRIES_PER_FRAME = 4
-
-
-def _prune(folder, frame, keep):
-    """Keep the newest ``CACHE_ENTRIES_PER_FRAME`` entries of ``frame`` (always ``keep``)."""
-    prefix = f"frame_{int(frame):05d}_"
-    entries = []
-    for name in os.listdir(folder):
-        if name.startswith(prefix) and name.endswith(".exr") and name not in keep:
-            try:
-                entries.append((os.path.getmtime(os.path.join(folder, name)), name))
-            except OSError:
-                pass
-    entries.sort(reverse=True)
-    for _, name in entries[max(0, CACHE_ENTRIES_PER_FRAME - len(keep)):]:
-        try:
-            os.remove(os.path.join(folder, name))
-        except OSError:
-            pass
-
-
-#: Cache files filed by :func:`remember_state` under another state's key (this session only).
-_ALIASES = {}
-
-
-def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
-                   method="cube", default_temperature=DEFAULT_TEMPERATURE, view_layer=None,
-                   cache_dir=None, progress=None):
-    """:func:`capture_radiance_map`, reusing a map cached on disk when nothing changed.
-
-    Maps are kept per frame in ``cache_dir`` (default :func:`cache_dir_for`), one file per
-    frame and key (``frame_00012_<key>.exr``, the full key in the attribute
-    ``starbow/extra/cache_key``), the :data:`CACHE_ENTRIES_PER_FRAME` most recently used ones
-    per frame.  Writes are atomic (temporary name, then :func:`os.replace`).  A saved,
-    unmodified .blend is keyed by its file's hash and reused across sessions; a modified or
-    unsaved one by a snapshot of its state, reused within the session only
-    (:func:`scene_state_fingerprint`).
-
-    Returns
-    -------
-    RadianceMap
-        ``info['cache']``: ``{'hit': bool, 'path': str, 'key': str}``.
-    """
-    frame = int(scene.frame_current if frame is None else frame)
-    args = dict(frame=frame, face_size=face_size, margin=margin, engine=engine,
-                samples=samples, method=method, default_temperature=default_temperature,
-                view_layer=view_layer)
-    return _cached(scene, args, cache_dir,
-                   lambda: capture_radiance_map(scene, progress=progress, **args))
-
-
-def _cached(scene, args, cache_dir, make, valid=None):
-    """The cache of :func:`cached_capture`: ``make()`` unless a map keyed by
-    :func:`capture_key` of ``args`` is on disk (and passes ``valid(rmap)``)."""
-    frame = args["frame"]
-    key, _ = capture_key(scene, **args)
-    if key is None:  # the state cannot be fingerprinted: no caching
-        rmap = make()
-        rmap.info["cache"] = {"hit": False, "path": None, "key": None}
-        return rmap
-    folder = cache_dir or cache_dir_for(scene)
-    path = os.path.join(folder, _entry_name(frame, key))
-    if os.path.isfile(path):
-        try:
-            rmap = RadianceMap.load(path)
-        except ValueError:
-            rmap = None
-        stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
-        if rmap is not None and (stored == key or _ALIASES.get(path) == key) \
-                and (valid is None or valid(rmap)):
-            try:
-                os.utime(path)  # most recently used
-            except OSError:
-                pass
-            rmap.info["cache"] = {"hit": True, "path": path, "key": key, "args": args,
-                                  "folder": folder}
-            return rmap
-    rmap = make()
-    os.makedirs(folder, exist_ok=True)
-    rmap.save(path, attributes={"starbow/extra/cache_key": key})
-    keep = {os.path.basename(path)}
-    # The capture itself may leave traces in the saved state (Blender creates its
-    # 'Render Result' image on the first render): file the map under the state after it too.
-    key_after, _ = capture_key(scene, **args)
-    if key_after is not None and key_after != key:
-        after = os.path.join(folder, _entry_name(frame, key_after))
-        rmap.save(after, attributes={"starbow/extra/cache_key": key_after})
-        keep.add(os.path.basename(after))
-    _prune(folder, frame, keep)
-    rmap.info["cache"] = {"hit": False, "path": path, "key": key, "args": args,
-                          "folder": folder}
-    return rmap
-
-
-def remember_state(scene, rmap):
-    """File a cached map under the scene's current state too (a hard link or copy, no re-encode).
-
-    Rendering a frame can leave traces in an unsaved file's state (Blender creates its
-    'Render Result' image on the first render); calling this after the frame lets the next
-    frame with the same capture settings hit the cache.
-    """
-    info = rmap.info.get("cache") or {}
-    if not info.get("path") or not os.path.isfile(info["path"]):
-        return
-    key, _ = capture_key(scene, **info["args"])
-    if key is None or key == info["key"]:
-        return
-    dest = os.path.join(info["folder"], _entry_name(info["args"]["frame"], key))
-    if os.path.exists(dest):
-        return
-    try:
-        tmp = dest + ".tmp"
-        shutil.copyfile(info["path"], tmp)
-        os.replace(tmp, dest)
-    except OSError:
-        return  # a cache is an optimisation: never fail a frame over it
-    # The copy carries the old key in its header: record the new one beside it.
-    rmap.info["cache"]["aliases"] = rmap.info["cache"].get("aliases", []) + [dest]
-    _ALIASES[dest] = key
 

@@ -48,29 +48,30 @@ Requirements and limits
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-import shutil
 import sys
-import tempfile
 import time
 
 import bpy
-import mathutils
 import numpy as np
 
+from ...node_groups import doppler
+from ...node_groups import images as node_images
 from ..core import optics
 from ..core.errors import StarbowError
-from . import camera_bridge, capture, scene_analysis
-from .quiet import quiet_blender
+from ..core.settings import FrameResult
+from . import capture, scene_analysis, scene_state
+from .compositor import Compositor
+from . import frame
+from .frame import black_frame_warning, capture_defaults, resolve_engine
+from .quiet import captured_output, quiet_blender
 
 __all__ = [
     "SHADER_NAME",
     "SHADER_SOURCE",
     "SHADER_PARAMETERS",
     "PROJECTION_CODES",
-    "check_engine",
     "ensure_oslquery",
     "camera_parameters",
     "compile_camera",
@@ -148,8 +149,6 @@ shader starbow_camera(
 SHADER_PARAMETERS = ("projection", "plane_left", "plane_bottom", "plane_width", "plane_height",
                      "beta")
 
-_CAMERA_NAME = "Starbow direct camera"
-_PASS_FILE = "direct.exr"
 
 
 # --------------------------------------------------------------------------------------------
@@ -218,30 +217,6 @@ def camera_parameters(camera, beta):
     return params
 
 
-@contextlib.contextmanager
-def _captured_output():
-    """Collect what C code writes to file descriptors 1 and 2; yields a callable → the text."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    log = tempfile.TemporaryFile(mode="w+b")
-    saved = os.dup(1), os.dup(2)
-    text = []
-    os.dup2(log.fileno(), 1)
-    os.dup2(log.fileno(), 2)
-    try:
-        yield lambda: "".join(text)
-    finally:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os.dup2(saved[0], 1)
-        os.dup2(saved[1], 2)
-        os.close(saved[0])
-        os.close(saved[1])
-        log.seek(0)
-        text.append(log.read().decode("utf-8", "replace"))
-        log.close()
-
-
 def _first_error(text):
     """The first OSL compiler error of ``text``, without Blender's temporary file name."""
     for line in text.splitlines():
@@ -280,7 +255,7 @@ def compile_camera(cam_data, source=None):
     text.from_string(source)
     reports = []
     try:
-        with _captured_output() as printed:
+        with captured_output((1, 2)) as printed:
             cam_data.type = "CUSTOM"
             cam_data.custom_mode = "INTERNAL"
             cam_data.custom_shader = text  # Cycles compiles it here already (an RNA update)...
@@ -322,42 +297,16 @@ def set_camera_parameters(cam_data, params):
 # The render
 # --------------------------------------------------------------------------------------------
 
-def _default_temperature(cam):
-    s = getattr(cam, "starbow", None)
-    return float(s.default_temperature) if s is not None else scene_analysis.DEFAULT_TEMPERATURE
-
-
-def _samples(cam, settings):
-    """The override, else the camera's Starbow sample count (if set), else the scene's."""
-    if settings.samples:
-        return int(settings.samples)
-    n = int(getattr(getattr(cam, "starbow", None), "samples", 0) or 0)
-    return n if n > 0 else None
-
-
-def check_engine(scene, settings):
-    """The direct method renders with Cycles only; returns ``'CYCLES'`` or raises StarbowError."""
-    from .pipeline import ENGINE_IDS
-
-    if settings.engine:
-        engine = ENGINE_IDS.get(settings.engine, settings.engine)
-        where = f"--engine {settings.engine}"
-    else:
-        engine = scene.render.engine
-        where = f"the scene's render engine {engine!r}"
-    if engine != "CYCLES":
-        raise StarbowError(f"--method direct traces rays with a Cycles OSL camera, so it needs "
-                           f"Cycles, not {where}: use --engine cycles, or --method cubemap")
-    return engine
-
-
 def render_passes(ctx, settings, progress=None):
     """Render the per-basis channels along the rest-frame rays at the output's pixels.
+
+    A :class:`.capture.CaptureSession` whose temporary camera is the aberrating OSL camera at
+    the scene camera's position and rotation, rendered once at the output's resolution.
 
     Parameters
     ----------
     ctx : FrameContext
-        The frame (:func:`.pipeline.frame_context`: the scene at that frame, its camera model
+        The frame (:func:`.frame.frame_context`: the scene at that frame, its camera model
         and velocity).
     settings : FrameSettings
         ``engine`` and ``samples`` are used (default: the camera's Starbow sample count if
@@ -376,136 +325,73 @@ def render_passes(ctx, settings, progress=None):
         Not Cycles; the shader does not compile; the render failed.
     """
     scene = ctx.scene
-    engine = check_engine(scene, settings)
-    cam = ctx.camera_object
+    engine = resolve_engine(scene, settings)
     camera = ctx.camera
     w, h = camera.width, camera.height
-    vl = capture._pick_view_layer(scene, None)
-    timings = dict(setup=0.0, compile=0.0, render=0.0, read=0.0, split=0.0)
-    t0 = time.perf_counter()
-    changes = capture._Changes()
-    tmpdir = tempfile.mkdtemp(prefix="starbow_direct_")
-    warnings = []
-    cam_ob = cam_data = text = None
-    try:
-        plan = scene_analysis.analyse_scene(scene, view_layer=vl,
-                                            default_temperature=_default_temperature(cam),
-                                            engine=engine)
-        warnings += list(plan.warnings)
-        default = plan.default_temperature
-        temps = list(plan.temperatures) or [default]
+    default_t, samples = capture_defaults(ctx.camera_object, settings)
+    vl = scene_state.pick_view_layer(scene, None)
 
-        cam_data = bpy.data.cameras.new(_CAMERA_NAME)
-        cam_ob = bpy.data.objects.new(_CAMERA_NAME, cam_data)
-        scene.collection.objects.link(cam_ob)
-        cam_data.clip_start, cam_data.clip_end = cam.data.clip_start, cam.data.clip_end
-        position = camera_bridge.camera_position(cam).tolist()
-        cam_ob.matrix_world = (mathutils.Matrix.Translation(position)
-                               @ mathutils.Matrix(camera.rotation.tolist()).to_4x4())
-        t1 = time.perf_counter()
+    def configure(session):
+        t0 = time.perf_counter()
         with quiet_blender():
-            text = compile_camera(cam_data)
-        timings["compile"] = time.perf_counter() - t1
-        set_camera_parameters(cam_data, camera_parameters(camera, ctx.velocity.beta))
+            text = compile_camera(session.cam_data)
+        cam_data = session.cam_data
 
-        changes.set(scene, "camera", cam_ob)
-        for marker in scene.timeline_markers:
-            if marker.camera is not None:
-                changes.set(marker, "camera", None)
-        path = os.path.join(tmpdir, _PASS_FILE)
-        capture._render_settings(changes, scene, engine, _samples(cam, settings), w, h, path)
+        def remove_shader():  # unhook the camera first: it must never point at a freed text
+            cam_data.custom_shader = None
+            bpy.data.texts.remove(text)
+
+        session.changes.push(remove_shader)
+        session.timings["compile"] = time.perf_counter() - t0
+        set_camera_parameters(session.cam_data, camera_parameters(camera, ctx.velocity.beta))
         # The custom camera runs in OSL on the CPU (other GPU back-ends render it black).
-        changes.set(scene.cycles, "device", "CPU")
-        changes.set(vl, "use_pass_combined", True)
-        lg_pass = capture._setup_lightgroups(changes, scene, vl, plan, temps, default, warnings)
-        names = ["Combined"] + [lg_pass[t] for t in temps]
-        timings["setup"] = time.perf_counter() - t0 - timings["compile"]
+        session.changes.set(scene.cycles, "device", "CPU")
+        return w, h
 
+    t0 = time.perf_counter()
+    try:
+        session = capture.CaptureSession(scene, vl, engine, ctx.frame, samples, default_t,
+                                         configure, t0)
+    except (ValueError, RuntimeError) as e:
+        raise StarbowError(str(e)) from None
+    try:
+        timings = session.timings
+        timings["setup"] -= timings.get("compile", 0.0)
+        temps = session.temps
         if progress:
             progress(0.05, f"frame {ctx.frame}: direct render ({w}×{h}, {len(temps)} "
                            f"basis channel{'s' if len(temps) != 1 else ''})")
-        t1 = time.perf_counter()
         try:
-            with quiet_blender():
-                capture._render(scene, vl, path)
+            stack = session.render_view(camera.rotation, "direct")
         except RuntimeError as e:
             raise StarbowError(f"the direct render failed: {e}") from None
-        t2 = time.perf_counter()
-        try:
-            stack = capture._read_passes(path, vl, names)
-        except (RuntimeError, ValueError, OSError) as e:
+        except (ValueError, OSError) as e:
             raise StarbowError(f"cannot read the direct render's passes: {e}") from None
-        t3 = time.perf_counter()
-        combined = stack[..., 0:3]
-        parts = [stack[..., 3 + 3 * k:6 + 3 * k] for k in range(len(temps))]
-        basis, residual = capture._close_cycles(combined, parts, temps, default)
-        timings.update(render=t2 - t1, read=t3 - t2, split=time.perf_counter() - t3)
+        combined, basis, residual = session.split(stack)
     finally:
         try:
-            changes.restore()
+            session.close()
         except RuntimeError as e:
             raise StarbowError(str(e)) from None
-        finally:
-            if cam_ob is not None:
-                bpy.data.objects.remove(cam_ob)
-            if cam_data is not None:
-                bpy.data.cameras.remove(cam_data)
-            if text is not None:
-                bpy.data.texts.remove(text)
-            shutil.rmtree(tmpdir, ignore_errors=True)
+    timings = {k: timings.get(k, 0.0) for k in ("setup", "compile", "render", "read", "split")}
     return dict(temperatures=temps, basis=basis, combined=combined.astype(np.float32),
-                residual=residual, warnings=warnings, timings=timings)
+                residual=residual, warnings=list(session.warnings), timings=timings)
 
 
-class _DopplerCompositor:
-    """A temporary compositor tree running "Starbow Doppler" on rendered channels."""
-
-    def __init__(self, scene, temperatures, basis, lut):
-        from ...node_groups import doppler, lens
-
-        self.scene = scene
-        self.doppler = doppler
-        self.images = []
-        self.tree = None
-        names = [scene_analysis.basis_name(t) for t in temperatures]
-        self.group = doppler.build_doppler_group(len(names), basis_names=names,
-                                                 cross_terms=list(lut.flagged.any(axis=1)))
-        tree = bpy.data.node_groups.new("Starbow Direct Frame", "CompositorNodeTree")
-        self.tree = tree
-        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-        node = tree.nodes.new("CompositorNodeGroup")
-        node.node_tree = self.group
-        self.node = node
+def doppler_compositor(scene, temperatures, basis, lut):
+    """A temporary compositor running "Starbow Doppler" on the rendered channels ``basis``."""
+    names = [scene_analysis.basis_name(t) for t in temperatures]
+    comp = Compositor("Starbow Direct Frame", lambda: doppler.build_doppler_group(
+        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1))))
+    try:
         for name, c in zip(names, basis):
-            img = lens.new_float_image(f"Starbow Direct {name}", c)
-            self.images.append(img)
-            src = tree.nodes.new("CompositorNodeImage")
-            src.image = img
-            tree.links.new(src.outputs[0], node.inputs[name])
-        lut_img = lens.new_lut_image(lut, "Starbow Direct LUT", pack=False)
-        self.images.append(lut_img)
-        src = tree.nodes.new("CompositorNodeImage")
-        src.image = lut_img
-        tree.links.new(src.outputs[0], node.inputs["LUT"])
-        self.out = tree.nodes.new("NodeGroupOutput")
-
-    def render(self, camera, beta, lut, effects, exposure, output, overlay_text=None,
-               socket="Image"):
-        """Evaluate the group for one frame and write its ``socket`` output to ``output``."""
-        from .pipeline import write_composite
-
-        self.doppler.set_doppler_inputs(
-            self.node, self.doppler.doppler_inputs(camera, beta, lut, effects, exposure))
-        self.tree.links.new(self.node.outputs[socket], self.out.inputs[0])
-        return write_composite(self.scene, self.tree, output, overlay_text)
-
-    def close(self):
-        if self.tree is not None:
-            bpy.data.node_groups.remove(self.tree)
-            self.tree = None
-        for img in self.images:
-            bpy.data.images.remove(img)
-        self.images = []
+            comp.feed_array(name, f"Starbow Direct {name}", c)
+        comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow Direct LUT",
+                                                            pack=False)))
+    except BaseException:
+        comp.remove()
+        raise
+    return comp
 
 
 def render(ctx, output, settings, progress=None):
@@ -525,26 +411,25 @@ def render(ctx, output, settings, progress=None):
         Not Cycles, the OSL camera does not compile, or a render failed; nothing is written
         then.
     """
-    from .pipeline import FrameResult, black_frame_warning, build_lut
-
-    check_engine(ctx.scene, settings)  # before the first progress line
+    resolve_engine(ctx.scene, settings)  # before the first progress line
     if progress:
         progress(0.0, f"frame {ctx.frame}: direct (OSL camera)")
     passes = render_passes(ctx, settings, progress)
     t0 = time.perf_counter()
-    lut = build_lut(passes["temperatures"])
+    lut = frame.build_lut(passes["temperatures"])
     t1 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
-    comp = _DopplerCompositor(ctx.scene, passes["temperatures"], passes["basis"], lut)
+    comp = doppler_compositor(ctx.scene, passes["temperatures"], passes["basis"], lut)
     try:
         try:
-            times = comp.render(ctx.camera, ctx.velocity.beta, lut, ctx.effects, ctx.exposure,
-                                output, overlay_text=ctx.overlay)
+            times = comp.render(ctx.scene, doppler.doppler_inputs(
+                ctx.camera, ctx.velocity.beta, lut, ctx.effects, ctx.exposure), output,
+                ctx.overlay)
         except ValueError as e:
             raise StarbowError(str(e)) from None
     finally:
-        comp.close()
+        comp.remove()
     timings = {**passes["timings"], "lut": t1 - t0, **times}
     warnings = list(passes["warnings"])
     black = black_frame_warning(ctx, lut)

@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Keep Blender's C-level console chatter ("Fra:1 Mem:...") off the user's terminal.
 
-Only used by the command line and workers (``STARBOW_VERBOSE=1`` turns it off): inside the
-Blender UI the console belongs to Blender.  What Blender printed is kept and shown when
-something fails.
+Only the command line and the farm's workers turn this on (:func:`enable`;
+``STARBOW_VERBOSE=1`` keeps it off): inside the Blender UI the console belongs to Blender.
+What Blender printed is kept and shown when something fails.  :func:`captured_output` is the
+same redirection for code that needs to read what C code printed (the OSL compiler's errors).
 """
 
 from __future__ import annotations
@@ -13,37 +14,63 @@ import os
 import sys
 import tempfile
 
-_DEPTH = [0]
-ENABLED = [False]
+_STATE = {"enabled": False, "depth": 0}
+
+
+def enable(on=True):
+    """Turn the quiet mode of :func:`quiet_blender` on (the command line and workers)."""
+    _STATE["enabled"] = bool(on)
+
+
+def enabled():
+    return _STATE["enabled"] and not os.environ.get("STARBOW_VERBOSE")
+
+
+@contextlib.contextmanager
+def captured_output(fds=(1,)):
+    """Send what is written to the file descriptors ``fds`` to a temporary file while active.
+
+    Yields a callable that returns the text captured so far (complete after the block).
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    log = tempfile.TemporaryFile(mode="w+b")
+    saved = [os.dup(fd) for fd in fds]
+    text = []
+    for fd in fds:
+        os.dup2(log.fileno(), fd)
+    try:
+        yield lambda: "".join(text)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        for fd, old in zip(fds, saved):
+            os.dup2(old, fd)
+            os.close(old)
+        log.seek(0)
+        text.append(log.read().decode("utf-8", "replace"))
+        log.close()
 
 
 @contextlib.contextmanager
 def quiet_blender():
-    """Redirect file descriptor 1 (Blender's stdout) to a temporary log while active."""
-    if not ENABLED[0] or os.environ.get("STARBOW_VERBOSE") or _DEPTH[0]:
-        _DEPTH[0] += 1
+    """Hide Blender's stdout while active (when :func:`enable`d); show its tail on failure."""
+    if not enabled() or _STATE["depth"]:
+        _STATE["depth"] += 1
         try:
             yield
         finally:
-            _DEPTH[0] -= 1
+            _STATE["depth"] -= 1
         return
-    sys.stdout.flush()
-    saved = os.dup(1)
-    log = tempfile.TemporaryFile(mode="w+b")
-    os.dup2(log.fileno(), 1)
-    _DEPTH[0] += 1
-    ok = False
+    _STATE["depth"] += 1
+    printed = None
     try:
-        yield
-        ok = True
+        with captured_output((1,)) as printed:
+            yield
+    except BaseException:
+        tail = printed()[-2000:].strip() if printed is not None else ""
+        if tail:
+            sys.stderr.write("Blender said:\n" + tail + "\n")
+        raise
     finally:
-        _DEPTH[0] -= 1
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-        if not ok:
-            log.seek(0)
-            tail = log.read()[-2000:].decode("utf-8", "replace").strip()
-            if tail:
-                sys.stderr.write("Blender said:\n" + tail + "\n")
-        log.close()
+        _STATE["depth"] -= 1

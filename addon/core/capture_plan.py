@@ -3,7 +3,7 @@ r"""The adaptive capture plan: which rest-frame directions a view needs, at what
 
 The full capture renders the whole rest-frame sky at one resolution.  The view, however, needs
 only the rest-frame region its pixels look at, and there at a resolution that follows the local
-scale factor of the aberration map (DESIGN.md, "Where the texture method fails"): aberration is
+scale factor of the aberration map (README, "Speed against accuracy"): aberration is
 conformal with :math:`d\Omega_{obs} = D^2\, d\Omega_{rest}`, so a small angle :math:`\delta` in
 the observer's frame spans :math:`\delta / D` in the rest frame S.  Forward (D < 1) the view
 needs a large region coarsely, backward (D > 1) a small one finely.  This module plans the
@@ -251,7 +251,7 @@ class ObserverMap:
         d_map = optics.rest_to_obs(d_rest, np.asarray(self.beta))
         u, v, valid = self.uv(d_map)
         img = np.asarray(image, dtype=np.float32)
-        out = sphere._bilinear(img, u * self.width, (1.0 - v) * self.height, wrap_x=True)
+        out = sphere.bilinear(img, u * self.width, (1.0 - v) * self.height, wrap_x=True)
         return np.where(valid[..., None], out, 0.0).astype(np.float32)
 
     def lens_values(self):
@@ -425,7 +425,7 @@ def catmull_rom(image, x, y):
     """Bicubic (Catmull-Rom) lookup of ``image`` ``(H, W, C)`` at pixel coordinates ``(x, y)``.
 
     ``x`` right, ``y`` down, pixel ``(row, col)`` centred at ``(col + ½, row + ½)``, as
-    :func:`.sphere._bilinear`.  The image is extended by one pixel of linear extrapolation
+    :func:`.sphere.bilinear`.  The image is extended by one pixel of linear extrapolation
     (so a lookup between the outermost pixel centres needs no margin), and the result is
     clamped to the range of the four nearest pixels: no ringing at edges, never negative
     where they are not.  Its error on smooth content is O(h⁴), against O(h²) and a blur of
@@ -435,7 +435,7 @@ def catmull_rom(image, x, y):
     img = np.asarray(image, dtype=np.float32)
     h, w = img.shape[:2]
     if h < 2 or w < 2:
-        return sphere._bilinear(img, x, y, wrap_x=False)
+        return sphere.bilinear(img, x, y, wrap_x=False)
     ext = np.empty((h + 2, w + 2) + img.shape[2:], dtype=np.float32)
     ext[1:-1, 1:-1] = img
     ext[0, 1:-1] = 2.0 * img[0] - img[1]

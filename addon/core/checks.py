@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""DESIGN.md's public physics checks, computed by the optics and colour cores (``starbow check``).
+"""The public physics checks (README, "Public physics checks"), computed by the optics and colour cores (``starbow check``).
 
 Each row: number, what is checked, the value computed, the value expected, pass/fail.  The same
 numbers are asserted by the test-suite; this table is for people.
@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from . import optics
+from . import optics, spectra
 
 BETA = 0.9
 
@@ -59,10 +59,6 @@ def _rows():
     line = np.stack([np.sin(theta), np.zeros_like(theta), np.cos(theta)], axis=-1)
     row(8, "D strictly falls toward the motion (1 = yes)",
         float(np.all(np.diff(optics.doppler_factor(line, b)) < 0)), 1.0, 0.0)
-    try:
-        from . import spectra
-    except ImportError:  # the colour core is optional for this table
-        return rows
     lam = np.linspace(300e-9, 3000e-9, 2000)
     for t in (3500.0, 5900.0, 10000.0):
         dfac = float(optics.doppler_factor(fwd, b))
@@ -75,7 +71,7 @@ def _rows():
 
 def format_table():
     """The checks as a plain-text table."""
-    lines = [f"Starbow physics checks (DESIGN.md), beta = {BETA} along +Z",
+    lines = [f"Starbow physics checks (README), beta = {BETA} along +Z",
              f"{'#':>2}  {'check':<46} {'computed':>14} {'expected':>10}  result"]
     for num, what, got, want, ok in _rows():
         lines.append(f"{num:>2}  {what:<46} {got:>14.6g} {want:>10.6g}  {'pass' if ok else 'FAIL'}")

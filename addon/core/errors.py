@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Starbow's user-facing error type (pure; no bpy)."""
+"""Starbow's user-facing error type and message helpers (pure; no bpy)."""
 
 
 class StarbowError(Exception):
@@ -8,3 +8,19 @@ class StarbowError(Exception):
     The command line prints ``starbow: error: <message>`` and exits with status 2; operators
     report it with ``self.report({'ERROR'}, message)``.
     """
+
+
+def first_line(error):
+    """The first non-empty line of an exception's (or a text's) message, stripped.
+
+    Examples
+    --------
+    >>> first_line(RuntimeError("\\n  Error: cannot read file\\nmore detail"))
+    'Error: cannot read file'
+    >>> first_line(KeyError())
+    'KeyError'
+    """
+    for line in str(error).splitlines():
+        if line.strip():
+            return line.strip()
+    return type(error).__name__ if isinstance(error, BaseException) else ""

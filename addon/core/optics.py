@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Special-relativistic optics of a moving observer: aberration, Doppler factor, velocity addition.
 
-Conventions (``DESIGN.md``):
+Conventions (README, "The physics model"):
 
 * ``beta`` is the observer's velocity over c, a 3-vector in world coordinates, ``|beta| < 1``.
 * ``d_obs`` is a unit *viewing* direction (eye → scene) in the observer's frame with world-aligned
@@ -194,7 +194,7 @@ def aberrate(d, beta):
 
     With :math:`\hat u = \beta/|\beta|`, :math:`\mu = d\cdot\hat u` and
     :math:`d_\perp = d - \mu\hat u`, the relativistic velocity addition of the photon's
-    propagation direction :math:`n = -d` (DESIGN.md,
+    propagation direction :math:`n = -d` (README, "The physics model";
     :math:`n_{rest} = [n_\perp/\gamma + (n\cdot\hat u + \beta)\hat u]/(1 + \beta\, n\cdot\hat u)`)
     gives, for the viewing direction,
 
@@ -234,7 +234,17 @@ def obs_to_rest(d_obs, beta):
 
 
 def rest_to_obs(d_rest, beta):
-    """Viewing directions in the rest frame S → the observer's frame (:func:`aberrate` by −beta)."""
+    """Viewing directions in the rest frame S → the observer's frame (:func:`aberrate` by −beta).
+
+    Examples
+    --------
+    Public check 3: a rest-frame direction at 90° to the motion is seen 25.84° from it.
+
+    >>> import numpy as np
+    >>> d = rest_to_obs([1.0, 0.0, 0.0], [0.0, 0.0, 0.9])
+    >>> f"{np.degrees(np.arccos(d[2])):.2f}"
+    '25.84'
+    """
     return aberrate(d_rest, -validate_beta(beta))
 
 
@@ -256,6 +266,19 @@ def doppler_factor(d_obs, beta):
     -------
     numpy.ndarray
         Shape ``(...)``; exactly 1 for ``beta = 0``.
+
+    References
+    ----------
+    .. [1] D. Weiskopf, "Fast Visualization of Special Relativistic Effects on Geometry and
+       Illumination", Data Visualization 2000 (Proc. VisSym), eq. (2).
+
+    Examples
+    --------
+    Public check 2 (README): ahead and behind at β = 0.9, and their product.
+
+    >>> ahead, behind = doppler_factor([[0, 0, 1], [0, 0, -1]], [0, 0, 0.9])
+    >>> f"{ahead:.5f} {behind:.5f} {ahead * behind:.12f}"
+    '0.22942 4.35890 1.000000000000'
     """
     return _kernel(_validate_dirs(d_obs, "d_obs"), validate_beta(beta), want_dir=False)[1]
 
@@ -274,7 +297,7 @@ def doppler_factor_rest(d_rest, beta):
     r"""Doppler factor from the rest-frame direction: :math:`D = 1/(\gamma(1 + \beta\cdot d_{rest}))`.
 
     Equivalent to :func:`doppler_factor` at ``d_obs = rest_to_obs(d_rest, beta)``; with the
-    photon's propagation angle :math:`\theta` in S this is DESIGN.md's
+    photon's propagation angle :math:`\theta` in S this is the README's
     :math:`1/(\gamma(1-\beta\cos\theta))`.  ``1 + mu = |d + u|^2 / 2`` avoids cancellation.
     """
     v = _validate_dirs(d_rest, "d_rest")

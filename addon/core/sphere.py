@@ -92,7 +92,7 @@ def equirect_directions(width, height):
     return equirect_uv_to_direction(np.stack([uu, vv], axis=-1))
 
 
-def _bilinear(img, x, y, wrap_x):
+def bilinear(img, x, y, wrap_x):
     """Bilinear sample of ``img (H, W, C)`` at continuous pixel coordinates (x right, y down).
 
     Pixel ``(row, col)`` has its centre at ``(col + 0.5, row + 0.5)``.  ``x`` wraps around when
@@ -133,7 +133,7 @@ def sample_equirect(img, d):
     img = np.asarray(img)
     h, w = img.shape[:2]
     uv = direction_to_equirect_uv(d)
-    return _bilinear(img, uv[..., 0] * w, (1.0 - uv[..., 1]) * h, wrap_x=True)
+    return bilinear(img, uv[..., 0] * w, (1.0 - uv[..., 1]) * h, wrap_x=True)
 
 
 def face_directions(face, size, margin=0):
@@ -219,5 +219,5 @@ def stitch_cube_to_equirect(faces, size, margin, width=None, height=None, direct
         scale = size / 2.0
         px = x * scale + n / 2.0
         py = -y * scale + n / 2.0
-        out[sel] = _bilinear(np.asarray(faces[face.name], np.float32), px, py, wrap_x=False)
+        out[sel] = bilinear(np.asarray(faces[face.name], np.float32), px, py, wrap_x=False)
     return out

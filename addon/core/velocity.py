@@ -53,6 +53,14 @@ def limit(beta, beta_max=BETA_LIMIT):
     ------
     StarbowError
         NaN or infinite components.
+
+    Examples
+    --------
+    >>> b, limited = limit([0.0, 0.0, 2.0])
+    >>> b.tolist(), limited
+    ([0.0, 0.0, 0.9999], True)
+    >>> evaluate("VIEW", speed=0.6, view_direction=(0, 1, 0))
+    Velocity(beta=(0.0, 0.6, 0.0), gamma=1.25, limited=False)
     """
     b = np.asarray(beta, dtype=np.float64).reshape(3)
     if not np.all(np.isfinite(b)):

@@ -20,9 +20,12 @@ import os
 
 import bpy
 
+from ..blender import camera_bridge, pipeline
+from ..blender.frame import resolve_engine
 from ..core.errors import StarbowError
-from .op_bake import (BUSY, Progress, busy, check_engine, frame_settings, in_ui, one_line,
-                      run_reporting)
+from ..core.settings import check_output
+from .common import (Progress, busy, check_engine, frame_settings, in_ui, one_line, running,
+                     run_reporting, set_running)
 
 #: Image extensions Blender may append that Starbow replaces by its own (.png / .exr).
 _IMAGE_EXTS = (".png", ".exr", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".tga", ".webp",
@@ -40,12 +43,6 @@ def output_path(scene, frame):
     return os.path.abspath(path + want)
 
 
-def frame_message(res):
-    return (f"frame {res.frame}: β = ({', '.join(f'{b:.4f}' for b in res.beta)}), "
-            f"γ = {res.gamma:.4f} → {res.output} ({res.timings.get('total', 0.0):.1f} s"
-            f"{', cached map' if res.cache_hit else ''})")
-
-
 class RenderJob:
     """The frames of one render, one unit of work (a whole frame) per :meth:`step`.
 
@@ -54,9 +51,6 @@ class RenderJob:
     """
 
     def __init__(self, scene, frames, progress=None):
-        from ..blender import camera_bridge, pipeline
-        from ..cli import check_output
-
         self.scene = scene
         self.frames = list(frames)
         if not self.frames:
@@ -65,7 +59,7 @@ class RenderJob:
         camera_bridge.camera_model(scene, cam)
         check_engine(scene)
         self.settings = frame_settings(cam)
-        pipeline.resolve_engine(scene, self.settings)
+        resolve_engine(scene, self.settings)
         self.outputs = [output_path(scene, f) for f in self.frames]
         if len(set(self.outputs)) < len(self.outputs):
             raise StarbowError(f"the output path {scene.render.filepath!r} gives every frame "
@@ -87,16 +81,14 @@ class RenderJob:
         return self.index >= len(self.frames)
 
     def step(self):
-        """Render the next frame; returns its :class:`~..blender.pipeline.FrameResult`."""
-        from ..blender import pipeline
-
+        """Render the next frame; returns its :class:`~..core.settings.FrameResult`."""
         f, path = self.frames[self.index], self.outputs[self.index]
         res = pipeline.render_frame(self.scene, f, path, self.settings, progress=self.progress)
         self.index += 1
         self.results.append(res)
         self.warnings += [w for w in res.warnings if w not in self.warnings]
         if self.progress is not None:
-            self.progress.step_done(frame_message(res))
+            self.progress.step_done(res.message())
         return res
 
     def finish(self):
@@ -169,7 +161,7 @@ class _RenderOperator:
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.01, window=context.window)
         wm.modal_handler_add(self)
-        BUSY[0] = self
+        set_running(self)
         self._status(context, f"Starbow: rendering {self._job.total} frame(s), Esc cancels")
         return {"RUNNING_MODAL"}
 
@@ -210,8 +202,8 @@ class _RenderOperator:
             self._progress = None
         if self._job is not None:
             self._job.finish()
-        if BUSY[0] is self:
-            BUSY[0] = None
+        if running() is self:
+            set_running(None)
         self._status(context, None)
 
     @staticmethod

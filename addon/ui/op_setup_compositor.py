@@ -45,10 +45,16 @@ import tempfile
 import uuid
 
 import bpy
+from bpy_extras import anim_utils
 
+from ...node_groups import images as node_images
+from ...node_groups import lens
+from ..blender import cache, camera_bridge
+from ..blender.compositor import Compositor, assign_scene_compositor, scene_compositor
+from ..blender.frame import build_lut
 from ..core import velocity as vel
 from ..core.errors import StarbowError
-from .op_bake import Progress, bake_current_frame, busy, describe_map, one_line, run_reporting
+from .common import Progress, bake_current_frame, busy, describe_map, one_line, run_reporting
 
 TREE_NAME = "Starbow Compositor"
 LENS_GROUP = "Starbow Compositor Lens"
@@ -72,7 +78,7 @@ FALLBACK = 0.0
 def compositor_trees(scene):
     """The node trees set-up made for ``scene`` (the active one first)."""
     out = []
-    cur = scene.compositing_node_group
+    cur = scene_compositor(scene)
     if cur is not None and TAG in cur:
         out.append(cur)
     out += [t for t in bpy.data.node_groups
@@ -105,7 +111,8 @@ def remove_compositor(scene):
 
     Returns the restored node group (or None).
     """
-    was_ours = scene.compositing_node_group is not None and TAG in scene.compositing_node_group
+    current = scene_compositor(scene)
+    was_ours = current is not None and TAG in current
     previous = scene.get(PREVIOUS_KEY)
     for tree in compositor_trees(scene):
         _remove_tree(tree)
@@ -113,8 +120,8 @@ def remove_compositor(scene):
         del scene[PREVIOUS_KEY]
     if not isinstance(previous, bpy.types.NodeTree):
         previous = None
-    if was_ours or scene.compositing_node_group is None:
-        scene.compositing_node_group = previous
+    if was_ours or scene_compositor(scene) is None:
+        assign_scene_compositor(scene, previous)
     if PRECISION_KEY in scene:
         try:
             scene.render.compositor_precision = scene[PRECISION_KEY]
@@ -129,7 +136,6 @@ def remove_compositor(scene):
 # --------------------------------------------------------------------------------------------
 
 def _channelbag(obj):
-    from bpy_extras import anim_utils
 
     ad = obj.animation_data
     if ad is None or ad.action is None or ad.action_slot is None:
@@ -324,10 +330,8 @@ def _map_prefix(scene):
 def map_file_for(scene, rmap):
     """Where set-up keeps the map its compositor reads: next to the .blend when it is saved
     (``//starbow_cache/<blend>/compositor_<scene>_<frame>_<key>.exr``), named by content."""
-    from ..blender import capture
-
     key = (rmap.info.get("cache") or {}).get("key") or uuid.uuid4().hex
-    return os.path.join(capture.cache_dir_for(scene),
+    return os.path.join(cache.cache_dir_for(scene),
                         f"{_map_prefix(scene)}{int(rmap.frame):05d}_{key[:16]}.exr")
 
 
@@ -355,9 +359,7 @@ def write_map(rmap, path):
 def prune_maps(scene, keep=MAPS_KEPT):
     """Delete the scene's older set-up map files: any file an image of the open .blend reads
     and the newest ``keep`` others stay."""
-    from ..blender import capture
-
-    folder = capture.cache_dir_for(scene)
+    folder = cache.cache_dir_for(scene)
     in_use = {os.path.normcase(os.path.abspath(bpy.path.abspath(img.filepath)))
               for img in bpy.data.images if img.filepath}
     try:
@@ -394,36 +396,28 @@ def _fresh_name(collection, base):
 def build_compositor(scene, cam, rmap, map_path):
     """Make the "Starbow Compositor" tree of ``scene`` from a baked map; returns the tree.
 
-    The previous set-up of ``scene`` (if any) is replaced; the group it replaced stays the one
+    The tree is the shared builder's (:class:`..blender.compositor.Compositor`) with the map
+    read from its file, a packed LUT and drivers from the camera.  The previous set-up of
+    ``scene`` (if any) is replaced; the group it replaced stays the one
     :func:`remove_compositor` restores.
     """
-    from ...node_groups import lens
-    from ..blender import camera_bridge, pipeline
-
     model = camera_bridge.camera_model(scene, cam)
     s = cam.starbow
-    lut = pipeline.build_lut(rmap.temperatures)
+    lut = build_lut(rmap.temperatures)
     names = rmap.names()
     values = lens.lens_inputs(model, (0.0, 0.0, 0.0), lut, s.effects, s.exposure,
                               interpolation=s.interpolation)
 
-    created = []
+    # Fresh names: build_lens_group rebuilds a group of the same name in place, and the old
+    # set-up must stay intact until the new one is complete.
+    comp = Compositor(_fresh_name(bpy.data.node_groups, TREE_NAME), lambda: lens.build_lens_group(
+        len(names), name=_fresh_name(bpy.data.node_groups, LENS_GROUP), basis_names=names,
+        cross_terms=list(lut.flagged.any(axis=1))), node_name=LENS_NODE)
     try:
-        # Fresh names: build_lens_group rebuilds a group of the same name in place, and the old
-        # set-up must stay intact until the new one is complete.
-        group = lens.build_lens_group(
-            len(names), name=_fresh_name(bpy.data.node_groups, LENS_GROUP),
-            basis_names=names, cross_terms=list(lut.flagged.any(axis=1)))
-        group[PART_TAG] = scene.name
-        created.append(group)
-        tree = bpy.data.node_groups.new(_fresh_name(bpy.data.node_groups, TREE_NAME),
-                                        "CompositorNodeTree")
-        created.append(tree)
+        tree, group = comp.tree, comp.group
         tree[TAG] = scene.name
-        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-
-        img = bpy.data.images.load(map_path, check_existing=False)
-        created.append(img)
+        group[PART_TAG] = scene.name
+        img = comp.own(bpy.data.images.load(map_path, check_existing=False))
         img.name = f"Starbow Map ({scene.name})"
         try:  # radiance, not colour: no view or colour-space transform, whatever the file's
             img.colorspace_settings.name = "Non-Color"
@@ -434,64 +428,41 @@ def build_compositor(scene, cam, rmap, map_path):
                 img.filepath = bpy.path.relpath(map_path)
             except ValueError:  # another drive (Windows)
                 pass
-        img[PART_TAG] = scene.name
         w, h = camera_bridge.render_size(scene)
-        canvas = lens.new_canvas_image(w, h, f"Starbow Canvas ({scene.name})")
-        created.append(canvas)
-        canvas[PART_TAG] = scene.name
-        lut_img = lens.new_lut_image(lut, f"Starbow LUT ({scene.name})", pack=True)
-        created.append(lut_img)
-        lut_img[PART_TAG] = scene.name
-
-        node = tree.nodes.new("CompositorNodeGroup")
-        node.node_tree = group
-        node.name = node.label = LENS_NODE
-        node.location = (0, 0)
-        node.width = 240
-        src = tree.nodes.new("CompositorNodeImage")
-        src.name = src.label = "Starbow Map"
-        src.image = img
-        src.layer = "Starbow"
-        src.location = (-360, 200)
+        canvas = comp.own(node_images.new_canvas_image(w, h, f"Starbow Canvas ({scene.name})"))
+        lut_img = comp.own(node_images.new_lut_image(lut, f"Starbow LUT ({scene.name})",
+                                                     pack=True))
+        for idb in (img, canvas, lut_img):
+            idb[PART_TAG] = scene.name
+        src = None
         for name in names:
-            out = src.outputs.get(name)
-            if out is None:
-                raise StarbowError(f"the map file {map_path} has no pass {name!r}")
-            tree.links.new(out, node.inputs[name])
-        for label, image, key, y in (("Starbow Canvas", canvas, "Canvas", -120),
-                                     ("Starbow LUT", lut_img, "LUT", -320)):
-            n = tree.nodes.new("CompositorNodeImage")
-            n.name = n.label = label
-            n.image = image
-            n.location = (-360, y)
-            tree.links.new(n.outputs["Image"], node.inputs[key])
-        out = tree.nodes.new("NodeGroupOutput")
-        out.location = (320, 0)
-        tree.links.new(node.outputs["Image"], out.inputs[0])
-        lens.set_lens_inputs(node, values)
-        add_drivers(node, cam, s.velocity_mode, model, scene)
+            if src is None:
+                src = comp.feed(name, img, name, label="Starbow Map", layer="Starbow")
+            else:  # one Image node serves every pass of the map
+                out = src.outputs.get(name)
+                if out is None:
+                    raise StarbowError(f"the map file {map_path} has no pass {name!r}")
+                tree.links.new(out, comp.node.inputs[name])
+        comp.feed("Canvas", canvas, "Image", label="Starbow Canvas")
+        comp.feed("LUT", lut_img, "Image", label="Starbow LUT")
+        lens.set_lens_inputs(comp.node, values)
+        add_drivers(comp.node, cam, s.velocity_mode, model, scene)
     except Exception:
-        for idb in reversed(created):
-            try:
-                if isinstance(idb, bpy.types.Image):
-                    bpy.data.images.remove(idb)
-                else:
-                    bpy.data.node_groups.remove(idb)
-            except ReferenceError:
-                pass
+        comp.remove()
         raise
+    comp.keep()
     tree["starbow_frame"] = int(rmap.frame)
     tree["starbow_camera"] = cam.name
     tree["starbow_velocity_mode"] = s.velocity_mode
     tree["starbow_map"] = map_path
 
-    current = scene.compositing_node_group
+    current = scene_compositor(scene)
     old_trees = compositor_trees(scene)
     if current is not None and TAG not in current:
         scene[PREVIOUS_KEY] = current  # an ID pointer: it keeps the group alive when saved
     elif current is None and not old_trees and PREVIOUS_KEY in scene:
         del scene[PREVIOUS_KEY]  # stale
-    scene.compositing_node_group = tree
+    assign_scene_compositor(scene, tree)
     scene.render.use_compositing = True
     # The viewport compositor works in half floats unless told otherwise; the searchlight
     # effect (up to D⁻⁴) overflows them at high speeds.
@@ -545,8 +516,6 @@ Effects, Interpolation, the resolution or the camera's position"""
 
     def execute(self, context):
         def run():
-            from ..blender import camera_bridge
-
             scene = context.scene
             cam = camera_bridge.camera_object(scene)
             camera_bridge.camera_model(scene, cam)  # unsupported cameras fail before the bake

@@ -3,6 +3,9 @@
 
 import bpy
 
+from ..blender import props
+from ..core.errors import StarbowError
+
 
 class STARBOW_PT_camera(bpy.types.Panel):
     bl_label = "Starbow Relativity"
@@ -17,9 +20,6 @@ class STARBOW_PT_camera(bpy.types.Panel):
             context.object, "starbow")
 
     def draw(self, context):
-        from ..blender import props
-        from ..core.errors import StarbowError
-
         layout = self.layout
         layout.use_property_split = True
         layout.use_property_decorate = True

@@ -6,8 +6,9 @@ arguments, connects to an existing scheduler, submits the frames and prints a pr
 per finished frame.  Each *worker* renders through its own Blender: one child process per
 worker process (:class:`_Blender`), started on the first frame and kept while the worker lives,
 which imports bpy once, keeps the .blend open between frames while the file is unchanged and
-calls :func:`.blender.pipeline.render_frame` with the settings the local ``starbow render``
-would use (:func:`.commands._settings`); that writes each frame atomically (temporary name,
+calls :func:`..blender.pipeline.render_frame` with the client's
+:class:`~..core.settings.FrameSettings` (the same the local ``starbow render`` would use, checked
+on the client before any frame is sent); that writes each frame atomically (temporary name,
 then rename).  Frames are deterministic and independent, so a frame rendered twice is the same
 file: tasks are submitted ``pure=False`` (a fresh key per run) but are idempotent.
 
@@ -19,12 +20,12 @@ a crash of Blender costs a retry of one frame rather than the worker and the fra
 it, and the worker exits cleanly.
 
 Workers
-    ``dask worker tcp://HOST:8786 --nthreads 1 [--preload starbow.addon.farm]``, run in an
+    ``dask worker tcp://HOST:8786 --nthreads 1 [--preload starbow.addon.app.farm]``, run in an
     environment where Starbow (and so bpy) is installed, with the .blend and the output folder
     at the same paths as on the client (shared storage).  One frame at a time per worker (a
     per-process lock around its Blender): a worker with ``--nthreads 4`` only queues frames
     behind the one being rendered, so the client warns about it.  ``--preload
-    starbow.addon.farm`` starts the Blender process (and imports bpy) before the first frame.
+    starbow.addon.app.farm`` starts the Blender process (and imports bpy) before the first frame.
     Dask's memory limits watch the worker process, not its Blender child.
 
 Failures
@@ -49,7 +50,6 @@ Failures
 
 from __future__ import annotations
 
-import argparse
 import os
 import pickle
 import subprocess
@@ -58,7 +58,10 @@ import threading
 import time
 import uuid
 
-from .core.errors import StarbowError
+from ..core.errors import StarbowError, first_line
+from ..core.progress import ProgressLine
+from ..core.settings import frame_list, frame_path
+from .session import open_blend, start_bpy
 
 #: Re-runs of a frame whose task raised something other than a StarbowError.
 RETRIES = 3
@@ -67,7 +70,7 @@ DEFAULT_TIMEOUT = 10.0
 
 # ---------------------------------------------------------------- the Blender child
 
-_LOADED = [None]  # (path, mtime_ns, size) of the .blend open in this (child) process
+_LOADED = {"key": None}  # (path, mtime_ns, size) of the .blend open in this (child) process
 
 
 def _file_id(path):
@@ -77,8 +80,6 @@ def _file_id(path):
 
 def _open_cached(blend, expected):
     """The scene of ``blend``, opened once per process and reused while the file is unchanged."""
-    from . import commands
-
     try:
         mtime_ns, size = _file_id(blend)
     except OSError as e:
@@ -91,35 +92,35 @@ def _open_cached(blend, expected):
         raise StarbowError(f"the .blend this worker sees at {blend} is not the one submitted "
                            "(size or modification time differs)")
     key = (blend, mtime_ns, size)
-    if _LOADED[0] == key:
-        import bpy
+    if _LOADED["key"] == key:
+        import bpy  # started by open_blend for this key
 
         return bpy.context.scene, True
-    _LOADED[0] = None
-    scene = commands.open_blend(blend)
-    _LOADED[0] = key
+    _LOADED["key"] = None
+    scene = open_blend(blend)
+    _LOADED["key"] = key
     return scene, False
 
 
-def _render_here(blend, frame, output, options, expected):
+def _render_here(blend, frame, output, settings, expected):
     """Render one frame in this process; StarbowErrors come back as values."""
     t0 = time.perf_counter()
     try:
         try:
-            from . import commands
-            from .blender import pipeline
+            scene, reused = _open_cached(blend, expected)
+            # The Blender glue imports bpy (started by _open_cached): only the worker's Blender
+            # child does.
+            from ..blender import pipeline
         except ImportError as e:
             raise StarbowError(f"this worker cannot import bpy: {e}") from None
-        scene, reused = _open_cached(blend, expected)
-        settings = commands._settings(options)
         f = scene.frame_current if frame is None else int(frame)
-        path = pipeline.frame_path(output, f)
+        path = frame_path(output, f)
         res = pipeline.render_frame(scene, f, path, settings)
     except StarbowError as e:
-        _LOADED[0] = None  # open the file afresh for the next frame
+        _LOADED["key"] = None  # open the file afresh for the next frame
         return {"ok": False, "frame": frame, "error": str(e)}
     except BaseException:
-        _LOADED[0] = None  # and let Dask retry the frame
+        _LOADED["key"] = None  # and let Dask retry the frame
         raise
     return {"ok": True, "frame": f, "output": path, "beta": tuple(res.beta),
             "gamma": float(res.gamma), "warnings": list(res.warnings),
@@ -148,9 +149,7 @@ def _child_main():
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     if "--warm" in sys.argv:
         try:
-            from . import commands
-
-            commands.start_bpy()
+            start_bpy()
         except Exception:
             pass  # reported with the first frame
     while True:
@@ -209,13 +208,13 @@ class _Blender:
 _BLENDER = _Blender()
 
 
-def render_task(blend, frame, output, options, expected=None):
+def render_task(blend, frame, output, settings, expected=None):
     """The Dask task of one frame (runs in a worker's task thread).
 
     Returns a dict: ``ok``, ``frame``, and ``error`` or the frame's ``output``, ``beta``,
     ``gamma``, ``warnings``, ``seconds``; ``worker`` is the worker's address.
     """
-    result = _BLENDER.call(blend, frame, output, options, expected)
+    result = _BLENDER.call(blend, frame, output, settings, expected)
     try:
         from distributed import get_worker
 
@@ -226,7 +225,8 @@ def render_task(blend, frame, output, options, expected=None):
 
 
 def dask_setup(worker):
-    """``dask worker … --preload starbow.addon.farm``: start Blender before the first frame."""
+    """``dask worker … --preload starbow.addon.app.farm``: start Blender before the first
+    frame."""
     if worker.state.nthreads > 1:
         sys.stderr.write(f"starbow: warning: this worker has {worker.state.nthreads} threads "
                          "but renders one frame at a time; start it with --nthreads 1\n")
@@ -256,18 +256,10 @@ def _connect(distributed, address):
         resolve_address(address)
         return distributed.Client(address, timeout=timeout, set_as_default=False)
     except Exception as e:  # OSError, TimeoutError, ValueError (bad address), …
-        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        reason = first_line(e)
         raise StarbowError(f"cannot reach the Dask scheduler at {address}: {reason}") from None
     finally:
         log.setLevel(level)
-
-
-def _frame_list(args):
-    if getattr(args, "frames", None):
-        return list(range(args.frames[0], args.frames[1] + 1))
-    if getattr(args, "frame", None) is not None:
-        return [args.frame]
-    return [None]  # the scene's current frame, read on the worker
 
 
 def _ranges(frames):
@@ -314,7 +306,7 @@ def _check_workers(client, address):
     return len(workers)
 
 
-def render_distributed(args, blend, output):
+def render_distributed(args, settings, blend, output):
     """Render the frames of ``args`` on the Dask scheduler ``args.scheduler``; returns 0.
 
     Raises
@@ -326,12 +318,8 @@ def render_distributed(args, blend, output):
         import distributed
     except ImportError:
         raise StarbowError("--scheduler needs Dask: pip install 'dask[distributed]'") from None
-    from .progress import ProgressLine
-
-    frames = _frame_list(args)
-    # The worker builds the FrameSettings with commands._settings, like the local path (the
-    # client stays free of bpy); the arguments travel as a plain Namespace.
-    options = argparse.Namespace(**vars(args))
+    # None: the scene's current frame, read on the worker.
+    frames = frame_list(getattr(args, "frames", None), getattr(args, "frame", None), None)
     expected = _file_id(blend)
     client = _connect(distributed, args.scheduler)
     try:
@@ -339,7 +327,7 @@ def render_distributed(args, blend, output):
         token = uuid.uuid4().hex[:8]
         futures = {}
         for i, f in enumerate(frames):
-            fut = client.submit(render_task, blend, f, output, options, expected,
+            fut = client.submit(render_task, blend, f, output, settings, expected,
                                 key=f"starbow-frame-{'current' if f is None else f}-{token}",
                                 pure=False, retries=RETRIES, priority=len(frames) - i)
             futures[fut.key] = (f, fut)

@@ -1,0 +1,84 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""What the ``starbow`` subcommands do, once :mod:`.cli` has parsed their arguments.
+
+Every value is checked (:mod:`..core.settings`) before bpy is imported, so bad input fails
+fast with one line and no file; the Blender modules are imported when a command first needs
+them (they import bpy, which takes seconds).
+"""
+
+from __future__ import annotations
+
+import os
+import runpy
+import sys
+
+from ..core.errors import StarbowError
+from ..core.progress import ProgressLine
+from ..core.settings import (check_blend, check_output, frame_list, frame_path,
+                             settings_from_args)
+from .session import open_blend, start_bpy
+
+
+def run(args):
+    """``starbow bake`` and ``starbow render``."""
+    render = args.command == "render"
+    settings = settings_from_args(args)  # every value checked here, before bpy
+    blend = check_blend(args.blend)
+    output = check_output(args.output, exts=(".png", ".exr") if render else (".exr",))
+    frames_arg = getattr(args, "frames", None)
+    if render and frames_arg and frames_arg[0] != frames_arg[1] and "#" not in output:
+        raise StarbowError("rendering several frames needs #### in --output to number them, "
+                           "e.g. --output out/frame_####.png")
+    if render and args.scheduler:
+        from . import farm  # imports Dask only for --scheduler
+
+        return farm.render_distributed(args, settings, blend, output)
+    scene = open_blend(blend)
+    # Blender glue: imports bpy (started by open_blend).
+    from ..blender import camera_bridge, frame, pipeline
+
+    camera_bridge.camera_object(scene)
+    frame.resolve_engine(scene, settings)
+    frames = frame_list(frames_arg, args.frame, scene.frame_current)
+    prog = ProgressLine(len(frames))
+    if not render:
+        rmap = pipeline.bake_frame(scene, frames[0], settings, progress=prog)
+        try:
+            rmap.save(output)
+        except OSError as e:
+            raise StarbowError(f"cannot write {output}: {e.strerror or e}") from None
+        prog.step_done(f"wrote {output} ({rmap.width}×{rmap.height}, bases "
+                       f"{', '.join(f'{t:.0f} K' for t in rmap.temperatures)})")
+        return 0
+    for f in frames:
+        res = pipeline.render_frame(scene, f, frame_path(output, f), settings, progress=prog)
+        for w in res.warnings:
+            sys.stderr.write(f"starbow: warning: {w}\n")
+        prog.step_done(res.message())
+    return 0
+
+
+def run_python(script, argv):
+    """``starbow python SCRIPT [ARGS…]``: the bpy-module twin of ``blender -b --python``."""
+    if not os.path.isfile(script):
+        raise StarbowError(f"no such script: {script}")
+    start_bpy()
+    if argv and argv[0] == "--":
+        argv = argv[1:]
+    old = sys.argv
+    sys.argv = [script, *argv]
+    sys.path.insert(0, os.path.dirname(os.path.abspath(script)))
+    try:
+        runpy.run_path(script, run_name="__main__")
+    except SystemExit as e:
+        return e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        sys.argv = old
+    return 0
+
+
+def run_demo(args):
+    """The main job: the sample scenes' renders in ``out/`` (see sample_scenes/)."""
+    from . import demo  # imports matplotlib and PIL only for the demo
+
+    return demo.main(args.output_dir, quick=args.quick)

@@ -1,0 +1,60 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Start Blender as a Python module and open a .blend: the one way the command line, the farm's
+workers and the demo get a scene.
+
+bpy is imported here, when a command first needs it, never at import time: argument errors and
+``starbow --help`` answer without loading Blender.
+"""
+
+from __future__ import annotations
+
+
+from ..blender import quiet
+from ..core.errors import StarbowError, first_line
+from ..core.settings import blend_file_version, read_blend_header
+
+
+def start_bpy():
+    """Import bpy, keep Blender's console chatter quiet, and register the add-on (idempotent)."""
+    import bpy  # lazily: importing bpy takes seconds
+
+    from ..registration import register  # the operators and panels: bpy
+
+    quiet.enable()
+    if not hasattr(bpy.types.Object, "starbow"):
+        register()
+    return bpy
+
+
+def open_blend(path):
+    """Load ``path`` as the current file (the add-on registered first, so drivers see it).
+
+    Its maps are cached by the file's content hash (:func:`..blender.cache.mark_file_backed`):
+    nothing but Starbow changes the scene of a file opened this way.
+
+    Raises
+    ------
+    StarbowError
+        Blender cannot open the file (the first line of Blender's reason).
+    """
+    bpy = start_bpy()
+    from ..blender import cache  # Blender glue: bpy, started above
+
+    try:
+        saved_by = blend_file_version(read_blend_header(path) or b"")
+    except (OSError, EOFError, ValueError):
+        saved_by = None
+    if saved_by is not None and saved_by > tuple(bpy.app.version[:2]):
+        raise StarbowError(
+            f"{path} was saved by Blender {saved_by[0]}.{saved_by[1]}, newer than this Blender "
+            f"{bpy.app.version_string}: render it with Blender {saved_by[0]}.{saved_by[1]} or "
+            "newer (bash setup.sh sets up the newest supported one)")
+
+    try:
+        with quiet.quiet_blender():
+            bpy.ops.wm.open_mainfile(filepath=path, load_ui=False)
+    except RuntimeError as e:
+        msg = first_line(str(e).strip().splitlines()[-1]) if str(e).strip() else "unknown error"
+        raise StarbowError(f"cannot open {path}: {msg}") from None
+    cache.mark_file_backed(bpy.data.filepath)
+    return bpy.context.scene

@@ -1,0 +1,238 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The one compositor builder: a node tree that runs a Starbow group on images, and its output.
+
+Every Starbow image goes through a compositor tree whose one group node is the *Starbow Lens*
+(radiance map → the moving observer's view) or *Starbow Doppler* (the direct method's rendered
+channels → their Doppler and searchlight): the command line's frames and the direct method
+build one per frame and remove it again (:meth:`Compositor.remove`: a frame leaves no trace in
+the file), the *Set Up Relativistic Compositor* operator builds one that stays, driven by the
+camera.  :func:`write_composite` renders a tree into a file, atomically, with every scene
+setting it touches restored.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+
+import bpy
+
+from ..core.errors import StarbowError
+from ...node_groups import images as node_images
+from ...node_groups import lens
+from ...node_groups.toolkit import set_inputs
+from . import camera_bridge, compat
+from .quiet import quiet_blender
+from .scene_state import Changes, set_image_format
+
+__all__ = ["Compositor", "lens_compositor", "write_composite", "scene_compositor",
+           "assign_scene_compositor"]
+
+
+#: The node group ``scene`` composites with (None: none), on every supported Blender.
+scene_compositor = compat.compositor_group
+#: Make a tree the node group ``scene`` composites with (None: none), for good.
+assign_scene_compositor = compat.set_compositor_group
+
+
+class Compositor:
+    """A compositor tree running one node group on images.
+
+    Parameters
+    ----------
+    name : str
+        The tree's name (Blender makes it unique).
+    group : callable
+        ``group() -> bpy.types.NodeTree``: builds the group the tree runs.  It is called here,
+        so every node group it creates (with its sub-groups) is one this compositor made.
+
+    :meth:`feed` connects an image to one of the group's inputs, :meth:`show` chooses which of
+    its outputs the tree outputs, :meth:`write` renders the tree into a file.  Every image and
+    node group made for it (:meth:`own`) is removed by :meth:`remove`; :meth:`keep` hands them
+    to the file instead.
+    """
+
+    def __init__(self, name, group, *, node_name=None):
+        self._groups_before = set(bpy.data.node_groups.keys())
+        self._images = []
+        self.tree = None
+        try:
+            self.group = group()
+            tree = self.tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
+            tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+            node = self.node = tree.nodes.new("CompositorNodeGroup")
+            node.node_tree = self.group
+            if node_name:
+                node.name = node.label = node_name
+            node.location = (0, 0)
+            node.width = 240
+            self.out = tree.nodes.new("NodeGroupOutput")
+            self.out.location = (320, 0)
+            self._row = 200
+            self.show("Image")
+        except BaseException:
+            self.remove()
+            raise
+
+    def own(self, image):
+        """Record ``image`` as made for this compositor; returns it."""
+        self._images.append(image)
+        return image
+
+    def feed(self, socket, image, output=0, *, label=None, layer=None):
+        """Connect ``image`` (its output ``output``: index or pass name) to the group's input
+        ``socket``; returns the Image node."""
+        src = self.tree.nodes.new("CompositorNodeImage")
+        src.image = image
+        if layer is not None:
+            src.layer = layer
+        if label:
+            src.name = src.label = label
+        src.location = (-360, self._row)
+        self._row -= 200
+        out = src.outputs.get(output) if isinstance(output, str) else src.outputs[output]
+        if out is None:
+            raise StarbowError(f"the image {image.filepath or image.name} has no pass "
+                               f"{output!r}")
+        self.tree.links.new(out, self.node.inputs[socket])
+        return src
+
+    def feed_array(self, socket, name, array):
+        """Feed a float image made from ``array`` (``(H, W, C)``, top row first)."""
+        return self.feed(socket, self.own(node_images.new_float_image(name, array)))
+
+    def show(self, socket):
+        """Output the group's output ``socket`` (e.g. ``'Image'``, ``'Doppler Factor'``)."""
+        self.tree.links.new(self.node.outputs[socket], self.out.inputs[0])
+
+    def write(self, scene, output, overlay_text=None):
+        """Render the tree as ``scene``'s compositor into ``output`` (see :func:`write_composite`)."""
+        return write_composite(scene, self.tree, output, overlay_text)
+
+    def render(self, scene, values, output, overlay_text=None, socket="Image"):
+        """Set the group's inputs to ``values``, output its ``socket`` and write ``output``.
+
+        Returns
+        -------
+        dict
+            :func:`write_composite`'s timings.
+        """
+        set_inputs(self.node, values)
+        self.show(socket)
+        return self.write(scene, output, overlay_text)
+
+    def keep(self):
+        """Leave the tree, its groups and images in the file (nothing to remove any more)."""
+        self._images = []
+        self._groups_before = None
+
+    def remove(self):
+        """Delete the tree, the node groups made with it and its images."""
+        for img in self._images:
+            try:
+                bpy.data.images.remove(img)
+            except ReferenceError:
+                pass
+        self._images = []
+        if self._groups_before is None:
+            return
+        for name in set(bpy.data.node_groups.keys()) - self._groups_before:
+            group = bpy.data.node_groups.get(name)
+            if group is not None:
+                bpy.data.node_groups.remove(group)
+        self._groups_before = None
+
+
+def lens_compositor(scene, rmap, lut, *, name="Starbow Frame"):
+    """A temporary compositor running the Starbow Lens on ``rmap``'s basis maps.
+
+    The inputs that do not change within a frame are set (maps, canvas, LUT image); the look
+    (camera, β, effects) is set per frame with :func:`..node_groups.lens.set_lens_inputs`.
+    """
+    names = rmap.names()
+    comp = Compositor(name, lambda: lens.build_lens_group(
+        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1))))
+    try:
+        for n, m in zip(names, rmap.basis):
+            comp.feed_array(n, f"Starbow Map {n}", m)
+        w, h = camera_bridge.render_size(scene)
+        comp.feed("Canvas", comp.own(node_images.new_canvas_image(w, h, "Starbow Canvas")))
+        comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow LUT", pack=False)))
+    except BaseException:
+        comp.remove()
+        raise
+    return comp
+
+
+#: The stamp fields turned off for the overlay (only the note, Starbow's text, is shown).
+_STAMP_FIELDS = ("date", "time", "render_time", "frame", "frame_range", "memory", "hostname",
+                 "camera", "lens", "scene", "marker", "filename", "sequencer_strip")
+
+
+def write_composite(scene, tree, output, overlay_text=None):
+    """Render ``tree`` as ``scene``'s (compositor-only) node group into ``output``, atomically.
+
+    PNG goes through the scene's view transform; EXR is scene-linear float.  The file is
+    written under a temporary name in its folder and renamed when complete, so it is never
+    half-written; every scene setting changed for it is restored.
+
+    Returns
+    -------
+    dict
+        Seconds: ``composite``, ``write``.
+    """
+    r = scene.render
+    ext = os.path.splitext(output)[1].lower()
+    folder = os.path.dirname(os.path.abspath(output))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".starbow-", suffix=ext, dir=folder)
+    os.close(fd)
+    changes = Changes()
+    try:
+        with compat.compositor_only(scene, tree):
+            try:
+                changes.set(r, "use_compositing", True)
+                changes.set(r, "use_sequencer", False)
+                if overlay_text:
+                    changes.set(r, "use_stamp", True)
+                    changes.set(r, "use_stamp_note", True)
+                    changes.set(r, "stamp_note_text", overlay_text)
+                    # Legible on bright frames and at video sizes: white text on an opaque black band
+                    # (a translucent band over bright tunnel walls came out light grey), the font scaled
+                    # with the frame height (Blender's default: 12 px, 80 % grey on a 25 % black band).
+                    _, h = camera_bridge.render_size(scene)
+                    changes.set(r, "stamp_font_size", max(8, round(h / 28)))
+                    changes.set(r, "stamp_foreground", (1.0, 1.0, 1.0, 1.0))
+                    changes.set(r, "stamp_background", (0.0, 0.0, 0.0, 1.0))
+                    for k in _STAMP_FIELDS:
+                        if hasattr(r, f"use_stamp_{k}"):
+                            changes.set(r, f"use_stamp_{k}", False)
+                if ext == ".exr":
+                    set_image_format(changes, r.image_settings, media_type="IMAGE",
+                                     file_format="OPEN_EXR", color_depth="32", exr_codec="ZIP",
+                                     color_mode="RGBA")
+                else:
+                    set_image_format(changes, r.image_settings, media_type="IMAGE", file_format="PNG",
+                                     color_depth="8", color_mode="RGB")
+                t0 = time.perf_counter()
+                with quiet_blender():
+                    res = bpy.ops.render.render(scene=scene.name)
+                t1 = time.perf_counter()
+                if "FINISHED" not in res:
+                    raise StarbowError("the compositor did not finish")
+                result = bpy.data.images["Render Result"]
+                with quiet_blender():
+                    result.save_render(filepath=tmp, scene=scene)
+                if not os.path.getsize(tmp):
+                    raise StarbowError(f"Blender wrote an empty file for {output}")
+                umask = os.umask(0)
+                os.umask(umask)
+                os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is for the temporary only
+                os.replace(tmp, output)
+                return {"composite": t1 - t0, "write": time.perf_counter() - t1}
+            finally:
+                changes.restore()
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)

@@ -1,0 +1,218 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""One frame's settings resolved against the scene: engine, velocity, capture, camera, LUT.
+
+:class:`~..core.settings.FrameSettings` says what the user asked for (``None``: the camera's
+Starbow setting); this module reads the rest from the scene and the camera at the frame, once,
+for every rendering method (:mod:`.pipeline`, :mod:`.adaptive`, :mod:`.direct`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..core import lut as lut_mod
+from ..core import optics
+from ..core import velocity as vel
+from ..core.errors import StarbowError
+from ..core.settings import check_engine, engine_id
+from . import camera_bridge, compat
+from .props import evaluate_velocity
+from .scene_analysis import DEFAULT_TEMPERATURE
+
+__all__ = ["FrameContext", "frame_context", "resolve_engine", "resolve_capture",
+           "resolve_face_size", "resolve_velocity", "auto_face_size", "capture_defaults",
+           "build_lut", "working_space", "black_frame_warning", "overlay_text",
+           "AUTO_FACE_MIN", "AUTO_FACE_MAX", "BLACK_RATIO"]
+
+
+def starbow_settings(cam):
+    """The camera's Starbow settings (``cam.starbow``), or None where the add-on is absent."""
+    return getattr(cam, "starbow", None)
+
+
+def resolve_engine(scene, settings):
+    """Blender's engine id the frame renders with (``settings.engine``, else the scene's).
+
+    Raises
+    ------
+    StarbowError
+        An engine Starbow cannot render its ``settings.method`` with.
+    """
+    if settings.engine:
+        return check_engine(engine_id(settings.engine), method=settings.method,
+                            where=f"--engine {settings.engine}")
+    engine = scene.render.engine
+    return check_engine(engine, method=settings.method,
+                        where=f"the scene's render engine {engine!r}")
+
+
+def capture_defaults(cam, settings):
+    """``(default_temperature, samples)`` of a capture: the overrides, else the camera's.
+
+    ``samples`` is None for "the scene's own" (the camera's Samples 0 means that too).
+    """
+    s = starbow_settings(cam)
+    default_t = float(s.default_temperature) if s is not None else DEFAULT_TEMPERATURE
+    samples = settings.samples or (int(s.samples) if s is not None and s.samples > 0 else None)
+    return default_t, samples
+
+
+#: Bounds of the automatic face size.
+AUTO_FACE_MIN, AUTO_FACE_MAX = 64, 2048
+
+
+def auto_face_size(camera, beta):
+    """The cube-face size whose texels match the output's pixels at the view's centre.
+
+    A 90° face of N pixels has texels of 90°/N; an output pixel at the view centre spans
+    ``fov_x / W`` in the observer's frame, which is ``1/D`` times larger in the rest frame
+    (the aberration map's local scale factor is D).  So N = W · (90°/fov_x) · D_centre,
+    rounded up to a power of two and kept in [64, 2048].  Larger faces do not help: forward at
+    high β bilinear lookups then point-sample a squeezed sky and alias (README, "Speed against
+    accuracy": at β = 0.9 forward, face 1024 is 1.7–3.5× worse than 128–256 for a 320-px
+    output).
+    """
+    if camera.projection == "EQUIRECT":
+        n_rest = camera.width / 4.0
+        d_centre = 1.0
+    else:
+        sx, _, ox, _ = camera.plane_params()
+        half = max(abs(ox), abs(camera.width * sx + ox))
+        fov_x = 2.0 * math.atan(half)
+        n_rest = camera.width * (math.pi / 2) / fov_x
+        d_centre = float(optics.doppler_factor(camera.view_direction, beta))
+    # A power of two: at most 2× the texels needed, and nearby velocities share one map.
+    n = 2 ** math.ceil(math.log2(max(1.0, n_rest * min(1.0, d_centre))))
+    return int(min(AUTO_FACE_MAX, max(AUTO_FACE_MIN, n)))
+
+
+def resolve_face_size(scene, cam, settings, beta=(0.0, 0.0, 0.0)):
+    """The full capture's face size: the override, else the camera's, else automatic."""
+    if settings.face_size:
+        return int(settings.face_size)
+    s = starbow_settings(cam)
+    if s is not None and s.face_size > 0:
+        return int(s.face_size)
+    return auto_face_size(camera_bridge.camera_model(scene, cam), beta)
+
+
+def resolve_capture(cam, settings, engine="CYCLES"):
+    """The frame's capture, ``'adaptive'`` or ``'full'``.
+
+    The setting's own, else ``'full'`` when a face size is given (only a full capture has
+    faces), else the camera's Starbow Capture (default ``'auto'``).  ``'auto'`` is full with
+    a face size or with Eevee, whose per-render overhead (seconds per call through a software
+    GL) makes the adaptive tiles 1.8-3.4× slower than six faces (README); else adaptive.
+    """
+    choice = settings.capture
+    if not choice:
+        if settings.face_size:
+            return "full"
+        s = starbow_settings(cam)
+        choice = str(s.capture) if s is not None else "auto"
+    if choice == "auto":
+        return "adaptive" if engine == "CYCLES" and not settings.face_size else "full"
+    return choice
+
+
+def resolve_velocity(scene, cam, settings, frame):
+    """The frame's world-frame β: the override (checked by FrameSettings), else the camera's
+    (animated) settings, else rest."""
+    if settings.velocity is not None:
+        s = math.sqrt(sum(b * b for b in settings.velocity))
+        return vel.Velocity(tuple(settings.velocity), 1 / math.sqrt((1 - s) * (1 + s)), False)
+    if starbow_settings(cam) is None:
+        return vel.Velocity((0.0, 0.0, 0.0), 1.0, False)
+    return evaluate_velocity(scene, cam, frame)
+
+
+def _effective(settings, cam, name, default):
+    value = getattr(settings, name)
+    if value is not None:
+        return value
+    s = starbow_settings(cam)
+    return getattr(s, name) if s is not None else default
+
+
+def overlay_text(scene, frame, v):
+    """The β, γ and time printed on a frame (the camera's *Overlay*)."""
+    fps = scene.render.fps / scene.render.fps_base
+    return (f"β = {v.speed:.4f}   γ = {v.gamma:.3f}   t = {(frame - scene.frame_start) / fps:.2f} s"
+            f"   frame {frame}")
+
+
+@dataclass
+class FrameContext:
+    """Everything a rendering method needs to know about one frame."""
+
+    scene: object
+    frame: int
+    camera_object: object
+    camera: object  # CameraModel
+    velocity: vel.Velocity
+    effects: str
+    exposure: float
+    interpolation: str
+    overlay: str | None  # the text to print on the frame, if any
+
+
+def frame_context(scene, frame, settings):
+    """Evaluate the frame's camera, velocity and look settings (overrides, else the camera's).
+
+    The scene is left at ``frame``.
+    """
+    scene.frame_set(frame)
+    cam = camera_bridge.camera_object(scene)
+    model = camera_bridge.camera_model(scene, cam)
+    v = resolve_velocity(scene, cam, settings, frame)
+    overlay = settings.overlay
+    if overlay is None:
+        overlay = bool(getattr(starbow_settings(cam), "show_overlay", False))
+    return FrameContext(
+        scene=scene, frame=frame, camera_object=cam, camera=model, velocity=v,
+        effects=_effective(settings, cam, "effects", "all"),
+        exposure=float(_effective(settings, cam, "exposure", 0.0)),
+        interpolation=_effective(settings, cam, "interpolation", "Bicubic"),
+        overlay=overlay_text(scene, frame, v) if overlay else None)
+
+
+#: The file's scene-linear working space.
+working_space = compat.working_space
+
+
+def build_lut(temperatures):
+    """The Doppler–searchlight LUT of the bases ``temperatures`` in the file's working space."""
+    try:
+        return lut_mod.build_lut(temperatures, working_space=working_space())
+    except ValueError as e:
+        raise StarbowError(str(e)) from None
+
+
+#: Below this every basis is darker than float32 can lift back by any exposure (2^-24 of rest).
+BLACK_RATIO = 2.0 ** -24
+
+
+def black_frame_warning(ctx, lut):
+    """A warning when the view is black at any exposure (physically: every temperature is
+    redshifted out of the visible band, e.g. 5 900 K seen backward at β ≥ 0.999), or None.
+
+    Evaluated on a coarse grid of the frame's rays, so it costs a few milliseconds.
+    """
+    if ctx.effects == "geometry" or not any(ctx.velocity.beta):
+        return None
+    cam = ctx.camera
+    # The same view on a grid of at most 32 columns (not the full frame's rays, every frame).
+    w = min(cam.width, 32)
+    coarse = replace(cam, width=w, height=max(1, round(cam.height * w / cam.width)))
+    dop = optics.doppler_factor(coarse.world_directions(), ctx.velocity.beta)
+    best = max(float(np.max(np.abs(lut.lookup(dop, j)))) for j in range(lut.n_basis))
+    if ctx.effects == "doppler":
+        best *= float(np.max(dop)) ** 5
+    if best < BLACK_RATIO:
+        return (f"frame {ctx.frame}: the view is black at any exposure: at D = "
+                f"{float(np.min(dop)):.3g}…{float(np.max(dop)):.3g} every basis temperature is "
+                "redshifted out of the visible band (this is the physics, not a failure)")
+    return None
