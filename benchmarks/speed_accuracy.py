@@ -280,7 +280,8 @@ class Bench:
         out = os.path.join(self.workdir, f"{sname}_{len(self.runs)}.exr")
         settings = pipeline.FrameSettings(
             velocity=tuple(beta), method="direct" if method == "direct" else "cubemap",
-            capture=capture, engine=engine, face_size=face_size,
+            capture=capture, engine=engine,
+            face_size=None if capture == "adaptive" else face_size,
             samples=samples if method == "direct" else a.capture_samples, effects="all",
             exposure=0.0, interpolation=interpolation,
             cache_dir=os.path.join(self.workdir, "cache"), overlay=False)
