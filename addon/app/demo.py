@@ -86,6 +86,21 @@ def _file_backed(blend):
     cache.mark_file_backed(str(blend))
 
 
+def _build(name, size, out_dir, blend_name, quick, **kw):
+    """Start bpy and build the sample scene ``name`` into ``out_dir/blend_name`` at the
+    ``size`` entry of :data:`SIZES`; its maps are keyed by the saved file.
+
+    Returns ``(module, scene, blend, resolution, face)``: the scene script's module too.
+    """
+    start_bpy()
+    res, face, samples = _size(size, quick)
+    blend = out_dir / blend_name
+    module = load_scene_module(name)
+    scene = module.build(str(blend), resolution=res, samples=samples, **kw)
+    _file_backed(blend)
+    return module, scene, blend, res, face
+
+
 def load_scene_module(name):
     path = SCENES / f"{name}.py"
     if not path.is_file():
@@ -131,13 +146,7 @@ def fig3(out_dir, *, quick=False, progress=None):
 
 
 def _fig3(out_dir, *, quick, progress):
-
-    start_bpy()
-    tunnel = load_scene_module("tunnel")
-    res, face, samples = _size("fig3", quick)
-    blend = out_dir / "tunnel.blend"
-    scene = tunnel.build(str(blend), resolution=res, samples=samples)
-    _file_backed(blend)
+    _, scene, blend, res, face = _build("tunnel", "fig3", out_dir, "tunnel.blend", quick)
     paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, face=face,
                                    progress=progress, label="tunnel Fig. 3")
     sheet = out_dir / "fig3_tunnel.png"
@@ -149,13 +158,8 @@ def _fig3(out_dir, *, quick, progress):
 
 def penrose_terrell(out_dir, *, quick=False, progress=None):
     """The Penrose–Terrell stills, the sheet, and the centre sphere's circle fit."""
-
-    start_bpy()
-    pt = load_scene_module("penrose_terrell")
-    res, face, samples = _size("penrose_terrell", quick)
-    blend = out_dir / "penrose_terrell.blend"
-    scene = pt.build(str(blend), resolution=res, samples=samples)
-    _file_backed(blend)
+    pt, scene, blend, res, face = _build("penrose_terrell", "penrose_terrell", out_dir,
+                                         "penrose_terrell.blend", quick)
     paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, face=face,
                                    progress=progress, label="Penrose–Terrell")
     fits = {}
@@ -217,13 +221,8 @@ def _fit_figure(png, fit, output):
 
 def vr360(out_dir, *, quick=False, progress=None):
     """The tunnel seen in 360° (equirectangular) at β = 0.9: four panels and the sheet."""
-
-    start_bpy()
-    vr = load_scene_module("vr360")
-    res, face, samples = _size("vr360", quick)
-    blend = out_dir / "vr360.blend"
-    scene = vr.build(str(blend), resolution=res, samples=samples, scene="tunnel")
-    _file_backed(blend)
+    _, scene, blend, res, face = _build("vr360", "vr360", out_dir, "vr360.blend", quick,
+                                        scene="tunnel")
     paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, face=face,
                                    progress=progress, label="360°")
     sheet = out_dir / "vr360_tunnel.png"
@@ -244,14 +243,9 @@ def fly_frames(scene, quick):
 
 def flythrough(out_dir, *, quick=False, progress=None):
     """Render the fly-through animation, then the GIF, the MP4 and a sheet of six frames."""
-    from ..blender import pipeline  # Blender glue: bpy, started by start_bpy
-
-    start_bpy()
-    fly = load_scene_module("flythrough")
-    res, face, samples = _size("flythrough", quick)
-    blend = out_dir / "flythrough.blend"
-    scene = fly.build(str(blend), resolution=res, samples=samples)
-    _file_backed(blend)
+    _, scene, blend, res, face = _build("flythrough", "flythrough", out_dir,
+                                        "flythrough.blend", quick)
+    from ..blender import pipeline  # Blender glue: bpy, started by _build
     frames = fly_frames(scene, quick)
     folder = out_dir / "flythrough"
     folder.mkdir(exist_ok=True)
