@@ -30,6 +30,7 @@ import numpy as np
 
 import bpy  # noqa: E402  (after numpy: bpy pins it)
 
+from starbow.addon.blender import compat
 from starbow.addon.core import lut as lut_mod
 from starbow.addon.core import sphere
 from starbow.addon.core.camera import CameraModel
@@ -75,7 +76,7 @@ def build_scene(maps, camera, beta, lut, effects, cross_terms=True):
         tree = bpy.data.node_groups.new("Bench Compositor", "CompositorNodeTree")
         tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
     tree.nodes.clear()
-    scene.compositing_node_group = tree
+    compat.set_compositor_group(scene, tree)
     node = tree.nodes.new("CompositorNodeGroup")
     node.node_tree = group
     for j, m in enumerate(maps):
@@ -123,7 +124,7 @@ def _baseline(camera, runs):
     img.image = images.new_canvas_image(camera.width, camera.height, "Bench Baseline Canvas")
     out = tree.nodes.new("NodeGroupOutput")
     tree.links.new(img.outputs[0], out.inputs[0])
-    scene.compositing_node_group = tree
+    compat.set_compositor_group(scene, tree)
     r = scene.render
     r.resolution_x, r.resolution_y, r.resolution_percentage = camera.width, camera.height, 100
     wall, cpu = time_renders(scene, runs + 1)

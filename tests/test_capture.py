@@ -18,7 +18,7 @@ bpy = pytest.importorskip("bpy")
 
 import conftest  # noqa: E402,F401  (sample_scenes/ on sys.path, also when run as a script)
 import scene_kit  # noqa: E402
-from starbow.addon.blender import cache, capture, scene_analysis  # noqa: E402
+from starbow.addon.blender import cache, capture, compat, scene_analysis  # noqa: E402
 from starbow.addon.core import exr, sphere  # noqa: E402
 from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
 
@@ -543,20 +543,17 @@ def test_cache_reuses_and_invalidates(tmp_path):
 
 def test_cache_key_of_a_saved_unmodified_file_is_its_content_hash(tmp_path, monkeypatch):
     import hashlib
-    import types
 
     sc = emitters_scene(samples=1, light=False)
     blend = tmp_path / "clean.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-    # The bpy module always reports is_dirty = True (measured), so a dirty file is keyed by a
-    # snapshot of its state ...
-    assert bpy.data.is_dirty
+    # In the bpy module is_dirty means nothing (5.0: always True, 5.2/5.3: always False,
+    # measured), so the file is keyed by a snapshot of its state ...
+    assert not compat.file_matches_disk()
     assert cache.scene_state_fingerprint().startswith("session:")
     assert cache.scene_state_fingerprint() == cache.scene_state_fingerprint()
     # ... and a clean one (as in Blender's UI right after saving) by the file's content.
-    fake = types.SimpleNamespace(data=types.SimpleNamespace(
-        filepath=str(blend), is_saved=True, is_dirty=False), ops=bpy.ops)
-    monkeypatch.setattr(cache, "bpy", fake)
+    monkeypatch.setattr(compat, "file_matches_disk", lambda: True)
     state = cache.scene_state_fingerprint()
     assert state == "file:" + hashlib.sha256(blend.read_bytes()).hexdigest()
 
@@ -621,7 +618,8 @@ def test_map_file_round_trip_and_blender_sees_one_pass_per_basis(tmp_path):
     node = tree.nodes.new("CompositorNodeImage")
     node.image = img
     assert img.type == "MULTILAYER" and node.layer == "Starbow"
-    assert [o.name for o in node.outputs] == ["Combined", "Alpha", "T3000", "T5900", "T6504"]
+    # (5.0 adds an "Alpha" output after Combined; 5.2 and 5.3 do not.)
+    assert compat.image_pass_outputs(node) == ["Combined", "T3000", "T5900", "T6504"]
     bpy.data.node_groups.remove(tree)
     bpy.data.images.remove(img)
 

@@ -21,7 +21,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import scene_kit  # noqa: E402  (sample_scenes/, on sys.path through conftest.py)
-from starbow.addon.blender import direct, pipeline  # noqa: E402
+from starbow.addon.blender import compat, direct, pipeline  # noqa: E402
 from starbow.addon.core.settings import check_method  # noqa: E402
 from starbow.addon.blender import compositor, frame  # noqa: E402
 from starbow.node_groups import doppler, lens  # noqa: E402
@@ -152,7 +152,7 @@ def scene_state(sc):
         texts=len(bpy.data.texts), images=sorted(i.name for i in bpy.data.images
                                                  if i.name != "Render Result"),
         trees=sorted(t.name for t in bpy.data.node_groups if not t.name.startswith("Starbow ")),
-        compositing=sc.compositing_node_group,
+        compositing=compat.compositor_group(sc),
     )
 
 

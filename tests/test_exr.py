@@ -724,7 +724,9 @@ def test_blender_reads_our_multilayer(bpy, tmp_path, pixel_type, compression):
     sc = bpy.context.scene
     sc.render.resolution_x, sc.render.resolution_y = w, h
     sc.render.resolution_percentage = 100
-    sc.compositing_node_group = tree
+    from starbow.addon.blender import compat
+
+    compat.set_compositor_group(sc, tree)
     tree.interface.new_socket(name="Image", in_out="OUTPUT", socket_type="NodeSocketColor")
     group_out = tree.nodes.new("NodeGroupOutput")
     tree.links.new(node.outputs["T5900"], group_out.inputs["Image"])

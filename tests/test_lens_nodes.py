@@ -24,6 +24,7 @@ OpenEXR = pytest.importorskip("OpenEXR")
 
 import mathutils  # noqa: E402  (comes with bpy)
 
+from starbow.addon.blender import compat  # noqa: E402
 from starbow.addon.core import lut as lut_mod  # noqa: E402
 from starbow.addon.core import optics, remap, sphere  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
@@ -78,7 +79,7 @@ class Compositor:
         self.tree = bpy.data.node_groups.new("Starbow Test Compositor", "CompositorNodeTree")
         self.tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         self.out = self.tree.nodes.new("NodeGroupOutput")
-        self.scene.compositing_node_group = self.tree
+        compat.set_compositor_group(self.scene, self.tree)
         r = self.scene.render
         r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
         r.pixel_aspect_x = r.pixel_aspect_y = 1.0
@@ -397,8 +398,11 @@ def test_render_resolution_must_be_the_canvas(tmp_path):
         comp.close()
     assert got.shape == (64, 96, 4)
     alpha = got[..., 3]
-    assert np.all(alpha[16:48, 24:72] == 1.0)
-    assert alpha.sum() == 48 * 32
+    # Centred.  5.0 places it on whole pixels; 5.2/5.3 resample it at an offset rounded in
+    # float32 (edge columns 1 - 4.8e-7 and 4.8e-7 for any image, measured), hence the 1e-5.
+    np.testing.assert_allclose(alpha[16:48, 24:72], 1.0, rtol=0, atol=1e-5)
+    assert alpha.sum() == pytest.approx(48 * 32, abs=1e-3)
+    assert alpha.sum() - alpha[16:48, 24:72].sum() < 1e-3
 
 
 @pytest.mark.parametrize("interpolation", ["Nearest", "Bicubic", "Anisotropic"])

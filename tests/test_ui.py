@@ -35,6 +35,8 @@ def read_rgb(path):
     return np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
 
 def exr_output(scene):
+    # 5.2/5.3 default to the GPU compositor, which headless prints EGL errors on stderr.
+    scene.render.compositor_device = "CPU"
     ims = scene.render.image_settings
     ims.media_type = "IMAGE"
     ims.file_format = "OPEN_EXR"

@@ -20,7 +20,7 @@ import tempfile
 import bpy
 
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
-from . import capture, scene_analysis, scene_state
+from . import capture, compat, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
 __all__ = ["cached_capture", "cached", "capture_key", "cache_dir_for", "remember_state",
@@ -64,20 +64,20 @@ def mark_file_backed(path):
 def scene_state_fingerprint():
     """A hash of the open file's state.
 
-    * A saved, unmodified file (``bpy.data.is_saved and not bpy.data.is_dirty``, or the file the
-      command line opened, :func:`mark_file_backed`): ``'file:'`` + the SHA-256 of the .blend on
+    * A saved, unmodified file (:func:`.compat.file_matches_disk`, or the file the command line
+      opened, :func:`mark_file_backed`): ``'file:'`` + the SHA-256 of the .blend on
       disk; valid across sessions.
     * Otherwise ``'session:'`` + the SHA-256 of a copy of the current state saved to a
       temporary file.  Blender writes a few uninitialised bytes, so the same state gives the same
       hash only within one Blender session; any change gives another hash.  (In the ``bpy``
-      module and in background mode ``is_dirty`` is always True, so this is the usual case
-      there.)
+      module and in background mode ``is_dirty`` means nothing: always True in 5.0, always
+      False in 5.2 and 5.3; so this is the usual case there.)
 
     ``None`` when no snapshot can be saved (then :func:`cached_capture` does not cache).
     """
     path = bpy.data.filepath
     if path and bpy.data.is_saved and os.path.isfile(path) and (
-            not bpy.data.is_dirty or os.path.abspath(path) == _STATE["file_backed"]):
+            compat.file_matches_disk() or os.path.abspath(path) == _STATE["file_backed"]):
         return "file:" + _file_sha256(path)
     with tempfile.TemporaryDirectory(prefix="starbow_state_") as d:
         snap = os.path.join(d, "state.blend")

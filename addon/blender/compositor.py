@@ -26,14 +26,8 @@ from . import camera_bridge, compat
 from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
-__all__ = ["Compositor", "lens_compositor", "write_composite", "scene_compositor",
-           "assign_scene_compositor"]
+__all__ = ["Compositor", "lens_compositor", "write_composite"]
 
-
-#: The node group ``scene`` composites with (None: none), on every supported Blender.
-scene_compositor = compat.compositor_group
-#: Make a tree the node group ``scene`` composites with (None: none), for good.
-assign_scene_compositor = compat.set_compositor_group
 
 
 class Compositor:

@@ -48,9 +48,7 @@ Requirements and limits
 
 from __future__ import annotations
 
-import os
 import re
-import sys
 import time
 
 import bpy
@@ -61,7 +59,7 @@ from ...node_groups import images as node_images
 from ..core import optics
 from ..core.errors import StarbowError
 from ..core.settings import FrameResult
-from . import capture, scene_analysis, scene_state
+from . import capture, compat, scene_analysis, scene_state
 from .compositor import Compositor
 from . import frame
 from .frame import black_frame_warning, capture_defaults, resolve_engine
@@ -163,10 +161,7 @@ def ensure_oslquery():
     StarbowError
         It cannot be found even in Blender's own ``site-packages``.
     """
-    path = os.path.join(bpy.utils.system_resource("PYTHON"), "lib",
-                        f"python{sys.version_info[0]}.{sys.version_info[1]}", "site-packages")
-    if os.path.isdir(path) and path not in sys.path:
-        sys.path.append(path)
+    compat.add_blender_site_packages()
     try:
         import oslquery  # noqa: F401
     except ImportError:

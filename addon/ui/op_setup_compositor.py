@@ -3,7 +3,9 @@
 Remove Relativistic Compositor (``starbow.remove_compositor``).
 
 Set-up bakes (or reuses) the radiance map of the current frame and makes the scene's compositor
-the relativistic lens: a node tree "Starbow Compositor" (``scene.compositing_node_group``) with
+the relativistic lens: a node tree "Starbow Compositor" (the scene's compositor group; in
+Blender 5.3 an effect "Starbow Lens" of its own, first in the stack, the others switched off
+until removal: ``compat.install_lens_effect``) with
 
 * an Image node on the map file (multilayer EXR, layer ``Starbow``, one output per basis
   ``T<kelvin>``), a copy of the cached map kept next to the .blend
@@ -49,8 +51,8 @@ from bpy_extras import anim_utils
 
 from ...node_groups import images as node_images
 from ...node_groups import lens
-from ..blender import cache, camera_bridge
-from ..blender.compositor import Compositor, assign_scene_compositor, scene_compositor
+from ..blender import cache, camera_bridge, compat
+from ..blender.compositor import Compositor
 from ..blender.frame import build_lut
 from ..core import velocity as vel
 from ..core.errors import StarbowError
@@ -78,7 +80,7 @@ FALLBACK = 0.0
 def compositor_trees(scene):
     """The node trees set-up made for ``scene`` (the active one first)."""
     out = []
-    cur = scene_compositor(scene)
+    cur = compat.compositor_group(scene)
     if cur is not None and TAG in cur:
         out.append(cur)
     out += [t for t in bpy.data.node_groups
@@ -111,8 +113,6 @@ def remove_compositor(scene):
 
     Returns the restored node group (or None).
     """
-    current = scene_compositor(scene)
-    was_ours = current is not None and TAG in current
     previous = scene.get(PREVIOUS_KEY)
     for tree in compositor_trees(scene):
         _remove_tree(tree)
@@ -120,8 +120,7 @@ def remove_compositor(scene):
         del scene[PREVIOUS_KEY]
     if not isinstance(previous, bpy.types.NodeTree):
         previous = None
-    if was_ours or scene_compositor(scene) is None:
-        assign_scene_compositor(scene, previous)
+    compat.uninstall_lens_effect(scene, previous)
     if PRECISION_KEY in scene:
         try:
             scene.render.compositor_precision = scene[PRECISION_KEY]
@@ -456,13 +455,12 @@ def build_compositor(scene, cam, rmap, map_path):
     tree["starbow_velocity_mode"] = s.velocity_mode
     tree["starbow_map"] = map_path
 
-    current = scene_compositor(scene)
     old_trees = compositor_trees(scene)
-    if current is not None and TAG not in current:
-        scene[PREVIOUS_KEY] = current  # an ID pointer: it keeps the group alive when saved
-    elif current is None and not old_trees and PREVIOUS_KEY in scene:
+    displaced = compat.install_lens_effect(scene, tree)
+    if displaced is not None and TAG not in displaced:
+        scene[PREVIOUS_KEY] = displaced  # an ID pointer: it keeps the group alive when saved
+    elif displaced is None and not old_trees and PREVIOUS_KEY in scene:
         del scene[PREVIOUS_KEY]  # stale
-    assign_scene_compositor(scene, tree)
     scene.render.use_compositing = True
     # The viewport compositor works in half floats unless told otherwise; the searchlight
     # effect (up to D⁻⁴) overflows them at high speeds.

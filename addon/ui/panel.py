@@ -3,7 +3,7 @@
 
 import bpy
 
-from ..blender import props
+from ..blender import compat, props
 from ..core.errors import StarbowError
 
 
@@ -62,7 +62,7 @@ class STARBOW_PT_camera(bpy.types.Panel):
 
         col = layout.column(align=True)
         col.operator("starbow.setup_compositor", icon="NODETREE")
-        tree = context.scene.compositing_node_group
+        tree = compat.compositor_group(context.scene)
         if tree is not None and "starbow_compositor" in tree:
             col.operator("starbow.remove_compositor", icon="X")
         col.operator("starbow.bake", icon="RENDER_STILL")

@@ -100,6 +100,8 @@ def build(resolution=(192, 128), samples=2, path=None):
     sc = scene_kit.fresh_scene(resolution=resolution, samples=samples, adaptive_sampling=False,
                                filter_width=0.01, view_transform="Standard",
                                factory_settings=True)
+    # 5.2/5.3 default to AUTOMATIC, which at 2 samples leaves one 2 % outlier on a dot.
+    sc.cycles.sampling_pattern = "TABULATED_SOBOL"
     sc.cycles.transparent_max_bounces = 8
     sc.world = _sky_world(bpy)
     mat = _dot_material(scene_kit)
