@@ -2,16 +2,17 @@
 # Starbow's one set-up command: system libraries, a virtual environment with pinned packages for
 # one supported Blender, the `starbow` command, then the main job (the sample renders in out/).
 # Re-running it is cheap.
-#   bash setup.sh                      Blender 5.0 (Python 3.11) in .venv, then the main job
+#   bash setup.sh                      Blender 5.3 (the newest supported; Python 3.13) in .venv,
+#                                      then the main job
 #   bash setup.sh --no-run             set up only (what CI does before the tests)
-#   bash setup.sh --blender 5.3        Blender 5.3 (Python 3.13) in .venv-5.3
+#   bash setup.sh --blender 5.0        Blender 5.0 (the oldest supported; Python 3.11) in .venv-5.0
 #   bash setup.sh --blender 5.2        Blender 5.2 LTS (Python 3.13) in .venv-5.2
 # The Python interpreter is found as PYTHON=/path/to/python, else python3.X on PATH, else
 # pyenv's, else uv's; none found is one clear error.
 set -euo pipefail
 cd "$(dirname "$0")"
 
-BLENDER=5.0
+BLENDER=5.3
 RUN=1
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -24,9 +25,9 @@ while [ $# -gt 0 ]; do
   shift
 done
 case "$BLENDER" in
-  5.3) PYVER=3.13; VENV=.venv-5.3 ;;
+  5.3) PYVER=3.13; VENV=.venv ;;
   5.2) PYVER=3.13; VENV=.venv-5.2 ;;
-  5.0) PYVER=3.11; VENV=.venv ;;
+  5.0) PYVER=3.11; VENV=.venv-5.0 ;;
   *) echo "starbow setup: supported Blender versions are 5.0, 5.2 and 5.3, not '$BLENDER'" >&2
      exit 2 ;;
 esac
@@ -58,7 +59,7 @@ find_python() {
     c=$(uv python find "$PYVER" 2>/dev/null) && is_version "$c" && { echo "$c"; return 0; }
   fi
   local hint=""
-  [ "$PYVER" = 3.11 ] || hint="; bash setup.sh (Blender 5.0) uses Python 3.11 instead"
+  [ "$PYVER" = 3.11 ] || hint="; bash setup.sh --blender 5.0 uses Python 3.11 instead"
   echo "starbow setup: Blender $BLENDER (bpy) needs Python $PYVER and none was found: install it" \
        "(pyenv install $PYVER, uv python install $PYVER, or your system's python$PYVER)" \
        "or point PYTHON at it$hint" >&2
