@@ -56,6 +56,7 @@ import shutil
 import tempfile
 import time
 
+import bmesh
 import bpy
 import mathutils
 import numpy as np
@@ -153,7 +154,8 @@ def observer_position(scene, frame):
 
 
 def setup_lightgroups(changes, scene, vl, plan, temps, default, warnings):
-    """Cycles: one light group per basis (+ one for the rest); returns {T: pass name}."""
+    """Cycles: one light group per basis (+ one for the rest); returns ``({T: pass name},
+    renders)``, ``renders`` the :class:`BasisRenders` of :func:`separate_emitters`."""
     existing = {lg.name for lg in vl.lightgroups}
     groups = {}
     for t in list(temps) + ([default] if default not in temps else []):
@@ -182,7 +184,235 @@ def setup_lightgroups(changes, scene, vl, plan, temps, default, warnings):
         warnings.append(f"linked data cannot join a light group: {', '.join(skipped[:5])}"
                         f"{'...' if len(skipped) > 5 else ''}; its light is shared out "
                         "among the bases as part of the residual")
-    return {t: f"Combined_{name}" for t, name in groups.items()}
+    renders = separate_emitters(changes, scene, vl, plan, groups, warnings)
+    return {t: f"Combined_{name}" for t, name in groups.items()}, renders
+
+
+_CONVERTIBLE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
+#: Object settings a temporary part copies from the object it stands in for.
+_PART_SETTINGS = ("visible_camera", "visible_diffuse", "visible_glossy", "visible_transmission",
+                  "visible_volume_scatter", "visible_shadow", "is_holdout", "is_shadow_catcher",
+                  "pass_index", "color")
+
+
+def _wrong_share(shares, t):
+    return 1.0 - shares.get(t, 0.0)
+
+
+def _split_mesh(mesh, keep):
+    """A copy of ``mesh`` with only the faces whose material index is in ``keep``.
+
+    The corner normals of the whole mesh are kept as custom normals, so smooth shading along
+    the cut is the uncut object's.
+    """
+    part = mesh.copy()
+    n_corners = len(mesh.loops)
+    normals = np.empty(3 * n_corners, np.float32)
+    mesh.corner_normals.foreach_get("vector", normals)
+    attr = part.attributes.new(_PREFIX + "n", "FLOAT_VECTOR", "CORNER")
+    attr.data.foreach_set("vector", normals)
+    bm = bmesh.new()
+    try:
+        bm.from_mesh(part)
+        bmesh.ops.delete(bm, geom=[f for f in bm.faces if f.material_index not in keep],
+                         context="FACES")
+        bm.to_mesh(part)
+    finally:
+        bm.free()
+    attr = part.attributes[_PREFIX + "n"]
+    kept = np.empty(3 * len(part.loops), np.float32)
+    attr.data.foreach_get("vector", kept)
+    part.attributes.remove(attr)
+    part.normals_split_custom_set(kept.reshape(-1, 3).tolist())
+    return part
+
+
+def _add_part(changes, scene, ob, ob_eval, mesh, name):
+    part = bpy.data.objects.new(name, mesh)
+    changes.push(lambda part=part: bpy.data.objects.remove(part))
+    part.matrix_world = ob_eval.matrix_world.copy()
+    for attr in _PART_SETTINGS:
+        setattr(part, attr, getattr(ob, attr))
+    scene.collection.objects.link(part)
+    return part
+
+
+def separate_emitters(changes, scene, vl, plan, groups, warnings):
+    """Cycles: make every basis of a multi-temperature object reach its own light group.
+
+    Light groups are per object.  An object whose material slots emit at several
+    temperatures is replaced, for the capture, by one temporary object per basis holding the
+    faces of that basis's slots (the evaluated mesh, modifiers applied, its corner normals
+    kept): the same surfaces, partitioned, so every light path is the uncut scene's.  A
+    material that itself mixes bases (:attr:`.BasisPlan.separable_materials`) is rendered once
+    per basis with the other bases' emission switched off (:class:`BasisRenders`).  What
+    cannot be separated (instanced or linked objects, other geometry types) keeps the
+    dominant basis, with a warning naming it and the share of its light at the wrong
+    temperature.
+
+    Returns
+    -------
+    BasisRenders
+    """
+    depsgraph = vl.depsgraph
+    depsgraph.update()
+    emitters = [e for e in plan.emitters if e.kind == "OBJECT"]
+
+    def can_change(e, split):
+        ob = bpy.data.objects.get(e.name)
+        if ob is None or ob.library is not None or not ob.is_editable or e.instanced:
+            return False
+        return not split or ob.type in _CONVERTIBLE
+
+    usable = {}
+    for m, split in plan.separable_materials.items():
+        users = [e for e in emitters if m in e.materials]
+        bad = [e.name for e in users if not can_change(e, len(e.materials) > 1)]
+        mat = bpy.data.materials.get(m)
+        if bad or mat is None or mat.library is not None:
+            bases = plan.material_bases[m]
+            dom = plan.material_temperatures[m]
+            share = 1.0 - bases[dom] / sum(bases.values())
+            warnings.append(f"material {m!r} mixes temperatures but is used by instanced or "
+                            f"linked objects ({', '.join(bad[:3]) or 'linked material'}): all "
+                            f"of its emission is Doppler-shifted as {basis_name(dom)}, "
+                            f"{share:.0%} of it (by strength) at the wrong temperature")
+            continue
+        usable[m] = split
+
+    def key(mat):
+        if mat is None or mat.name not in plan.material_bases:
+            return None
+        if mat.name in usable:
+            return tuple(sorted(usable[mat.name]))
+        return (plan.material_temperatures[mat.name],)
+
+    multi = []  # (object, temperatures) rendered once per basis
+    for e in emitters:
+        if not e.mixed:
+            continue
+        ob = bpy.data.objects[e.name]
+        ob_eval = ob.evaluated_get(depsgraph)
+        slots = {}
+        for i, slot in enumerate(ob_eval.material_slots):
+            k = key(slot.material)
+            slots.setdefault(k, []).append(i)
+        keys = sorted(k for k in slots if k is not None)
+        if len(keys) <= 1:
+            if keys and len(keys[0]) > 1:
+                multi.append((ob, keys[0]))
+            continue
+        if not can_change(e, True):
+            why = ("an instance" if e.instanced else
+                   "linked" if ob.library is not None or not ob.is_editable else
+                   f"a {ob.type.lower()}")
+            warnings.append(f"object {e.name!r} has materials at several temperatures "
+                            f"({', '.join(basis_name(t) for t in sorted(e.shares))}) and is "
+                            f"{why}, which Starbow cannot split: all of its light goes to "
+                            f"{basis_name(e.temperature)}, "
+                            f"{_wrong_share(e.shares, e.temperature):.0%} of it (by strength "
+                            f"and area) Doppler-shifted at the wrong temperature")
+            continue
+        mesh = bpy.data.meshes.new_from_object(ob_eval, preserve_all_data_layers=True,
+                                               depsgraph=depsgraph)
+        try:
+            for n, k in enumerate(keys):
+                keep = set(slots[k]) | (set(slots.get(None, ())) if n == 0 else set())
+                part_mesh = _split_mesh(mesh, keep)
+                changes.push(lambda m=part_mesh: bpy.data.meshes.remove(m))
+                part = _add_part(changes, scene, ob, ob_eval, part_mesh,
+                                 f"{_PREFIX}{ob.name}_{n}")
+                if len(k) == 1:
+                    part.lightgroup = groups[k[0]]
+                else:
+                    multi.append((part, k))
+        finally:
+            bpy.data.meshes.remove(mesh)
+        changes.set(ob, "hide_render", True)
+    return BasisRenders(changes, vl, usable, multi, groups)
+
+
+class BasisRenders:
+    """The renders one view needs when materials mix bases: one per basis of such a material.
+
+    Every object whose material mixes the bases ``(T_0, T_1, ...)`` joins a light group of its
+    own for that combination.  Render ``r`` keeps, in every such material, only the emission
+    of its basis ``T_r`` (the other emission nodes' strength inputs are set to 0 and
+    unlinked), so that group holds exactly basis ``T_r``'s light, bounces included, while
+    everything else is as in render 0.  Light is linear in the emission, so basis ``T_j`` is
+    render 0's light group of ``T_j`` plus the combination groups of every render whose basis
+    is ``T_j``, and render 0's combined plus the later renders' combination groups is the
+    ordinary render.  (Light groups are fixed for all renders of a view: Cycles' persistent
+    data keeps an object's light group from one render to the next, measured in 5.0.1.)
+    """
+
+    def __init__(self, changes, vl, materials, multi, groups):
+        self.count = max([len(k) for _, k in multi], default=1)
+        self.groups = groups
+        self.switches = []  # (material bases in order, {t: [(tree, socket, default, links)]})
+        self.combos = []  # (pass name, bases in order)
+        if self.count <= 1:
+            return
+        existing = {lg.name for lg in vl.lightgroups}
+        by_key = {}
+        for ob, k in multi:
+            if k not in by_key:
+                name = scene_state.unique_name(existing, f"{_PREFIX}mix{len(by_key)}")
+                existing.add(name)
+                lg = vl.lightgroups.add(name=name)
+                changes.push(lambda name=lg.name: vl.lightgroups.remove(vl.lightgroups[name]))
+                by_key[k] = lg.name
+                self.combos.append((f"Combined_{lg.name}", k))
+            changes.set(ob, "lightgroup", by_key[k])
+        for name, split in materials.items():
+            tree = bpy.data.materials[name].node_tree
+            sockets = {}
+            for t, nodes in split.items():
+                for node_name, ident in nodes:
+                    sock = next(s for s in tree.nodes[node_name].inputs
+                                if s.identifier == ident)
+                    sockets.setdefault(t, []).append(
+                        (tree, sock, sock.default_value, [lk.from_socket for lk in sock.links]))
+            self.switches.append((tuple(sorted(split)), sockets))
+        changes.push(lambda: self.apply(None))
+
+    @property
+    def names(self):
+        """The extra passes every render of a view reads (the combination groups)."""
+        return [name for name, _ in self.combos]
+
+    @staticmethod
+    def _switch(tree, sock, default, sources, on):
+        if on:
+            sock.default_value = default
+            for src in sources:
+                if not any(lk.from_socket == src for lk in sock.links):
+                    tree.links.new(src, sock)
+        else:
+            for lk in list(sock.links):
+                tree.links.remove(lk)
+            sock.default_value = 0.0
+
+    def apply(self, r):
+        """Set the materials up for render ``r`` (``None``: all emission on, as found)."""
+        for temps, sockets in self.switches:
+            for t, entries in sockets.items():
+                on = r is None or (r < len(temps) and temps[r] == t)
+                for entry in entries:
+                    self._switch(*entry, on)
+
+    def add(self, img, part, r, temps):
+        """Add render ``r``'s combination groups (the last passes of ``part``) to ``img``
+        (``Combined`` then one RGB pass per basis of ``temps``)."""
+        base = part.shape[-1] - 3 * len(self.combos)
+        for n, (_, k) in enumerate(self.combos):
+            if r >= len(k):
+                continue
+            light = part[..., base + 3 * n:base + 3 * n + 3]
+            j = 3 + 3 * temps.index(k[r])
+            img[..., j:j + 3] += light
+            if r > 0:
+                img[..., 0:3] += light
 
 
 def _setup_aovs(changes, scene, vl, plan, temps, warnings):
@@ -402,6 +632,7 @@ class CaptureSession:
         self.warnings = warnings = []
         self.cam_ob = self.cam_data = None
         self.aov_of = {}
+        self.basis_renders = None
         try:
             old_frame, old_sub = scene.frame_current, scene.frame_subframe
             changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
@@ -449,7 +680,8 @@ class CaptureSession:
             changes.set(vl, "use_pass_combined", True)
 
             if engine == "CYCLES":
-                lg_pass = setup_lightgroups(changes, scene, vl, plan, temps, default, warnings)
+                lg_pass, self.basis_renders = setup_lightgroups(changes, scene, vl, plan,
+                                                                temps, default, warnings)
                 self.names = ["Combined"] + [lg_pass[t] for t in temps]
             else:
                 self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
@@ -476,14 +708,27 @@ class CaptureSession:
         mat = mathutils.Matrix.Translation(self.observer) @ mathutils.Matrix(
             np.asarray(rotation).tolist()).to_4x4()
         self.cam_ob.matrix_world = mat
-        t0 = time.perf_counter()
-        render_still(self.scene, self.vl, path)
-        t1 = time.perf_counter()
-        img = read_passes(path, self.vl, self.names)
-        t2 = time.perf_counter()
-        self.timings["render"] += t1 - t0
-        self.timings["read"] += t2 - t1
-        os.remove(path)
+        renders = self.basis_renders
+        count = 1 if renders is None else renders.count
+        names = self.names + (renders.names if count > 1 else [])
+        img = None
+        for r in range(count):
+            if count > 1:
+                renders.apply(r)
+            t0 = time.perf_counter()
+            render_still(self.scene, self.vl, path)
+            t1 = time.perf_counter()
+            part = read_passes(path, self.vl, names)
+            t2 = time.perf_counter()
+            self.timings["render"] += t1 - t0
+            self.timings["read"] += t2 - t1
+            os.remove(path)
+            if img is None:
+                img = part[..., :3 * len(self.names)].copy()
+            if count > 1:
+                renders.add(img, part, r, self.temps)
+        if count > 1:
+            renders.apply(None)
         return img
 
     def split(self, stack):

@@ -91,6 +91,12 @@ class Emitter:
         OBJECT only: emitting material name -> its basis temperature.
     mixed : bool
         Several temperatures were found; ``temperature`` is the dominant one.
+    instanced : bool
+        OBJECT only: it (also) renders as an instance (collection instance, particles,
+        geometry nodes), so a capture cannot replace it by per-basis parts.
+    shares : dict
+        OBJECT with ``mixed``: temperature -> fraction of its emission (constant strength
+        times face area), for the size of the error where it cannot be separated.
     """
 
     kind: str
@@ -99,6 +105,8 @@ class Emitter:
     has_temperature: bool
     materials: dict = field(default_factory=dict, hash=False, compare=True)
     mixed: bool = False
+    instanced: bool = False
+    shares: dict = field(default_factory=dict, hash=False, compare=True)
 
 
 @dataclass(frozen=True)
@@ -116,7 +124,13 @@ class BasisPlan:
     material_temperatures : dict
         Every emitting material's name -> its basis temperature (the per-material rule).
     warnings : tuple of str
-        One line each: non-constant temperatures, mixed emitters, unreadable node trees.
+        One line each: non-constant temperatures, emission that cannot be separated.
+    material_bases : dict
+        Every emitting material's name -> ``{temperature: weight}``: all of its bases (one
+        for most materials), weighted by constant emission strength.
+    separable_materials : dict
+        Materials with several bases whose emission nodes can be switched off basis by basis
+        (:func:`_separable`): name -> ``{temperature: ((node name, strength socket), ...)}``.
     """
 
     temperatures: tuple
@@ -124,6 +138,8 @@ class BasisPlan:
     emitters: tuple
     material_temperatures: dict
     warnings: tuple = ()
+    material_bases: dict = field(default_factory=dict)
+    separable_materials: dict = field(default_factory=dict)
 
     @property
     def uses_default(self):
@@ -162,6 +178,9 @@ class _Walker:
     def __init__(self, where):
         self.where = where  # for messages, e.g. "material 'Lamp'"
         self.warnings = []
+        #: One entry per emitting shader node reached: ``(node, strength socket name or None,
+        #: group stack, temperatures)`` (what :func:`_separable` needs to switch one basis off).
+        self.emission_nodes = []
 
     @staticmethod
     def _link_into(socket):
@@ -310,18 +329,20 @@ class _Walker:
                     + self.shader_terms(node.inputs[1], inner, weight, depth + 1))
         if kind in ("ShaderNodeEmission", "ShaderNodeBackground"):
             return self._emission(node.inputs["Color"], node.inputs["Strength"], inner, weight,
-                                  node.name)
+                                  node)
         if kind == "ShaderNodeBsdfPrincipled":
             return self._emission(node.inputs["Emission Color"], node.inputs["Emission Strength"],
-                                  inner, weight, node.name)
+                                  inner, weight, node)
         if kind == "ShaderNodeVolumePrincipled":
             terms = self._emission(node.inputs["Emission Color"],
-                                   node.inputs["Emission Strength"], inner, weight, node.name)
+                                   node.inputs["Emission Strength"], inner, weight, node)
             bb = self.strength(node.inputs["Blackbody Intensity"], inner)
             if bb > 0.0:
                 t = self.constant(node.inputs["Temperature"], inner)
                 attr = node.inputs.get("Temperature Attribute")
                 attr_name = getattr(attr, "default_value", "") if attr is not None else ""
+                # The volume's own blackbody cannot be switched off apart from its emission.
+                self.emission_nodes.append((node, None, inner, (None, None)))
                 if isinstance(t, (int, float)) and not attr_name:
                     terms.append((round_temperature(t), weight * bb))
                 else:
@@ -330,22 +351,46 @@ class _Walker:
                     terms.append((None, weight * bb))
             return terms
         if kind == "ShaderNodeEeveeSpecular":
-            return self._emission(node.inputs["Emissive Color"], None, inner, weight, node.name)
+            return self._emission(node.inputs["Emissive Color"], None, inner, weight, node)
         return []
 
-    def _emission(self, colour, strength, stack, weight, name):
+    def _emission(self, colour, strength, stack, weight, node):
         s = 1.0 if strength is None else self.strength(strength, stack)
         if s == 0.0:
             return []
-        temps = self.colour_terms(colour, stack, f"node {name!r}")
+        temps = self.colour_terms(colour, stack, f"node {node.name!r}")
         if not temps:
             return []
+        self.emission_nodes.append((node, None if strength is None else strength.identifier,
+                                    stack, tuple(temps)))
         return [(t, weight * abs(s) / len(temps)) for t in temps]
 
 
-def _tree_terms(tree, where, engine_target):
+def _separable(walker, default):
+    """Per basis, the emission nodes to switch off to keep only the others, or ``None``.
+
+    A material's emission can be split into its bases exactly (one temporary render per basis,
+    :mod:`.capture`) when every emitting node sits in the material's own tree (not inside a
+    node group, which other materials may share), has a strength input, and carries exactly
+    one temperature.  Returns ``{temperature: ((node name, strength socket identifier),
+    ...)}``.
+    """
+    bases = {}
+    for node, socket, stack, temps in walker.emission_nodes:
+        if socket is None or stack or len(set(temps)) != 1:
+            return None
+        t = temps[0] if temps[0] is not None else default
+        bases.setdefault(t, [])
+        if (node.name, socket) not in bases[t]:
+            bases[t].append((node.name, socket))
+    return {t: tuple(v) for t, v in bases.items()}
+
+
+def _tree_terms(tree, where, engine_target, walker_out=None):
     """Emission terms of a material / world / light node tree from its active output."""
     walker = _Walker(where)
+    if walker_out is not None:
+        walker_out.append(walker)
     if tree is None:
         return [], walker.warnings
     try:
@@ -397,7 +442,8 @@ _GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META", "VOLUME", "POINTC
 
 
 def _iter_scene_objects(scene, view_layer):
-    """Yield ``(original object, evaluated object)`` for what renders in ``view_layer``.
+    """Yield ``(original object, evaluated object, is an instance)`` for what renders in
+    ``view_layer``.
 
     Walks the view layer's evaluated dependency graph (collection instances and geometry-node
     instances included, with their evaluated materials); objects hidden in the viewport but
@@ -413,10 +459,10 @@ def _iter_scene_objects(scene, view_layer):
         if orig.hide_render:
             continue
         seen.add(orig.name)
-        yield orig, ob_eval
+        yield orig, ob_eval, bool(inst.is_instance)
     for ob in scene.objects:
         if ob.name not in seen and not ob.hide_render and ob.hide_viewport:
-            yield ob, ob
+            yield ob, ob, False
 
 
 def _material_weights(ob_eval, emitting_indices):
@@ -475,21 +521,42 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
     emitters = []
     material_cache = {}
 
+    separable = {}
+
     def material_terms(mat):
         if mat.name not in material_cache:
             tree = mat.node_tree
-            terms, warn = _tree_terms(tree, f"material {mat.name!r}", target)
+            walkers = []
+            terms, warn = _tree_terms(tree, f"material {mat.name!r}", target, walkers)
             warnings.extend(warn)
             t, weights = _dominant(terms)
-            if len(weights) > 1:
+            bases = {}
+            for k, w in weights.items():
+                k = k if k is not None else default
+                bases[k] = bases.get(k, 0.0) + w
+            split = _separable(walkers[0], default) if len(bases) > 1 else None
+            if split is not None and len(split) != len(bases):
+                split = None
+            if split is not None and engine == "CYCLES":
+                separable[mat.name] = split
+            elif len(bases) > 1:
+                dom = t if t is not None else default
+                share = 1.0 - bases[dom] / sum(bases.values())
+                why = ("Eevee separates first-hit emission per material" if split is not None
+                       else "its emission nodes cannot be switched off one basis at a time "
+                            "(a node group, or one emission fed by several Blackbody nodes)")
                 warnings.append(f"material {mat.name!r} mixes temperatures "
-                                f"({_describe(weights, default)}): all of its emission is "
-                                f"assigned to {basis_name(t if t is not None else default)}")
-            material_cache[mat.name] = (t, sum(weights.values()), weights)
-        return material_cache[mat.name]
+                                f"({_describe(weights, default)}) and {why}: all of its "
+                                f"emission is Doppler-shifted as {basis_name(dom)}, "
+                                f"{share:.0%} of it (by strength) at the wrong temperature")
+            material_cache[mat.name] = (t, sum(weights.values()), weights, bases)
+        return material_cache[mat.name][:3]
 
     objects = {}  # name -> ("LIGHT", object) or ("OBJECT", {material: [t, strength, area]})
-    for orig, ob_eval in _iter_scene_objects(scene, view_layer):
+    instanced = set()
+    for orig, ob_eval, is_instance in _iter_scene_objects(scene, view_layer):
+        if is_instance:
+            instanced.add(orig.name)
         if orig.type == "LIGHT":
             objects.setdefault(orig.name, ("LIGHT", orig))
             continue
@@ -543,17 +610,21 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
         mats = {m: (t if t is not None else default) for m, (t, _, _) in pooled.items()}
         distinct = {t for t, _, _ in pooled.values()}
         mixed = len(distinct) > 1
+        shares = {}
         if mixed:
+            # Cycles: the capture gives each basis its own part of the object
+            # (capture.separate_emitters); it warns where it cannot.
             t, weights = _dominant([(t, w * a) for t, w, a in pooled.values()])
-            if engine == "CYCLES":
-                warnings.append(f"object {name!r} has materials at several temperatures "
-                                f"({_describe(weights, default)}): Cycles light groups are "
-                                f"per object, so all of its light goes to "
-                                f"{basis_name(t if t is not None else default)}")
+            for k, w in weights.items():
+                k = k if k is not None else default
+                shares[k] = shares.get(k, 0.0) + w
+            total = sum(shares.values()) or 1.0
+            shares = {k: w / total for k, w in shares.items()}
         else:
             t = next(iter(distinct))
+        mixed = mixed or any(m in separable for m in pooled)
         emitters.append(Emitter("OBJECT", name, t if t is not None else default,
-                                t is not None, mats, mixed))
+                                t is not None, mats, mixed, name in instanced, shares))
 
     world = scene.world
     if world is not None:
@@ -572,9 +643,12 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
                                     t is not None, {}, len(weights) > 1))
 
     material_temperatures = {name: (t if t is not None else default)
-                             for name, (t, _, weights) in material_cache.items() if weights}
-    temps = sorted({e.temperature for e in emitters} | set(material_temperatures.values()))
+                             for name, (t, _, weights, _) in material_cache.items() if weights}
+    material_bases = {name: bases for name, (_, _, weights, bases) in material_cache.items()
+                      if weights}
+    temps = sorted({e.temperature for e in emitters} | set(material_temperatures.values())
+                   | {t for split in separable.values() for t in split})
     # Deduplicate warnings, keeping their order.
     warnings = list(dict.fromkeys(warnings))
     return BasisPlan(tuple(temps), default, tuple(emitters), material_temperatures,
-                     tuple(warnings))
+                     tuple(warnings), material_bases, separable)
