@@ -283,12 +283,19 @@ def test_analysis_follows_groups_reroutes_and_warns_about_what_it_cannot_split()
     assert plan.object_temperature("sun") == scene_analysis.DEFAULT_TEMPERATURE
     assert plan.world_temperature == 12000.0
     assert plan.material_temperatures["slot_b"] == 7700.0  # the per-material rule (Eevee)
-    assert plan.temperatures == (1500.0, 2500.0, 3300.0, 4200.0, 6504.0, 7700.0, 12000.0)
+    # Cycles separates the mixed material's two bases and the two slots: no warning for them.
+    assert plan.temperatures == (1500.0, 2500.0, 3300.0, 4200.0, 6504.0, 7700.0, 8000.0,
+                                 12000.0)
+    assert set(plan.separable_materials["mixed"]) == {2500.0, 8000.0}
+    assert plan.material_bases["mixed"] == pytest.approx({2500.0: 0.8, 8000.0: 0.2})
     text = "\n".join(plan.warnings)
     assert "material 'driven'" in text and "not a constant" in text
-    assert "material 'mixed' mixes temperatures" in text and "T2500" in text
-    assert "object 'two_slots'" in text
-    assert len(plan.warnings) == 3
+    assert len(plan.warnings) == 1
+    # Eevee separates per material only: the mixed material keeps a warning with its error.
+    eevee = scene_analysis.analyse_scene(sc, engine="BLENDER_EEVEE")
+    text = "\n".join(eevee.warnings)
+    assert "material 'mixed' mixes temperatures" in text and "T2500" in text and "20%" in text
+    assert 8000.0 not in eevee.temperatures
 
 
 # --------------------------------------------------------------------------------------------
@@ -320,7 +327,7 @@ def test_cycles_bases_add_up_and_each_emitter_lands_in_its_own_basis():
     assert parts[index[2000.0]] > 0.3 * total
 
 
-def test_cycles_object_with_two_temperatures_goes_to_its_dominant_one():
+def test_cycles_object_with_two_temperatures_is_split_per_basis():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     sc = bpy.context.scene
     sc.render.engine = "CYCLES"
@@ -334,13 +341,17 @@ def test_cycles_object_with_two_temperatures_goes_to_its_dominant_one():
     ob.data.polygons[0].material_index = 1
     bpy.ops.object.camera_add(location=(0, 0, 0))
     sc.camera = bpy.context.object
+    names = {o.name for o in bpy.data.objects}
     rm = capture.capture_radiance_map(sc, face_size=16)
-    # Light groups are per object: both materials' light is in T3300 (no default basis: the
-    # scene has no world and nothing without a temperature).
+    # The capture splits the object per basis (restored afterwards): the 7700 K face is seen
+    # in T7700 only, the three others in T3300 (no default basis: nothing without a
+    # temperature).
+    assert {o.name for o in bpy.data.objects} == names and not ob.hide_render
     assert rm.temperatures == (3300.0, 7700.0)
-    assert np.abs(rm.basis_for(7700.0)).max() == 0.0
-    np.testing.assert_allclose(rm.basis_for(3300.0), rm.combined, atol=1e-5)
-    assert any("several temperatures" in w for w in rm.info["warnings"])
+    hot, cold = rm.basis_for(3300.0).sum(), rm.basis_for(7700.0).sum()
+    assert cold / (hot + cold) == pytest.approx(1 / 9, abs=0.03)  # 1 face of 9, same strength
+    np.testing.assert_allclose(rm.basis_sum(), rm.combined, atol=1e-5)
+    assert not any("several temperatures" in w for w in rm.info["warnings"])
 
 
 def test_cycles_denoised_combined_still_equals_the_sum():
