@@ -19,7 +19,11 @@ How the basis channels are made
 -------------------------------
 **Cycles** (exact, bounces included): one light group per basis temperature
 (``starbow_T5900``...) holding the objects, lights and the world of that basis
-(:mod:`.scene_analysis`), plus one for everything else.  Light groups sum to the noisy combined
+(:mod:`.scene_analysis`), plus one for everything else.  Light groups are per object, so
+:func:`separate_emitters` first replaces every object whose slots emit at several temperatures
+by temporary per-basis parts (its faces partitioned), and renders each view once per basis of a
+material that mixes blackbody emissions (:class:`BasisRenders`): every constant-temperature
+emitter lands in its own basis, bounced light included.  Light groups sum to the noisy combined
 pass exactly (measured: max |Σ − combined| = 5e-7 at values ≈ 9); with denoising on the denoised
 ``Combined`` differs from that sum, and the difference is given to the bases in proportion to
 their share of each pixel (luminance-weighted), so ``Σ c_j = combined`` always holds.  The
@@ -38,7 +42,8 @@ emitting material's temperature, the World's, and the default; a temperature onl
 gets none (a warning names those lights).
 
 Everything the capture changes is restored in a ``finally`` block (camera, frame, resolution,
-render and image settings, passes, light groups, AOVs, lightgroup assignments, temporary nodes);
+render and image settings, passes, light groups, AOVs, lightgroup assignments, temporary nodes,
+temporary per-basis parts and switched-off emission);
 the temporary camera and files are removed.
 
 :class:`CaptureSession` is the public machinery under every capture (the full one here, the
@@ -74,6 +79,8 @@ __all__ = [
     "effective_samples",
     "observer_position",
     "setup_lightgroups",
+    "separate_emitters",
+    "BasisRenders",
     "render_still",
     "read_passes",
     "close_light_groups",

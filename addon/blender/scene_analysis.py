@@ -30,14 +30,16 @@ temperature adds a warning.
 Mixed emitters
 --------------
 Cycles separates bases with light groups, which are per *object* (and per light, and the world).
-A material that mixes several temperatures (two Blackbody emissions in one Mix Shader), or an
-object whose material slots emit at different temperatures, cannot be split that way: it is
-assigned to its **dominant** temperature (largest constant emission strength, times face area for
-material slots) and a warning names it.  Its whole emission is then captured in that basis: the
-radiance is exact (the channels still add up to the normal image), only its Doppler colour shift
-is computed as if all of it had the dominant temperature.  (Eevee has no light groups; there
-Starbow separates first-hit emission per *material*, see :mod:`.capture`, so only the per-
-material rule applies.)
+The plan says what :mod:`.capture` needs to separate the rest exactly: an object whose material
+slots emit at different temperatures is marked :attr:`Emitter.mixed` (the capture splits it into
+one temporary part per basis), and a material that mixes several temperatures (two Blackbody
+emissions in a Mix or Add Shader) is listed in :attr:`BasisPlan.separable_materials` with the
+emission nodes of each basis (the capture renders it once per basis, the others switched off).
+Where that is impossible (the emission nodes sit in a node group, one Emission is fed by several
+Blackbody nodes, or Eevee, which separates first-hit emission per *material*) the material is
+assigned to its **dominant** temperature (largest constant emission strength) and a warning
+names it with the share of its emission Doppler-shifted at the wrong temperature.  Its radiance
+is still exact (the channels add up to the normal image); only its colour shift is approximate.
 
 Nothing here renders; :func:`analyse_scene` only reads the scene.
 """
