@@ -18,7 +18,16 @@ from starbow.addon.core import colorspaces, lut, rgb_model
 
 REC709 = "Linear Rec.709"
 T0 = 6504.0
-HAVE_SCIPY = importlib.util.find_spec("scipy") is not None
+
+
+def _have_scipy() -> bool:
+    try:  # colour-science leaves a stand-in "scipy" (no __spec__) where SciPy is missing
+        return importlib.util.find_spec("scipy.optimize") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+HAVE_SCIPY = _have_scipy()
 
 
 @functools.lru_cache(maxsize=None)

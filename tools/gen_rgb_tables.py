@@ -169,12 +169,10 @@ def generate(space: str, processes: int = 2, coeff_cache: str | None = None) -> 
             np.savez(cache, i=[r[0] for r in results], j=[r[1] for r in results],
                      c=[r[2] for r in results], e=[r[3] for r in results])
     table = np.zeros((log_d.size, n, n, 3), dtype=np.float64)
-    coeffs = np.zeros((n, n, 3))
     worst = 0.0
     for i, j, c, err in results:
         _, _, s_t = node_target(i, j)
         table[:, i, j] = delta_for(c, s_t, log_d, space)
-        coeffs[i, j] = c
         if i + j <= n - 1:
             worst = max(worst, err)
     w = (n - 1) // 3
