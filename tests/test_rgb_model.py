@@ -43,7 +43,14 @@ def _rest_white(space=REC709):
 # --- the table and exact properties ------------------------------------------------------
 
 
-@pytest.mark.parametrize("space", colorspaces.WORKING_SPACES)
+@pytest.mark.parametrize("space", [s for s in colorspaces.WORKING_SPACES
+                                   if s not in rgb_model.SHIPPED_SPACES])
+def test_a_space_without_a_table_is_a_clear_error(space):
+    with pytest.raises(ValueError, match="no spectral RGB table"):
+        rgb_model.apply([1, 0, 0], 0.5, _planck((T0,), space), 0, "spectral")
+
+
+@pytest.mark.parametrize("space", rgb_model.SHIPPED_SPACES)
 def test_table_is_small_and_exact_at_d1_and_white(space):
     t = rgb_model.load_table(space)
     assert t.delta.dtype == np.float32 and t.delta.nbytes < 2_000_000

@@ -79,6 +79,7 @@ from . import colorspaces, lut
 __all__ = [
     "MODELS",
     "DEFAULT_MODEL",
+    "SHIPPED_SPACES",
     "RGBTable",
     "table_file_stem",
     "load_table",
@@ -88,6 +89,8 @@ __all__ = [
 
 #: The two models for default-basis content.
 MODELS = ("tint", "spectral")
+#: Working spaces whose table ships in ``data/``.
+SHIPPED_SPACES = ("Linear Rec.709",)
 #: The model used unless chosen otherwise (``benchmarks/rgb_accuracy.py``).
 DEFAULT_MODEL = "spectral"
 
@@ -205,13 +208,18 @@ class RGBTable:
 def load_table(working_space: str = colorspaces.DEFAULT_WORKING_SPACE) -> RGBTable:
     """Load (once, cached) the shipped table of a working space.
 
+    Only ``'Linear Rec.709'`` is shipped so far (:data:`SHIPPED_SPACES`).
+
     Raises
     ------
     ValueError
-        Unknown working space.
+        Unknown working space, or no table shipped for it.
     """
     stem = table_file_stem(working_space)
     data = resources.files(__package__).joinpath("data")
+    if not data.joinpath(f"{stem}.npy").is_file():
+        raise ValueError(f"no spectral RGB table is shipped for {working_space!r} (generate it "
+                         f"with tools/gen_rgb_tables.py); use the 'tint' model")
     meta = json.loads(data.joinpath(f"{stem}.json").read_text("ascii"))
     delta = np.load(io.BytesIO(data.joinpath(f"{stem}.npy").read_bytes()))
     n_d = delta.shape[0]
