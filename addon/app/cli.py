@@ -122,6 +122,13 @@ def build_parser():
                    help="exposure in stops (default: the camera's Starbow setting)")
     r.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="hand the frames to a Dask distributed scheduler")
+    r.add_argument("--skip-existing", action="store_true",
+                   help="keep the frames whose file is already complete (Blender's Overwrite "
+                        "off), so a re-run renders only what is missing")
+    r.add_argument("--placeholders", action="store_true",
+                   help="claim each frame with an empty file before rendering it, so several "
+                        "machines can share one frame range on shared storage (Blender's "
+                        "Placeholders; implies --skip-existing)")
 
     py = sub.add_parser("python", help="run a script in bpy with the add-on enabled")
     py.add_argument("script")

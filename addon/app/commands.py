@@ -14,9 +14,9 @@ import sys
 
 from ..core.errors import StarbowError
 from ..core.progress import ProgressLine
-from ..core.settings import (check_blend, check_output, frame_list, frame_path,
-                             settings_from_args)
-from .session import open_blend, start_bpy
+from ..core.settings import (check_blend, check_output, clean_stale_temporaries, frame_list,
+                             frame_path, plan_frame, settings_from_args)
+from .session import missing_files, open_blend, start_bpy
 
 
 def run(args):
@@ -37,9 +37,16 @@ def run(args):
     # Blender glue: imports bpy (started by open_blend).
     from ..blender import camera_bridge, frame, pipeline
 
-    camera_bridge.camera_object(scene)
+    camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
     frame.resolve_engine(scene, settings)
     frames = frame_list(frames_arg, args.frame, scene.frame_current)
+    for w in missing_files():
+        sys.stderr.write(f"starbow: warning: {w}\n")
+    if frames_arg and (frames[0] < scene.frame_start or frames[-1] > scene.frame_end) \
+            and animated(scene):
+        sys.stderr.write(f"starbow: warning: frames {frames[0]}-{frames[-1]} reach outside the "
+                         f"scene's frame range {scene.frame_start}-{scene.frame_end}: its "
+                         "animation holds (or extrapolates) its end keys there\n")
     prog = ProgressLine(len(frames))
     if not render:
         rmap = pipeline.bake_frame(scene, frames[0], settings, progress=prog)
@@ -50,12 +57,34 @@ def run(args):
         prog.step_done(f"wrote {output} ({rmap.width}×{rmap.height}, bases "
                        f"{', '.join(f'{t:.0f} K' for t in rmap.temperatures)})")
         return 0
+    skip = getattr(args, "skip_existing", False) or getattr(args, "placeholders", False)
+    holders = getattr(args, "placeholders", False)
+    for folder in sorted({os.path.dirname(frame_path(output, f)) for f in frames}):
+        for t in clean_stale_temporaries(folder):
+            sys.stderr.write(f"starbow: removed the abandoned temporary {t}\n")
     for f in frames:
-        res = pipeline.render_frame(scene, f, frame_path(output, f), settings, progress=prog)
+        path = frame_path(output, f)
+        action, claim = plan_frame(path, skip_existing=skip, placeholders=holders)
+        if action == "skip":
+            prog.step_done(f"frame {f}: skipped, {claim} ({path})")
+            continue
+        try:
+            res = pipeline.render_frame(scene, f, path, settings, progress=prog)
+        finally:
+            if claim is not None:
+                claim.release()
         for w in res.warnings:
             sys.stderr.write(f"starbow: warning: {w}\n")
         prog.step_done(res.message())
     return 0
+
+
+def animated(scene):
+    """True when anything in the open file is animated or driven (see
+    :func:`..blender.cache.scene_is_static`)."""
+    from ..blender import cache  # Blender glue: bpy, started by open_blend
+
+    return not cache.scene_is_static(scene)
 
 
 def run_python(script, argv):

@@ -8,6 +8,7 @@ bpy is imported here, when a command first needs it, never at import time: argum
 
 from __future__ import annotations
 
+import os
 
 from ..blender import quiet
 from ..core.errors import StarbowError, first_line
@@ -58,3 +59,28 @@ def open_blend(path):
         raise StarbowError(f"cannot open {path}: {msg}") from None
     cache.mark_file_backed(bpy.data.filepath)
     return bpy.context.scene
+
+
+def missing_files():
+    """One line for each linked library and image file the open .blend reads but that is not
+    on disk (Blender opens such a file anyway and renders the missing parts pink or not at
+    all); empty when nothing is missing.
+
+    Images packed into the file, generated ones and image sequences / UDIM tiles (whose path is
+    a pattern) are not checked.
+    """
+    import bpy  # started by open_blend
+
+    lines = []
+    for lib in bpy.data.libraries:
+        path = bpy.path.abspath(lib.filepath)
+        if getattr(lib, "is_missing", False) or not os.path.isfile(path):
+            lines.append(f"the linked library {lib.filepath!r} is missing ({path}): what it "
+                         "links is left out of the render")
+    for img in bpy.data.images:
+        if img.source != "FILE" or not img.filepath or img.packed_file is not None:
+            continue
+        path = bpy.path.abspath(img.filepath, library=img.library)
+        if not os.path.isfile(path):
+            lines.append(f"the image {img.name!r} is missing ({path}): it renders pink")
+    return lines

@@ -23,7 +23,7 @@ from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from . import capture, compat, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["cached_capture", "cached", "capture_key", "cache_dir_for", "remember_state",
+__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for", "remember_state",
            "scene_state_fingerprint", "mark_file_backed", "LOOK_SETTINGS",
            "CACHE_ENTRIES_PER_FRAME"]
 
@@ -136,6 +136,81 @@ def _external_files():
     return sorted(out, key=lambda e: e[0])
 
 
+#: The camera settings whose animation changes how a map is looked at, not what it holds.
+_VELOCITY_PATHS = tuple(f"starbow.{n}" for n in ("velocity_mode", "velocity", "speed",
+                                                  "light_speed", "motion_velocity"))
+#: Modifiers whose result changes with the frame without any animation data.
+_TIME_MODIFIERS = {"CLOTH", "SOFT_BODY", "FLUID", "DYNAMIC_PAINT", "OCEAN", "PARTICLE_SYSTEM",
+                   "EXPLODE", "WAVE", "MESH_CACHE", "MESH_SEQUENCE_CACHE", "BUILD"}
+_TIME_NODES = {"GeometryNodeInputSceneTime", "GeometryNodeSimulationInput",
+               "GeometryNodeSimulationOutput", "GeometryNodeBake"}
+
+
+def _ids():
+    for name in dir(bpy.data):
+        coll = getattr(bpy.data, name, None)
+        if isinstance(coll, bpy.types.bpy_prop_collection) and name not in ("window_managers",
+                                                                             "screens",
+                                                                             "workspaces"):
+            for idb in coll:
+                if isinstance(idb, bpy.types.ID):
+                    yield idb
+                    nt = getattr(idb, "node_tree", None)  # embedded (materials, worlds, …)
+                    if isinstance(nt, bpy.types.ID):
+                        yield nt
+
+
+def _fcurves(action):
+    """Every F-curve of ``action`` (Blender 5's layered actions: layers › strips ›
+    channel bags)."""
+    for layer in getattr(action, "layers", ()):
+        for strip in layer.strips:
+            for bag in getattr(strip, "channelbags", ()):
+                yield from bag.fcurves
+    yield from getattr(action, "fcurves", ())  # legacy actions, where the API still has them
+
+
+def scene_is_static(scene):
+    """True when provably nothing the capture sees changes from frame to frame, so one full map
+    serves every frame (:func:`capture_key` then leaves the frame out).
+
+    Conservative: False as soon as any data-block has an action, NLA track or driver — except
+    keys on the scene camera's Starbow velocity settings (``starbow.velocity``, ``speed``, …,
+    which change the lens, not the map) —, or the file uses something that changes with time
+    without animation data: simulations and time-dependent modifiers, particle systems, scene-time
+    or simulation nodes, image / movie sequences, volume sequences, Alembic / USD caches, rigid
+    bodies, or Cycles' animated seed.
+    """
+    cam = scene.camera
+    if getattr(scene, "rigidbody_world", None) is not None or len(bpy.data.particles) \
+            or len(bpy.data.cache_files) or len(bpy.data.movieclips):
+        return False
+    if scene.render.engine == "CYCLES" and getattr(scene.cycles, "use_animated_seed", False):
+        return False
+    for idb in _ids():
+        ad = getattr(idb, "animation_data", None)
+        if ad is not None:
+            if len(ad.drivers) or len(ad.nla_tracks):
+                return False
+            if ad.action is not None:
+                if idb != cam or any(not fc.data_path.startswith(_VELOCITY_PATHS)
+                                     for fc in _fcurves(ad.action)):
+                    return False
+        if isinstance(idb, bpy.types.Object):
+            if any(m.type in _TIME_MODIFIERS for m in idb.modifiers):
+                return False
+        elif isinstance(idb, bpy.types.NodeTree):
+            if any(n.bl_idname in _TIME_NODES for n in idb.nodes):
+                return False
+        elif isinstance(idb, bpy.types.Image):
+            if idb.source in ("SEQUENCE", "MOVIE"):
+                return False
+        elif isinstance(idb, bpy.types.Volume):
+            if getattr(idb, "is_sequence", False):
+                return False
+    return True
+
+
 def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
                 default_temperature, view_layer=None, state=None, extra=None):
     """The cache key (hex SHA-256) of a capture, and the JSON it hashes.
@@ -166,7 +241,8 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         "external": _external_files(),
         "scene": scene.name,
         "view_layer": vl.name,
-        "frame": int(frame),
+        # A static scene's map is that of every frame: one capture serves a whole chunk.
+        "frame": None if scene_is_static(scene) else int(frame),
         "observer": [round(x, 9) for x in observer],
         "face_size": int(face_size),
         "margin": int(margin) if method == "cube" else 0,
@@ -196,7 +272,11 @@ def cache_dir_for(scene=None):
 
 
 def _entry_name(frame, key):
-    return f"frame_{int(frame):05d}_{key[:24]}.exr"
+    return f"{_entry_prefix(frame)}{key[:24]}.exr"
+
+
+def _entry_prefix(frame):
+    return "frame_static_" if frame is None else f"frame_{int(frame):05d}_"
 
 
 #: Cached maps kept per frame (the most recently used ones).
@@ -205,7 +285,7 @@ CACHE_ENTRIES_PER_FRAME = 4
 
 def _prune(folder, frame, keep):
     """Keep the newest ``CACHE_ENTRIES_PER_FRAME`` entries of ``frame`` (always ``keep``)."""
-    prefix = f"frame_{int(frame):05d}_"
+    prefix = _entry_prefix(frame)
     entries = []
     for name in os.listdir(folder):
         if name.startswith(prefix) and name.endswith(".exr") and name not in keep:
@@ -272,8 +352,8 @@ def cached(scene, args, cache_dir, make, valid=None):
     RadianceMap
         ``info['cache']``: ``{'hit': bool, 'path': str, 'key': str, ...}``.
     """
-    frame = args["frame"]
-    key, _ = capture_key(scene, **args)
+    key, text = capture_key(scene, **args)
+    frame = None if key is None else json.loads(text)["frame"]  # None: every frame's map
     if key is None:  # the state cannot be fingerprinted: no caching
         rmap = make()
         rmap.info["cache"] = {"hit": False, "path": None, "key": None}
@@ -322,10 +402,10 @@ def remember_state(scene, rmap):
     info = rmap.info.get("cache") or {}
     if not info.get("path") or not os.path.isfile(info["path"]):
         return
-    key, _ = capture_key(scene, **info["args"])
+    key, text = capture_key(scene, **info["args"])
     if key is None or key == info["key"]:
         return
-    dest = os.path.join(info["folder"], _entry_name(info["args"]["frame"], key))
+    dest = os.path.join(info["folder"], _entry_name(json.loads(text)["frame"], key))
     if os.path.exists(dest):
         return
     try:

@@ -19,6 +19,7 @@ import time
 import bpy
 
 from ..core.errors import StarbowError
+from ..core.settings import temp_prefix
 from ...node_groups import images as node_images
 from ...node_groups import lens
 from ...node_groups.toolkit import set_inputs
@@ -180,8 +181,7 @@ def write_composite(scene, tree, output, overlay_text=None):
     ext = os.path.splitext(output)[1].lower()
     folder = os.path.dirname(os.path.abspath(output))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".starbow-", suffix=ext, dir=folder)
-    os.close(fd)
+    tmp = None  # made after the render, so it lives only while the file is saved
     changes = Changes()
     try:
         with compat.compositor_only(scene, tree):
@@ -216,6 +216,10 @@ def write_composite(scene, tree, output, overlay_text=None):
                 if "FINISHED" not in res:
                     raise StarbowError("the compositor did not finish")
                 result = bpy.data.images["Render Result"]
+                # The process and host in the name let a re-run tell an abandoned temporary
+                # (settings.clean_stale_temporaries) from one being written.
+                fd, tmp = tempfile.mkstemp(prefix=temp_prefix(), suffix=ext, dir=folder)
+                os.close(fd)
                 with quiet_blender():
                     result.save_render(filepath=tmp, scene=scene)
                 if not os.path.getsize(tmp):
@@ -228,5 +232,5 @@ def write_composite(scene, tree, output, overlay_text=None):
             finally:
                 changes.restore()
     finally:
-        if os.path.exists(tmp):
+        if tmp is not None and os.path.exists(tmp):
             os.remove(tmp)
