@@ -43,7 +43,11 @@ Failures
       on the client.
     * Ctrl-C cancels the frames not yet started; the ones being rendered finish on their
       workers (a render cannot be interrupted) and, like the finished ones, are complete files.
-      A worker killed mid-write may leave a ``.starbow-*.png`` temporary in the output folder.
+      A worker killed mid-write may leave a ``.starbow-tmp-PID@HOST-*.png`` temporary in the
+      output folder; the next run removes it (its process is gone, or it is older than
+      :data:`~..core.settings.STALE_AFTER`), and it never counts as a frame.
+    * ``--skip-existing`` (and ``--placeholders``) leave out the frames whose files are
+      complete before submitting, so a re-run after a failure renders only what is missing.
 
 ``STARBOW_SCHEDULER_TIMEOUT`` (seconds, default 10): how long to try to reach the scheduler.
 """
@@ -60,7 +64,7 @@ import uuid
 
 from ..core.errors import StarbowError, first_line
 from ..core.progress import ProgressLine
-from ..core.settings import frame_list, frame_path
+from ..core.settings import clean_stale_temporaries, frame_list, frame_path, output_complete
 from .session import open_blend, start_bpy
 
 #: Re-runs of a frame whose task raised something other than a StarbowError.
@@ -320,6 +324,18 @@ def render_distributed(args, settings, blend, output):
         raise StarbowError("--scheduler needs Dask: pip install 'dask[distributed]'") from None
     # None: the scene's current frame, read on the worker.
     frames = frame_list(getattr(args, "frames", None), getattr(args, "frame", None), None)
+    for folder in sorted({os.path.dirname(frame_path(output, f or 0)) for f in frames}):
+        for t in clean_stale_temporaries(folder):
+            sys.stderr.write(f"starbow: removed the abandoned temporary {t}\n")
+    if getattr(args, "skip_existing", False) or getattr(args, "placeholders", False):
+        # The scheduler hands each frame to one worker: placeholders are not needed between
+        # them, only complete frames are kept.
+        kept = [f for f in frames if f is not None and output_complete(frame_path(output, f))]
+        if kept:
+            sys.stderr.write(f"starbow: frames {_ranges(kept)} skipped: complete files exist\n")
+        frames = [f for f in frames if f not in kept]
+        if not frames:
+            return 0
     expected = _file_id(blend)
     client = _connect(distributed, args.scheduler)
     try:

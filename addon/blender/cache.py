@@ -23,7 +23,8 @@ from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from . import capture, compat, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for", "remember_state",
+__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for",
+           "remember_state",
            "scene_state_fingerprint", "mark_file_backed", "LOOK_SETTINGS",
            "CACHE_ENTRIES_PER_FRAME"]
 

@@ -23,7 +23,7 @@ import bpy
 from ..blender import camera_bridge, pipeline
 from ..blender.frame import resolve_engine
 from ..core.errors import StarbowError
-from ..core.settings import check_output
+from ..core.settings import check_output, clean_stale_temporaries, plan_frame
 from .common import (Progress, busy, check_engine, frame_settings, in_ui, one_line, running,
                      run_reporting, set_running)
 
@@ -65,6 +65,13 @@ class RenderJob:
             raise StarbowError(f"the output path {scene.render.filepath!r} gives every frame "
                                "the same file: add #### for the frame number")
         check_output(self.outputs[0], exts=(".png", ".exr"))
+        # Blender's Output Properties › Output: Overwrite off keeps complete frames (and those
+        # another machine has a placeholder on), Placeholders claims each frame first.
+        self.skip_existing = not scene.render.use_overwrite
+        self.placeholders = bool(scene.render.use_placeholder)
+        self.skipped = []
+        for folder in sorted({os.path.dirname(p) for p in self.outputs}):
+            clean_stale_temporaries(folder)
         self.progress = progress
         self.index = 0
         self.results = []
@@ -81,9 +88,23 @@ class RenderJob:
         return self.index >= len(self.frames)
 
     def step(self):
-        """Render the next frame; returns its :class:`~..core.settings.FrameResult`."""
+        """Render the next frame; returns its :class:`~..core.settings.FrameResult`, or None
+        when the frame is skipped (its file is complete, or another process claimed it)."""
         f, path = self.frames[self.index], self.outputs[self.index]
-        res = pipeline.render_frame(self.scene, f, path, self.settings, progress=self.progress)
+        action, claim = plan_frame(path, skip_existing=self.skip_existing,
+                                   placeholders=self.placeholders)
+        if action == "skip":
+            self.index += 1
+            self.skipped.append(f)
+            if self.progress is not None:
+                self.progress.step_done(f"frame {f}: skipped, {claim} ({path})")
+            return None
+        try:
+            res = pipeline.render_frame(self.scene, f, path, self.settings,
+                                        progress=self.progress)
+        finally:
+            if claim is not None:
+                claim.release()
         self.index += 1
         self.results.append(res)
         self.warnings += [w for w in res.warnings if w not in self.warnings]
@@ -130,10 +151,11 @@ class _RenderOperator:
         for w in job.warnings:
             self.report({"WARNING"}, one_line(w))
         if job.total == 1:
-            self.report({"INFO"}, f"Saved {job.outputs[0]}")
+            self.report({"INFO"}, f"{'Kept' if job.skipped else 'Saved'} {job.outputs[0]}")
         else:
-            self.report({"INFO"}, f"Saved {job.index} frames: {job.outputs[0]} … "
-                                  f"{job.outputs[-1]}")
+            kept = f" ({len(job.skipped)} kept as they were)" if job.skipped else ""
+            self.report({"INFO"}, f"Saved {job.index - len(job.skipped)} frames{kept}: "
+                                  f"{job.outputs[0]} … {job.outputs[-1]}")
 
     # -- synchronous (background mode, scripts) ------------------------------------------------
     def execute(self, context):
