@@ -4,10 +4,10 @@
 import bpy
 
 from .blender import props
-from .ui import op_bake, op_render, op_setup_compositor, panel
+from .ui import op_bake, op_live, op_render, op_setup_compositor, panel
 
 #: Modules with CLASSES tuples or register()/unregister(), in registration order.
-MODULES = (props, op_bake, op_setup_compositor, op_render, panel)
+MODULES = (props, op_bake, op_setup_compositor, op_render, op_live, panel)
 
 
 def register():

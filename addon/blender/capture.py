@@ -68,6 +68,7 @@ from .scene_analysis import DEFAULT_TEMPERATURE, basis_name
 
 __all__ = [
     "capture_radiance_map",
+    "capture_steps",
     "CaptureSession",
     "check_arguments",
     "effective_samples",
@@ -517,3 +518,77 @@ class CaptureSession:
             shutil.rmtree(self.tmpdir, ignore_errors=True)
 
 
+
+
+class ObserverMoved(RuntimeError):
+    """The camera moved between the faces of one :func:`capture_steps` capture."""
+
+
+def capture_steps(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
+                  default_temperature=DEFAULT_TEMPERATURE, view_layer=None):
+    """The cube capture of :func:`capture_radiance_map`, one face per step (a generator).
+
+    Every ``next()`` renders one cube face: the first five yield the number of faces done
+    (1…5), the sixth ends the generator with the :class:`RadianceMap` as its return value
+    (``StopIteration.value``), the same map :func:`capture_radiance_map` with
+    ``method='cube'`` gives.  Each face runs in a
+    :class:`CaptureSession` of its own, closed before the generator yields: between steps the
+    scene is exactly the user's (its camera, frame and render settings), so an interface can
+    run one step per timer tick and stay responsive, and dropping the generator (``close()``,
+    or just forgetting it) leaves nothing behind.
+
+    Raises
+    ------
+    ValueError
+        Bad arguments (as :func:`capture_radiance_map`), raised by the first ``next()``.
+    ObserverMoved
+        The scene camera's position at ``frame`` changed between two faces.
+    RuntimeError
+        A render failed.
+    """
+    engine = check_arguments(scene, face_size, margin, engine, "cube", default_temperature,
+                             samples)
+    vl = scene_state.pick_view_layer(scene, view_layer)
+    t_start = time.perf_counter()
+    frame = int(scene.frame_current if frame is None else frame)
+    n, m = int(face_size), int(margin)
+
+    def configure(session):
+        session.cam_data.type = "PERSP"
+        session.cam_data.angle = 2.0 * math.atan((n + 2 * m) / n)
+        return n + 2 * m, n + 2 * m
+
+    faces, timings, observer = {}, None, None
+    result = None
+    for k, face in enumerate(sphere.CUBE_FACES):
+        session = CaptureSession(scene, vl, engine, frame, samples, default_temperature,
+                                 configure)
+        try:
+            if observer is None:
+                observer = session.observer
+                timings = dict(session.timings)
+            elif tuple(session.observer) != tuple(observer):
+                raise ObserverMoved(f"the camera moved during the capture of frame {frame}")
+            else:
+                timings["setup"] += session.timings["setup"]
+            faces[face.name] = session.render_view(face.rotation_matrix(), face.name)
+            for key in ("render", "read"):
+                timings[key] += session.timings[key]
+            if k == len(sphere.CUBE_FACES) - 1:
+                t0 = time.perf_counter()
+                stack = sphere.stitch_cube_to_equirect(faces, n, m)
+                timings["stitch"] = time.perf_counter() - t0
+                combined, basis, residual = session.split(stack)
+                timings["split"] = session.timings["split"]
+                result = (session.temps, session.default, session.warnings, session.plan)
+        finally:
+            session.close()
+        if result is None:
+            yield k + 1
+    temps, default, warnings, plan = result
+    timings["total"] = time.perf_counter() - t_start
+    return RadianceMap(temperatures=temps, basis=basis, combined=combined,
+                       default_temperature=default, observer=observer, face_size=n,
+                       frame=frame, engine=engine, method="cube", residual=residual,
+                       info=dict(timings=timings, warnings=warnings, plan=plan,
+                                 samples=effective_samples(scene, engine, samples), margin=m))

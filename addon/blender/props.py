@@ -18,6 +18,16 @@ def _sync(self, context):
     self.id_data.update_tag()
 
 
+#: Called as ``fn(camera_object, context)`` when a camera's ``starbow.live`` changes; the Live
+#: operator's module adds its listener when it registers.
+LIVE_LISTENERS = []
+
+
+def _live_changed(settings, context):
+    for fn in list(LIVE_LISTENERS):
+        fn(settings.id_data, context)
+
+
 class StarbowCameraSettings(bpy.types.PropertyGroup):
     """Relativistic camera settings (``Object.starbow``)."""
 
@@ -97,6 +107,21 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
         size=3, subtype="XYZ", default=(0.0, 0.0, 0.0), min=-LIMIT, max=LIMIT, precision=4,
         update=_sync,
     )
+    live: BoolProperty(
+        name="Live",
+        description="Live preview: re-capture the radiance map at preview resolution whenever "
+                    "the frame changes or the camera moves, face by face in the background, "
+                    "and show it in the viewport compositor (turning it off restores the scene)",
+        default=False, options=set(),
+        update=_live_changed,
+    )
+    live_face_size: IntProperty(
+        name="Preview Face Size",
+        description="Cube-face size of the live preview's maps (0: matched to the preview's "
+                    "size)", default=0, min=0, soft_max=1024, options=set())
+    live_samples: IntProperty(
+        name="Preview Samples", description="Render samples of the live preview's maps",
+        default=4, min=1, soft_max=64, options=set())
 
 
 CLASSES = (StarbowCameraSettings,)

@@ -70,5 +70,16 @@ class STARBOW_PT_camera(bpy.types.Panel):
         row.operator("starbow.render_image", icon="RENDER_STILL")
         row.operator("starbow.render_animation", icon="RENDER_ANIMATION")
 
+        col = layout.column(heading="Live Preview")
+        col.prop(s, "live", text="Follow the Camera")
+        sub = col.column(align=True)
+        sub.active = s.live
+        sub.prop(s, "live_face_size")
+        sub.prop(s, "live_samples")
+        col.operator("starbow.live_preview_range", icon="PREVIEW_RANGE")
+        if s.live and tree is not None and "starbow_preview" in tree:
+            col.label(text=f"Preview: {tree['starbow_preview']} (renders use the full "
+                           "settings)", icon="INFO")
+
 
 CLASSES = (STARBOW_PT_camera,)
