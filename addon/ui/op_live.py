@@ -286,6 +286,10 @@ class LiveSession:
         if self.prepared:
             return
         scene, ch = self.scene, self.changes
+        groups = set(bpy.data.node_groups)
+        # Last undone: the lens group's sub-groups that removing the tree leaves unused.
+        ch.push(lambda: [bpy.data.node_groups.remove(g) for g in list(bpy.data.node_groups)
+                         if g not in groups and g.users == 0])
         old = scene.render.use_compositing
         ch.push(lambda: setattr(scene.render, "use_compositing", old))
         tree = _tree(scene)
