@@ -625,6 +625,7 @@ preview resolution when the frame changes or the camera moves"""
     bl_options = {"INTERNAL"}
 
     _timer = None
+    _shown_status = None
 
     def invoke(self, context, event):
         s = session_for(context.scene)
@@ -649,7 +650,10 @@ preview resolution when the frame changes or the camera moves"""
             self._end(context)
             s.cam.starbow.live = False
             return {"CANCELLED"}
-        _status(context, s.status if result not in ("cached",) else None)
+        text = s.status if result not in ("cached", "waiting") else None
+        if text != self._shown_status:  # the status bar is redrawn only when it changes
+            _status(context, text)
+            self._shown_status = text
         if result in ("done", "cached"):
             for area in context.screen.areas if context.screen else ():
                 if area.type == "VIEW_3D":
