@@ -340,15 +340,27 @@ def test_command_line_accepts_adaptive():
         settings.check_method("cubemap", "partial")
 
 
+def _scene_fingerprint(sc):
+    r, cam = sc.render, sc.camera
+    return (r.resolution_x, r.resolution_y, r.resolution_percentage, r.filepath, r.engine,
+            sc.frame_current, cam.data.type, cam.data.lens, cam.data.shift_x, cam.data.shift_y,
+            tuple(tuple(row) for row in cam.matrix_world), len(bpy.data.objects),
+            len(bpy.data.cameras), len(bpy.data.images), len(bpy.data.scenes),
+            len(bpy.data.node_groups))
+
+
 def test_bad_plans_are_refused(sky):
+    """Refused with a clear error, and the scene is left exactly as it was."""
     model = aim(sky, VIEWS["forward"])
     plan = cp.plan_capture(model, (0.3, 0.0, 0.0))
+    before = _scene_fingerprint(sky)
     with pytest.raises(ValueError, match="samples"):
         adaptive.capture_adaptive_map(sky, plan, samples=0)
+    assert _scene_fingerprint(sky) == before
     empty = cp.CapturePlan(model, plan.beta, plan.map, (), plan.labels, 1.0)
     with pytest.raises(ValueError, match="no tiles"):
         adaptive.capture_adaptive_map(sky, empty)
-    assert os.path.isdir(os.path.dirname(__file__))
+    assert _scene_fingerprint(sky) == before
 
 
 if __name__ == "__main__":

@@ -558,6 +558,75 @@ def test_cache_key_of_a_saved_unmodified_file_is_its_content_hash(tmp_path, monk
     assert state == "file:" + hashlib.sha256(blend.read_bytes()).hexdigest()
 
 
+class _BpyWithVersion:
+    """``bpy`` as the cache module sees it, but another Blender's version string."""
+
+    def __init__(self, version):
+        self.app = type("App", (), {"__getattr__": lambda _, n: getattr(bpy.app, n),
+                                    "version_string": version})()
+
+    def __getattr__(self, name):
+        return getattr(bpy, name)
+
+
+def test_cache_key_covers_each_field_on_its_own(tmp_path, monkeypatch):
+    """With the scene state held fixed, each field the key claims to cover changes it alone:
+    the frame, the observer's position, the sample count, the files the scene reads, and
+    Starbow's and Blender's versions (a new version never trusts an old map)."""
+    sc = emitters_scene(samples=2, light=False)
+    tex = tmp_path / "tex.png"
+    img = bpy.data.images.new("external", 4, 4)
+    img.filepath_raw, img.file_format = str(tex), "PNG"
+    img.save()
+    base = dict(frame=1, face_size=8, margin=1, engine=None, samples=None, method="cube",
+                default_temperature=6504.0, state="held fixed")
+
+    def key(**over):
+        return cache.capture_key(sc, **{**base, **over})[0]
+
+    k0 = key()
+    assert key() == k0
+    assert capture.observer_position(sc, 1) == capture.observer_position(sc, 2)  # a still camera
+    assert key(frame=2) != k0
+    assert key(samples=1) != key(samples=3) != k0
+    sc.camera.location.x += 0.25  # the observer moved
+    bpy.context.view_layer.update()
+    assert key() != k0
+    sc.camera.location.x -= 0.25
+    bpy.context.view_layer.update()
+    assert key() == k0
+    st = os.stat(tex)
+    os.utime(tex, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))  # the file on disk changed
+    k1 = key()
+    assert k1 != k0
+    with open(tex, "ab") as f:
+        f.write(b"\0")
+    assert key() not in (k0, k1)
+    k2 = key()
+    monkeypatch.setattr(cache, "STARBOW_VERSION", "99.0.0")
+    assert key() != k2
+    monkeypatch.undo()
+    assert key() == k2
+    monkeypatch.setattr(cache, "bpy", _BpyWithVersion("99.9.9"))
+    assert key() != k2
+
+
+def test_cache_misses_after_an_external_file_changes(tmp_path):
+    """End to end: a map captured while the scene read one version of a file is not reused
+    once the file changed on disk."""
+    sc = emitters_scene(samples=1, light=False)
+    tex = tmp_path / "tex.png"
+    img = bpy.data.images.new("external", 4, 4)
+    img.filepath_raw, img.file_format = str(tex), "PNG"
+    img.save()
+    kw = dict(face_size=8, cache_dir=str(tmp_path / "cache"))
+    assert not cache.cached_capture(sc, **kw).info["cache"]["hit"]
+    assert cache.cached_capture(sc, **kw).info["cache"]["hit"]
+    st = os.stat(tex)
+    os.utime(tex, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
+    assert not cache.cached_capture(sc, **kw).info["cache"]["hit"]
+
+
 # --------------------------------------------------------------------------------------------
 # (f) Bad input; the map file
 # --------------------------------------------------------------------------------------------
@@ -581,10 +650,16 @@ def test_bad_input_gives_one_line_value_errors(tmp_path):
         (dict(face_size=8, default_temperature=-5.0), "default_temperature"),
         (dict(face_size=8, view_layer="nope"), "no view layer"),
     ]
+    folder = tmp_path / "cache"
     for kwargs, msg in cases:
         with pytest.raises(ValueError, match=msg) as info:
             capture.capture_radiance_map(sc, **kwargs)
         assert "\n" not in str(info.value)
+        # The cached capture refuses the same input and writes nothing, not even its folder.
+        with pytest.raises(ValueError, match=msg) as info:
+            cache.cached_capture(sc, cache_dir=str(folder), **kwargs)
+        assert "\n" not in str(info.value)
+        assert not folder.exists(), kwargs
     assert not os.listdir(tmp_path)
 
 

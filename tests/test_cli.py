@@ -145,6 +145,8 @@ def test_second_render_reuses_the_cached_map(scenes, tmp_path):
     assert list((tmp_path / "starbow_cache").rglob("*.exr"))  # next to the .blend
     p3 = starbow("render", blend, "--output", tmp_path / "c.png", "--face-size", "32",
                  "--samples", "1", "--capture", "full")
+    assert p3.returncode == 0, p3.stderr
+    assert (tmp_path / "c.png").is_file()
     assert "cached map" not in p3.stderr  # another face size is another map
 
 
@@ -181,6 +183,8 @@ def test_a_physically_black_view_is_reported(scenes, tmp_path):
     assert out.is_file()
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "ok.png", "--velocity",
                 "0", "0.5", "0", "--face-size", "16", "--samples", "1")
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "ok.png").is_file()
     assert "black at any exposure" not in p.stderr
 
 

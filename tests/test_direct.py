@@ -12,6 +12,7 @@ All renders are tiny (≤ 48×32 px, ≤ 16 samples), Cycles on the CPU in this 
 """
 
 import math
+import os
 import subprocess
 import sys
 
@@ -321,7 +322,11 @@ def test_doppler_factor_per_pixel_is_the_optics(tmp_path, projection):
                     str(tmp_path / "d.exr"), socket="Doppler Factor")
         got_d = read_rgb(tmp_path / "d.exr")[..., 0]
         assert np.abs(got_d / want_d - 1).max() < 5e-6  # 3e-7 / 9e-7 measured
-        assert want_d.min() < 0.3 and want_d.max() > 1.0 or projection == "PERSP"
+        # D varies across the view (a constant factor, or none, could not pass): measured
+        # 2.31-4.28 in the perspective view, 0.23-4.35 in the panorama (both shifts).
+        assert want_d.max() / want_d.min() > 1.5
+        if projection == "EQUIRECT":
+            assert want_d.min() < 0.3 and want_d.max() > 1.0
         for effects in ("all", "doppler"):
             comp.render(sc, doppler.doppler_inputs(ctx.camera, BETA_OBLIQUE, lut, effects, 1.0),
                         str(tmp_path / "i.exr"))
@@ -436,3 +441,45 @@ def test_command_line(tmp_path):
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v", "-s"]))
+
+
+# --------------------------------------------------------------------------------------------
+# Composites are written atomically (compositor.write_composite)
+# --------------------------------------------------------------------------------------------
+
+def _constant_tree(value):
+    tree = bpy.data.node_groups.new("Starbow Test Constant", "CompositorNodeTree")
+    tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+    rgb = tree.nodes.new("CompositorNodeRGB")
+    rgb.outputs[0].default_value = (value, value, value, 1.0)
+    tree.links.new(rgb.outputs[0], tree.nodes.new("NodeGroupOutput").inputs[0])
+    return tree
+
+
+@pytest.mark.parametrize("ext", [".exr", ".png"])
+def test_composite_write_is_atomic(tmp_path, monkeypatch, ext):
+    """A write interrupted after Blender saved the image (Ctrl-C before the rename) keeps the
+    old file byte for byte and leaves no temporary; an uninterrupted one replaces it."""
+    sc = new_scene(8, 6)
+    add_camera(sc)
+    out = tmp_path / f"frame{ext}"
+    old_tree, new_tree = _constant_tree(0.25), _constant_tree(0.75)
+    try:
+        compositor.write_composite(sc, old_tree, str(out))
+        before = out.read_bytes()
+        assert before
+
+        def interrupted(*a, **k):
+            raise KeyboardInterrupt
+
+        with monkeypatch.context() as m:
+            m.setattr(compositor.os, "chmod", interrupted)  # the step just before the rename
+            with pytest.raises(KeyboardInterrupt):
+                compositor.write_composite(sc, new_tree, str(out))
+        assert os.listdir(tmp_path) == [out.name]
+        assert out.read_bytes() == before
+        compositor.write_composite(sc, new_tree, str(out))
+        assert out.read_bytes() != before and os.listdir(tmp_path) == [out.name]
+    finally:
+        bpy.data.node_groups.remove(old_tree)
+        bpy.data.node_groups.remove(new_tree)

@@ -647,20 +647,29 @@ _GPU_SCRIPT = textwrap.dedent("""
 """)
 
 
+def gpu_compositor_probe(tmp_path):
+    """Skip (the GPU compositor device is absent) only when a Starbow-free probe says so."""
+    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/gpu_probe.py"), str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
+    if "GPU USABLE" not in p.stdout:
+        pytest.skip("capability absent: Blender's GPU compositor device cannot render here "
+                    f"(probe exit {p.returncode}: {(p.stdout + p.stderr)[-300:]})")
+
+
 def test_cpu_and_gpu_compositor_devices_agree(tmp_path):
+    """Both devices give the numpy reference.  (Where Blender renders the GPU device on the CPU,
+    the two images are bit-identical and the check is still the reference's.)"""
+    gpu_compositor_probe(tmp_path)
     script = tmp_path / "gpu.py"
     script.write_text(_GPU_SCRIPT)
     p = subprocess.run([sys.executable, str(script), __file__, str(tmp_path)],
                        capture_output=True, text=True, timeout=600, cwd=str(ROOT))
-    if p.returncode != 0 or "DONE" not in p.stdout:
-        pytest.skip(f"GPU compositor not usable here (exit {p.returncode}): "
-                    f"{(p.stderr or p.stdout)[-400:]}")
+    assert p.returncode == 0 and "DONE" in p.stdout, (p.stderr or p.stdout)[-2000:]
     for name in ("persp", "equirect"):
         cpu = np.load(tmp_path / f"{name}_CPU.npy")
         gpu = np.load(tmp_path / f"{name}_GPU.npy")
         ref = np.load(tmp_path / f"{name}_ref.npy")
-        if np.array_equal(cpu, gpu):
-            pytest.skip("the GPU device gave bit-identical results: it fell back to the CPU")
         assert np.all(gpu[..., 3] == 1.0)
+        assert rel_error(cpu[..., :3], ref) < 1e-4, name
         assert rel_error(gpu[..., :3], cpu[..., :3]) < 1e-4, name
         assert rel_error(gpu[..., :3], ref) < 1e-4, name

@@ -620,15 +620,20 @@ report(diff=float(np.abs(gpu - cpu).max() / cpu.max()), gpu_max=float(gpu.max())
 
 def test_gpu_compositor_evaluates_the_same_tree(session):
     """The viewport compositor is Blender's GPU compositor: the same tree on the GPU device
-    (here Mesa's llvmpipe) gives the CPU's image.  Skipped where no GPU context can be made."""
+    (here Mesa's llvmpipe) gives the CPU's image.  Skipped only where a Starbow-free probe
+    (tests/helpers/gpu_probe.py) finds no GPU compositor device."""
     _, _, tmp, out = session
+    probe = subprocess.run([sys.executable, str(ROOT / "tests/helpers/gpu_probe.py"), str(out)],
+                           capture_output=True, text=True, timeout=300, cwd=str(tmp))
+    if "GPU USABLE" not in probe.stdout:
+        pytest.skip("capability absent: Blender's GPU compositor device cannot render here "
+                    f"(probe exit {probe.returncode}: {(probe.stdout + probe.stderr)[-300:]})")
     script = tmp / "gpu.py"
     script.write_text(PRELUDE + textwrap.dedent(GPU))
     p = subprocess.run([sys.executable, str(script), str(tmp / "saved.blend"), str(out)],
                        capture_output=True, text=True, timeout=300, cwd=str(tmp))
     lines = [l for l in p.stdout.splitlines() if l.startswith("REPORT ")]
-    if p.returncode != 0 or not lines:
-        pytest.skip(f"no GPU compositor here (exit {p.returncode}): {p.stderr[-300:]}")
+    assert p.returncode == 0 and lines, (p.stderr or p.stdout)[-2000:]
     r = json.loads(lines[-1][len("REPORT "):])
     assert r["gpu_max"] > 0.05
     assert r["diff"] < 1e-4
