@@ -226,6 +226,45 @@ def test_prop_nd_input_matches_flat(shape, beta):
     assert optics.doppler_factor(d, beta).shape == shape
 
 
+def _textbook(d, beta):
+    """Aberration and Doppler factor from the velocity-addition formula, written out here
+    independently: photons travel along n = -d, n_rest = [n_perp/γ + (n·û + |β|) û] /
+    (1 + |β| n·û), and D = γ (1 - β·d)."""
+    s = np.linalg.norm(beta)
+    u = beta / s
+    g = 1.0 / math.sqrt(1.0 - s * s)
+    n = -np.asarray(d, float)
+    nu = n @ u
+    n_rest = ((n - nu * u) / g + (nu + s) * u) / (1.0 + s * nu)
+    return -n_rest, g * (1.0 - np.dot(beta, d))
+
+
+def test_per_pixel_velocities_match_the_textbook_formula():
+    """β of shape (..., 3) (one velocity per direction: the broadcast kernel) gives what the
+    formula gives for each pair, and what one velocity at a time gives."""
+    rng = np.random.default_rng(7)
+    d = random_dirs(rng, 64).reshape(8, 8, 3)
+    beta = unit(rng.normal(size=(8, 8, 3))) * rng.uniform(0.05, 0.99, size=(8, 8, 1))
+    beta[0, 0] = 0.0  # at rest: the identity
+    rest, dop = optics.observer_to_rest(d, beta)
+    ab = optics.aberrate(d, beta)
+    df = optics.doppler_factor(d, beta)
+    assert rest.shape == d.shape and dop.shape == d.shape[:-1]
+    for i in range(8):
+        for j in range(8):
+            if i == j == 0:
+                want_d, want_f = d[0, 0], 1.0
+            else:
+                want_d, want_f = _textbook(d[i, j], beta[i, j])
+            np.testing.assert_allclose(rest[i, j], want_d, atol=1e-12)
+            np.testing.assert_allclose(ab[i, j], want_d, atol=1e-12)
+            assert dop[i, j] == pytest.approx(want_f, rel=1e-12)
+            assert df[i, j] == pytest.approx(want_f, rel=1e-12)
+            one_d, one_f = optics.observer_to_rest(d[i, j], beta[i, j])
+            np.testing.assert_allclose(rest[i, j], one_d, atol=1e-14)
+            assert dop[i, j] == pytest.approx(float(one_f), rel=1e-14)
+
+
 def test_non_unit_directions_are_normalised():
     beta = np.array([0.0, 0.5, 0.0])
     assert np.allclose(optics.obs_to_rest([[0, 0, 7.0]], beta), optics.obs_to_rest([[0, 0, 1.0]], beta))
