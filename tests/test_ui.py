@@ -168,6 +168,112 @@ def test_errors_report_one_line_and_cancel(scenes, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
+# The panel's |β|/γ line and limit warning; Bake's success path; the limited-velocity warning
+# ---------------------------------------------------------------------------------------------
+
+PANEL_BAKE = '''
+import starbow
+from starbow.addon.blender import cache
+from starbow.addon.core.radiance_map import RadianceMap
+from starbow.addon.ui import panel
+
+blend, out = sys.argv[1], sys.argv[2]
+starbow.register()
+bpy.ops.wm.open_mainfile(filepath=blend)
+scene = bpy.context.scene
+exr_output(scene)
+cam = scene.camera
+s = cam.starbow
+s.face_size, s.samples = 16, 1
+r = {}
+
+class Layout:
+    """Records the labels the panel draws; everything else it calls does nothing."""
+    def __init__(self, log):
+        self.log = log
+    def __getattr__(self, name):
+        return lambda *a, **k: None
+    def box(self, **k):
+        return self
+    def row(self, **k):
+        return self
+    def column(self, **k):
+        return self
+    def label(self, text="", icon="NONE", **k):
+        self.log.append([text, icon])
+
+class PanelContext:
+    def __init__(self):
+        self.scene, self.object, self.camera = scene, cam, cam.data
+
+def draw():
+    log = []
+    stub = type("PanelStub", (), {})()
+    stub.layout = Layout(log)
+    panel.STARBOW_PT_camera.draw(stub, PanelContext())
+    return log
+
+s.velocity_mode = "WORLD"
+s.velocity = (0.0, 0.6, 0.0)
+r["panel_06"] = draw()
+s.velocity = (0.9, 0.9, 0.0)  # each component allowed, |β| = 1.27: limited radially
+r["panel_limited"] = draw()
+
+# Bake: a map of the current frame in //starbow_cache/, then the same map again.
+s.velocity = (0.0, 0.5, 0.0)
+print("BAKE 1", flush=True)
+r["bake"] = sorted(bpy.ops.starbow.bake())
+print("BAKE 2", flush=True)
+r["bake_again"] = sorted(bpy.ops.starbow.bake())
+print("BAKE END", flush=True)
+folder = cache.cache_dir_for(scene)
+r["cache_folder"] = folder
+maps = sorted(f for f in os.listdir(folder) if f.endswith(".exr"))
+r["maps"] = maps
+m = RadianceMap.load(os.path.join(folder, maps[0]))
+r["map"] = [m.frame, m.face_size, list(m.temperatures)]
+
+# A render whose velocity had to be limited says so.
+s.velocity = (0.9, 0.9, 0.0)
+scene.render.filepath = os.path.join(out, "lim_####")
+print("RENDER LIMITED", flush=True)
+r["render_limited"] = sorted(bpy.ops.starbow.render_image())
+print("RENDER END", flush=True)
+r["files"] = sorted(os.listdir(out))
+report(**r)
+'''
+
+
+def test_panel_bake_and_the_limited_velocity_warning(scenes, tmp_path):
+    shutil.copy(scenes / "sky.blend", tmp_path / "sky.blend")
+    out = tmp_path / "out"
+    out.mkdir()
+    r, p = run_script(tmp_path, "panel", PANEL_BAKE, tmp_path / "sky.blend", out)
+    text = p.stdout + p.stderr
+    # The panel: |β| and γ for the current frame, and the warning only when limited.
+    assert ["|β| = 0.600000   γ = 1.2500", "NONE"] in r["panel_06"]
+    assert not any("Limited" in t for t, _ in r["panel_06"])
+    g = 1 / math.sqrt((1 - 0.9999) * (1 + 0.9999))
+    assert [f"|β| = 0.999900   γ = {g:.4f}", "NONE"] in r["panel_limited"]
+    assert ["Limited to |β| = 0.9999 at this frame", "ERROR"] in r["panel_limited"]
+    # Bake: the map of frame 1 at the panel's face size, cached next to the .blend; the
+    # second bake reuses it.
+    assert r["bake"] == ["FINISHED"] and r["bake_again"] == ["FINISHED"]
+    assert r["cache_folder"] == str(tmp_path / "starbow_cache" / "sky")
+    assert r["maps"] and all(n.startswith("frame_00001_") for n in r["maps"])
+    frame_no, face, temps = r["map"]
+    assert frame_no == 1 and face == 16 and 5900.0 in temps
+    first = text[text.index("BAKE 1"):text.index("BAKE 2")]
+    second = text[text.index("BAKE 2"):text.index("BAKE END")]
+    assert "Baked frame 1:" in first and "(cached)" not in first, first
+    assert "Baked frame 1:" in second and "(cached)" in second, second
+    # The render: written, with the warning that the keyed velocity was limited.
+    assert r["render_limited"] == ["FINISHED"] and r["files"] == ["lim_0001.exr"]
+    rendered = text[text.index("RENDER LIMITED"):text.index("RENDER END")]
+    assert "the keyed velocity reaches c; limited to" in rendered, rendered
+
+
+# ---------------------------------------------------------------------------------------------
 # One session: set-up, drivers, preview without re-rendering, the render operators, save
 # ---------------------------------------------------------------------------------------------
 
@@ -278,9 +384,35 @@ r["anim_frames_differ"] = float(np.abs(a1 - a2).max())
 # Cancelling between frames keeps the finished frames and writes no more.
 scene.render.filepath = os.path.join(out, "cancel", "c_####")
 scene.frame_set(3)
-job = op_render.RenderJob(scene, [1, 2])
-job.step()
-job.finish()
+# Driven through the modal handler itself (the bpy module has no window to send events): a
+# timer tick renders frame 1, a mouse move passes through, Esc stops before frame 2.
+class FakeWindowManager:
+    removed = None
+    def event_timer_remove(self, timer):
+        self.removed = timer
+class FakeContext:
+    def __init__(self, scene):
+        self.scene, self.window_manager = scene, FakeWindowManager()
+        self.window = self.screen = self.workspace = None
+class DrivenRender(op_render._RenderOperator):
+    def __init__(self):
+        self.reports = []
+    def report(self, kind, message):
+        self.reports.append([sorted(kind)[0], message])
+    def frames(self, scene):
+        return [1, 2]
+class Event:
+    def __init__(self, type, value="NOTHING", timer=None):
+        self.type, self.value, self.timer = type, value, timer
+ctx = FakeContext(scene)
+op = DrivenRender()
+op._job, op._progress = op._start(ctx)
+op._timer = tick = object()
+r["esc_steps"] = [sorted(op.modal(ctx, Event("TIMER", timer=tick))),
+                  sorted(op.modal(ctx, Event("MOUSEMOVE"))),
+                  sorted(op.modal(ctx, Event("ESC", "PRESS")))]
+r["esc_reports"] = op.reports
+r["esc_timer_removed"] = ctx.window_manager.removed is tick and op._timer is None
 r["cancel_files"] = sorted(os.listdir(os.path.join(out, "cancel")))
 r["frame_after_cancel"] = scene.frame_current
 
@@ -458,6 +590,10 @@ def test_render_operators_write_frames(session):
     assert re.search(r"starbow: \[1/2\] frame 1: β = \(0\.0000, 0\.0000, 0\.0000\)", p.stderr)
     assert re.search(r"starbow: \[2/2\] frame 2: β = \(0\.1500, 0\.3000, 0\.0000\)", p.stderr)
     # Cancelled after one frame: that frame is kept, nothing else written, frame restored.
+    assert r["esc_steps"] == [["RUNNING_MODAL"], ["PASS_THROUGH"], ["CANCELLED"]]
+    assert r["esc_reports"] == [["WARNING", "Starbow render cancelled: 1 of 2 frame(s) written "
+                                            "and kept"]]
+    assert r["esc_timer_removed"]
     assert r["cancel_files"] == ["c_0001.exr"]
     assert r["frame_after_cancel"] == 3
     assert not list(out.rglob(".starbow-*")), "temporary files left behind"
