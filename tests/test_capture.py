@@ -8,6 +8,7 @@ Eevee through Mesa EGL can abort the process in C.
 import ctypes.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -609,6 +610,21 @@ def test_cache_key_covers_each_field_on_its_own(tmp_path, monkeypatch):
     assert key() == k2
     monkeypatch.setattr(cache, "bpy", _BpyWithVersion("99.9.9"))
     assert key() != k2
+
+
+def test_cache_trusts_the_full_key_not_the_file_name(tmp_path):
+    """An entry filed under another capture's name (``frame_00001_<key[:24]>.exr``, as a
+    24-hex-digit collision would) is recaptured: the full key stored in the file decides."""
+    sc = emitters_scene(samples=1, light=False)
+    folder = tmp_path / "cache"
+    first = cache.cached_capture(sc, face_size=8, cache_dir=str(folder))
+    other, _ = cache.capture_key(sc, frame=1, face_size=10, margin=1, engine=None, samples=None,
+                                 method="cube", default_temperature=6504.0)
+    impostor = folder / f"frame_00001_{other[:24]}.exr"
+    shutil.copy(first.info["cache"]["path"], impostor)
+    got = cache.cached_capture(sc, face_size=10, cache_dir=str(folder))
+    assert not got.info["cache"]["hit"]
+    assert got.face_size == 10
 
 
 def test_cache_misses_after_an_external_file_changes(tmp_path):

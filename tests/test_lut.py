@@ -181,23 +181,29 @@ def test_tint_kept_in_unflagged_channels_of_a_flagged_basis():
 
 
 # --- the ill-conditioned-channel rule -------------------------------------------------------------
-def test_flagging_matches_measured_conditioning():
+def _reference_rest_rgb_over_y(t, space):
+    """RGB / Y of Planck(T) computed independently of Starbow: colour-science's blackbody
+    spectrum and CIE 1931 2° table (1 nm, 360-830 nm), its own working-space matrix."""
+    from test_colorspaces import _colour_reference  # noqa: PLC0415 (the one independent matrix)
+
+    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
+    shape = colour.SpectralShape(360, 830, 1)
+    m = _colour_reference(space)
+    xyz = colour.sd_to_XYZ(colour.sd_blackbody(t, shape), cmfs.copy().align(shape),
+                           method="Integration", k=1)
+    rgb = m @ xyz
+    return rgb / (rgb @ np.linalg.inv(m)[1])
+
+
+@pytest.mark.parametrize("space", colorspaces.WORKING_SPACES)
+def test_flagging_matches_measured_conditioning(space):
+    """A channel is flagged where its rest value is at most ε = 5 % of the luminance,
+    decided here from an independent Planck → RGB (the closest call is 0.009 from the floor:
+    ACEScg at 1500 K, 0.059)."""
     t = (1000.0, 1500.0, 1900.0, 2100.0, 2200.0, 6500.0)
-    f709 = _lut(t, "Linear Rec.709", 17).flagged
-    assert f709.tolist() == [
-        [False, True, True],  # green 0.040 Y, blue -0.090 Y
-        [False, False, True],
-        [False, False, True],  # blue -8e-5 Y: ratio would be ±1e4 Y(D)/Y(1)
-        [False, False, True],
-        [False, False, False],
-        [False, False, False],
-    ]
-    assert _lut(t, "Linear Rec.2020", 17).flagged.tolist() == [[False, False, True]] * 2 + [
-        [False, False, False]
-    ] * 4
-    assert _lut(t, "ACEScg", 17).flagged.tolist() == [[False, False, True]] + [
-        [False, False, False]
-    ] * 5
+    want = [(_reference_rest_rgb_over_y(x, space) <= 0.05).tolist() for x in t]  # ε, README
+    assert _lut(t, space, 17).flagged.tolist() == want
+    assert any(any(row) for row in want) and not all(all(row) for row in want)
     rest = colorspaces.planck_rgb(1900.0)
     assert -1e-4 < rest[2] / (rest @ colorspaces.luminance_weights(REC709)) < 0
 
