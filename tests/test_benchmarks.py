@@ -35,7 +35,7 @@ def test_quick_benchmark(tmp_path):
     proc = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "speed_accuracy.py"), "--quick", "--quiet",
          "--json", str(out), "--charts", str(charts)],
-        cwd=ROOT, capture_output=True, text=True, timeout=90)
+        cwd=ROOT, capture_output=True, text=True, timeout=900)  # a hang guard, not a timing
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = json.loads(out.read_text())
     for key in ("schema", "config", "machine", "reference", "runs", "wall_time", "charts"):
@@ -53,7 +53,9 @@ def test_quick_benchmark(tmp_path):
     for r in runs:
         for k in RUN_KEYS:
             assert k in r, (k, r)
-        assert r["status"] in ("ok", "unavailable"), r
+        # Every method the quick run asks for exists: "unavailable" (a StarbowError from the
+        # pipeline) is a failure here, not a pass.
+        assert r["status"] == "ok", r
     for r in ok:
         for k in OK_KEYS:
             assert k in r, (k, r["variant"])

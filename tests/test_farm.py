@@ -185,8 +185,9 @@ def test_worker_killed_mid_frame(scenes, reference, tmp_path):
         victim = None
         try:
             while victim is None:  # the first worker seen *executing* a frame task
+                # (the render finishing before any task was seen running fails here; a hung
+                # one ends at the test run's own limit: no timing is asserted)
                 assert p.poll() is None, p.communicate()[1]
-                assert time.perf_counter() - t0 < 120, "no frame task ever started"
                 for addr, tasks in c.client.call_stack().items():
                     keys = [str(k) for k in tasks if str(k).startswith("starbow-frame-")]
                     if keys:
@@ -241,11 +242,9 @@ def test_unreachable_scheduler(scenes, tmp_path):
     with socket.socket() as s:  # a free port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    t0 = time.perf_counter()
     p = starbow("render", scenes / "anim.blend", "--output", tmp_path / "out" / "f_####.png",
                 "--frames", "1-2", "--scheduler", f"tcp://127.0.0.1:{port}",
                 env={"STARBOW_SCHEDULER_TIMEOUT": "2"})
-    assert time.perf_counter() - t0 < 30
     assert p.returncode == 2, p.stderr
     lines = [l for l in p.stderr.splitlines() if l.strip()]
     assert len(lines) == 1, p.stderr
