@@ -50,6 +50,16 @@ def _rows():
     row(4, "D at 90 deg in the observer frame = gamma", optics.doppler_factor(side, b), g, 1e-12)
     row(4, "D = 1 ring from the motion (deg)", math.degrees(math.acos((1 - 1 / g) / BETA)), 51.19,
         5e-3)
+    # Check 5: aberration is conformal, so a circle on the sky stays a circle: the points seen
+    # lie in one plane n.x = c (Penrose 1959; Terrell 1959).  Residual: the smallest singular
+    # value of [x, -1] over the largest.
+    centre = np.array([1.0, 0.0, 1.0]) / math.sqrt(2.0)
+    ax, ay = np.array([1.0, 0.0, -1.0]) / math.sqrt(2.0), np.array([0.0, 1.0, 0.0])
+    t = np.linspace(0.0, 2.0 * math.pi, 64, endpoint=False)[:, None]
+    circle = math.cos(0.3) * centre + math.sin(0.3) * (np.cos(t) * ax + np.sin(t) * ay)
+    seen = optics.rest_to_obs(circle, b)
+    sv = np.linalg.svd(np.c_[seen, -np.ones(len(seen))], compute_uv=False)
+    row(5, "circle of radius 0.3 rad stays a circle: plane fit", sv[-1] / sv[0], 0.0, 1e-12)
     mu, w = np.polynomial.legendre.leggauss(200)
     dd = np.stack([np.sqrt(1 - mu**2), np.zeros_like(mu), mu], axis=-1)
     dop = optics.doppler_factor(dd, b)
