@@ -613,16 +613,15 @@ def test_cache_key_covers_each_field_on_its_own(tmp_path, monkeypatch):
 
 
 def test_cache_trusts_the_full_key_not_the_file_name(tmp_path):
-    """An entry filed under another capture's name (``frame_00001_<key[:24]>.exr``, as a
-    24-hex-digit collision would) is recaptured: the full key stored in the file decides."""
+    """An entry whose file name is right but whose stored full key is another capture's (as a
+    collision of the name's 24 hex digits would give) is recaptured, not trusted."""
     sc = emitters_scene(samples=1, light=False)
-    folder = tmp_path / "cache"
-    first = cache.cached_capture(sc, face_size=8, cache_dir=str(folder))
-    other, _ = cache.capture_key(sc, frame=1, face_size=10, margin=1, engine=None, samples=None,
-                                 method="cube", default_temperature=6504.0)
-    impostor = folder / f"frame_00001_{other[:24]}.exr"
-    shutil.copy(first.info["cache"]["path"], impostor)
-    got = cache.cached_capture(sc, face_size=10, cache_dir=str(folder))
+    folder = str(tmp_path / "cache")
+    eight = cache.cached_capture(sc, face_size=8, cache_dir=folder)
+    ten = cache.cached_capture(sc, face_size=10, cache_dir=folder)
+    assert cache.cached_capture(sc, face_size=10, cache_dir=folder).info["cache"]["hit"]
+    shutil.copy(eight.info["cache"]["path"], ten.info["cache"]["path"])  # the impostor
+    got = cache.cached_capture(sc, face_size=10, cache_dir=folder)
     assert not got.info["cache"]["hit"]
     assert got.face_size == 10
 
