@@ -185,6 +185,16 @@ def test_bake_bad_scene_and_output(scenes, tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_bake_into_a_new_folder(scenes, tmp_path):
+    """check_output accepts a folder that can be created: bake creates it, as render does."""
+    out = tmp_path / "new" / "deeper" / "m.exr"
+    p = starbow("bake", scenes / "sky.blend", "--output", out, "--face-size", "8",
+                "--samples", "1")
+    assert p.returncode == 0, p.stderr
+    assert out.is_file() and out.stat().st_size > 0
+    assert [f.name for f in out.parent.iterdir()] == ["m.exr"]
+
+
 # --- Eevee end to end; the demo ------------------------------------------------------------------
 
 def test_render_with_eevee_end_to_end(scenes, tmp_path):

@@ -51,6 +51,7 @@ def run(args):
     if not render:
         rmap = pipeline.bake_frame(scene, frames[0], settings, progress=prog)
         try:
+            os.makedirs(os.path.dirname(output), exist_ok=True)  # check_output allows a new one
             rmap.save(output)
         except OSError as e:
             raise StarbowError(f"cannot write {output}: {e.strerror or e}") from None
