@@ -599,6 +599,15 @@ def test_cache_key_covers_each_field_on_its_own(tmp_path, monkeypatch):
     k0 = key()
     assert key() == k0
     assert capture.observer_position(sc, 1) == capture.observer_position(sc, 2)  # a still camera
+    # Nothing is animated: one map serves every frame (cache.scene_is_static) ...
+    assert cache.scene_is_static(sc) and key(frame=2) == k0
+    # ... but once something other than the camera is, the frame is part of the key.
+    ob = next(o for o in sc.objects if o.type != "CAMERA")
+    ob.keyframe_insert("location", frame=1)
+    ob.location.z += 1.0
+    ob.keyframe_insert("location", frame=2)
+    assert not cache.scene_is_static(sc)
+    k0 = key()
     assert key(frame=2) != k0
     assert key(samples=1) != key(samples=3) != k0
     sc.camera.location.x += 0.25  # the observer moved

@@ -260,7 +260,8 @@ def test_panel_bake_and_the_limited_velocity_warning(scenes, tmp_path):
     # second bake reuses it.
     assert r["bake"] == ["FINISHED"] and r["bake_again"] == ["FINISHED"]
     assert r["cache_folder"] == str(tmp_path / "starbow_cache" / "sky")
-    assert r["maps"] and all(n.startswith("frame_00001_") for n in r["maps"])
+    # The sky scene has no animation: its map is filed for every frame (cache.scene_is_static).
+    assert r["maps"] and all(n.startswith("frame_static_") for n in r["maps"])
     frame_no, face, temps = r["map"]
     assert frame_no == 1 and face == 16 and 5900.0 in temps
     first = text[text.index("BAKE 1"):text.index("BAKE 2")]
