@@ -271,13 +271,21 @@ def test_placeholders_one_owner(tmp_path):
 
 
 def test_placeholders_in_parallel(tmp_path):
-    """Processes racing for the same frames: each frame gets exactly one owner."""
+    """Processes racing for the same frames: each frame gets exactly one owner.
+
+    Every racer stays alive until all have finished: a placeholder whose owner has exited is
+    abandoned and rightly taken over (see ``test_stale_and_orphaned_placeholders_…``).
+    """
     code = ("import sys; from starbow.addon.core.settings import plan_frame\n"
             "won = [f for f in range(40) if plan_frame(f'{sys.argv[1]}/f_{f:02d}.png', "
-            "placeholders=True)[0] == 'render']\nprint(*won)")
-    procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path)],
+            "placeholders=True)[0] == 'render']\nprint(*won, flush=True)\nsys.stdin.read()")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdin=subprocess.PIPE,
                               stdout=subprocess.PIPE, text=True) for _ in range(4)]
-    won = [list(map(int, p.communicate(timeout=60)[0].split())) for p in procs]
+    try:
+        won = [list(map(int, p.stdout.readline().split())) for p in procs]
+    finally:
+        for p in procs:
+            p.communicate(timeout=60)
     assert sorted(f for w in won for f in w) == list(range(40))
 
 
