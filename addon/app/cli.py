@@ -14,7 +14,7 @@ import os
 import sys
 
 from ..core.errors import StarbowError
-from ..core.settings import FACE_SIZE_MAX, SAMPLES_MAX, check_frame
+from ..core.settings import FACE_SIZE_MAX, RGB_MODELS, SAMPLES_MAX, check_frame
 from ..core.settings import parse_frames as _parse_frame_range
 
 EXIT_USAGE = 2
@@ -120,6 +120,10 @@ def build_parser():
     r.add_argument("--effects", choices=("geometry", "doppler", "all"), default="all")
     r.add_argument("--exposure", type=_finite_float, default=None,
                    help="exposure in stops (default: the camera's Starbow setting)")
+    r.add_argument("--rgb-model", choices=RGB_MODELS, default=None,
+                   help="Doppler colour of RGB content (textures, HDRIs, RGB emission): "
+                        "spectral (a smooth spectrum per colour) or tint (default: the "
+                        "camera's Starbow setting)")
     r.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="hand the frames to a Dask distributed scheduler")
     r.add_argument("--skip-existing", action="store_true",

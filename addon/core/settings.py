@@ -42,6 +42,8 @@ METHODS = ("cubemap", "direct")
 CAPTURES = ("auto", "adaptive", "full")
 EFFECTS = ("geometry", "doppler", "all")
 INTERPOLATIONS = ("Nearest", "Bilinear", "Bicubic", "Anisotropic")
+#: Doppler colour of RGB content (README, "The spectral model"); as :data:`.rgb_model.MODELS`.
+RGB_MODELS = ("tint", "spectral")
 #: The files a relativistic frame can be written as.
 OUTPUT_EXTS = (".png", ".exr")
 #: Blender's frame numbers (``MINAFRAME``, ``MAXFRAME`` in DNA_scene_types.h).
@@ -191,6 +193,7 @@ class FrameSettings:
     capture_method: str = "cube"  # 'cube' | 'equirect' (Cycles)
     cache_dir: str | None = None
     overlay: bool | None = None
+    rgb_model: str | None = None  # 'tint' | 'spectral'; None: the camera's
 
     def __post_init__(self):
         put = object.__setattr__
@@ -219,6 +222,8 @@ class FrameSettings:
         if self.interpolation is not None:
             check_choice(self.interpolation, INTERPOLATIONS, "interpolation")
         check_choice(self.capture_method, ("cube", "equirect"), "capture method")
+        if self.rgb_model is not None:
+            check_choice(self.rgb_model, RGB_MODELS, "RGB model")
 
 
 @dataclass
@@ -390,6 +395,7 @@ def settings_from_args(args):
         samples=getattr(args, "samples", None),
         effects=getattr(args, "effects", None),
         exposure=getattr(args, "exposure", None),
+        rgb_model=getattr(args, "rgb_model", None),
     )
 
 
