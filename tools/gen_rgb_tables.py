@@ -25,14 +25,27 @@ so that the compositor's output is ``c' = c * X(D)/X(1) + S(c) rho_Y(D) Delta(k(
 Delta is 0 at D = 1 (stored as exact zeros: the identity is exact) and 0 for white (the
 constant reflectance, exact: white behaves like the default Planck basis).
 
-Grid: ``N_CHROMA`` x ``N_CHROMA`` nodes k_r = i / (N-1), k_g = j / (N-1) (the white 1/3 is a
-node); nodes inside the triangle (i + j <= N-1) and the one layer outside it (i + j = N, which
-bilinear interpolation inside the triangle touches; fitted at the gamut-clipped chromaticity,
-b -> 0) are computed, the rest (never sampled) are 0.  ``N_D`` nodes uniform in t = tanh(ln D / WARP) over
-``lut.d_range(0.9999)``, D = 1 the centre node.  Layout (N_D, N, N, 3), float32, [d, i_r, i_g].
+Grid: ``N_CHROMA`` x ``N_CHROMA`` (43 x 43) nodes k_r = i / (N-1), k_g = j / (N-1) (the white
+1/3 is a node); nodes inside the triangle (i + j <= N-1) and the one layer outside it (i + j = N,
+which bilinear interpolation inside the triangle touches; fitted at the gamut-clipped
+chromaticity, b -> 0) are computed, the rest (never sampled) are 0.  ``N_D`` (65) nodes uniform
+in t = tanh(ln D / WARP) over ``lut.d_range(0.9999)``, D = 1 the centre node.  Layout
+(N_D, N, N, 3), float32, [d, i_r, i_g]: 1.4 MB per working space.
+
+Fits (issue #14): by continuation, as Jakob & Hanika build their own tables.  White is exact
+(coefficients 0); then ring by ring outward (hexagonal lattice distance from white), each node
+starts from the coefficients of its already-fitted neighbour one ring in, and its target moves
+from that neighbour's colour to its own (in more steps if a step does not converge), with
+colour-science's own optimisation step (``error_function``, L-BFGS-B, ``max_error``).
+``--cold`` fits every node from colour-science's cold start instead (the tables before #14;
+note that ``find_coefficients_Jakob2019`` ignores its ``coefficients_0`` argument, so it cannot
+be seeded from outside).  Measured (``benchmarks/rgb_table_fit.py``): the two give the same
+solutions (the fit is unique to within colour-science's tolerance) and tables of the same
+accuracy; continuation is about 10x faster.  The error that remains at the gamut edge is
+interpolation error, which the 43-node grid (31 before, with 129 D nodes) reduces.
 
 colour-science (with SciPy) is a development dependency only; the extension reads the .npy.
-Run from the repository root (about 5 minutes per working space on 2 cores)::
+Run from the repository root (about 1 minute per working space on 2 idle cores)::
 
     PYTHONPATH=.. .venv/bin/python tools/gen_rgb_tables.py [--spaces "Linear Rec.709" ...]
 """
@@ -40,6 +53,7 @@ Run from the repository root (about 5 minutes per working space on 2 cores)::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import multiprocessing
@@ -52,14 +66,16 @@ from starbow.addon.core import colorspaces, lut, spectra
 
 DATA = pathlib.Path(__file__).resolve().parents[1] / "addon" / "core" / "data"
 T0 = 6504.0
-N_CHROMA = 31
-N_D = 129
+N_CHROMA = 43
+N_D = 65
 #: Scale a of the D axis warp t = tanh(ln D / a): nodes are uniform in t, dense where the visible
 #: window slides across the reflectance (0.4 < D < 2.5) and sparse where only the model's
 #: extrapolation and the Planck colour change.
 WARP = 1.5
 BRIGHTNESS = 0.5
 FIT_SHAPE = (360, 830, 5)  # the wavelength grid colour-science fits on (nm)
+#: colour-science's default acceptable fit error (ΔE76): JND_CIE1976 / 100.
+MAX_ERROR = 2.3 / 100
 
 
 def file_stem(space: str) -> str:
@@ -78,8 +94,9 @@ def rest_white(space: str) -> np.ndarray:
     return x1 / float(colorspaces.luminance_weights(space) @ x1)
 
 
-def log_d_grid(n_d: int = N_D) -> np.ndarray:
+def log_d_grid(n_d: int | None = None) -> np.ndarray:
     """ln D at the nodes: uniform in t = tanh(ln D / WARP) up to ln d_max; centre node exactly 0."""
+    n_d = N_D if n_d is None else n_d
     _, d_max = lut.d_range(lut.DEFAULT_BETA_MAX)
     k0 = (n_d - 1) // 2
     t = math.tanh(math.log(d_max) / WARP) / k0 * (np.arange(n_d) - k0)
@@ -103,23 +120,86 @@ def shifted_rgb(coeffs, log_d, space: str) -> np.ndarray:
     return xyz @ colorspaces.xyz_to_rgb_matrix(space).T / y1
 
 
-def fit(q_t, space: str):
-    """Jakob 2019 coefficients (nm units over FIT_SHAPE) for reflectance RGB q_t (>= 0)."""
+@functools.lru_cache(maxsize=None)
+def _fit_setup(space: str):
+    """colour-science's CMFs and illuminant on FIT_SHAPE, and the illuminant's xy (the Lab white)."""
     import colour  # development dependency: only the generator and the tests use it
-    from colour.recovery.jakob2019 import find_coefficients_Jakob2019
 
     shape = colour.SpectralShape(*FIT_SHAPE)
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(shape)
     ill = colour.sd_blackbody(T0, shape)
-    xyz = colorspaces.rgb_to_xyz_matrix(space) @ (np.asarray(q_t) * rest_white(space))
+    xy_n = colour.XYZ_to_xy(colour.sd_to_XYZ(ill, cmfs, method="Integration"))
+    return shape, cmfs, ill, xy_n
+
+
+def _target_xyz(q_t, space: str) -> np.ndarray:
+    return colorspaces.rgb_to_xyz_matrix(space) @ (np.asarray(q_t, dtype=np.float64)
+                                                  * rest_white(space))
+
+
+def fit(q_t, space: str):
+    """Cold-start fit: colour-science's ``find_coefficients_Jakob2019`` as it stands.
+
+    Returns dimensionless coefficients (over FIT_SHAPE normalised to [0, 1]) and the ΔE76 of
+    the fit.  (colour-science 0.4.6/0.4.7 ignores its ``coefficients_0`` argument: it always
+    starts from 0, i.e. from grey, and marches in XYZ toward the target.)
+    """
+    from colour.recovery.jakob2019 import find_coefficients_Jakob2019
+
+    _, cmfs, ill, _ = _fit_setup(space)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        c, err = find_coefficients_Jakob2019(xyz, cmfs, ill)
+        c, err = find_coefficients_Jakob2019(_target_xyz(q_t, space), cmfs, ill,
+                                             dimensionalise=False)
     return np.asarray(c, dtype=np.float64), float(err)
 
 
-def node_target(i: int, j: int, n: int = N_CHROMA):
+def _minimise(lab_target, c0, space: str):
+    """colour-science's own optimisation step (L-BFGS-B on its ΔE76 ``error_function``, stopping
+    at its default ``max_error``), started from ``c0`` (dimensionless)."""
+    from colour.recovery.jakob2019 import (StopMinimizationEarlyError, error_function)
+    from scipy.optimize import minimize
+
+    _, cmfs, ill, _ = _fit_setup(space)
+    try:
+        r = minimize(error_function, np.asarray(c0, dtype=np.float64),
+                     (lab_target, cmfs, ill, MAX_ERROR), method="L-BFGS-B", jac=True)
+    except StopMinimizationEarlyError as e:
+        return np.asarray(e.coefficients, dtype=np.float64), float(e.error)
+    return np.asarray(r.x, dtype=np.float64), float(r.fun)
+
+
+def fit_from(q_t, space: str, seed, q_seed):
+    """Continuation fit: start from a fitted neighbour's coefficients ``seed`` (dimensionless,
+    fitted to reflectance RGB ``q_seed``) and move the target from ``q_seed`` to ``q_t`` in
+    1, 2, 4, ... steps until every step converges (ΔE76 <= colour-science's ``max_error``).
+
+    This is how Jakob & Hanika build their tables (each cell starts from its already-solved
+    neighbour, marching outward), so that neighbouring nodes hold the same branch of solution
+    and the table interpolates between similar spectra.
+    """
+    import colour
+
+    _, _, _, xy_n = _fit_setup(space)
+    q_t, q_seed = np.asarray(q_t, dtype=np.float64), np.asarray(q_seed, dtype=np.float64)
+    best = None
+    for steps in (1, 2, 4, 8, 16):
+        c = np.asarray(seed, dtype=np.float64)
+        for s in range(1, steps + 1):
+            q = q_seed + (q_t - q_seed) * (s / steps)
+            c, err = _minimise(colour.XYZ_to_Lab(_target_xyz(q, space), xy_n), c, space)
+            if err > MAX_ERROR and s < steps:
+                break
+        if best is None or err < best[1]:
+            best = (c, err)
+        if err <= MAX_ERROR:
+            break
+    return best
+
+
+def node_target(i: int, j: int, n: int | None = None):
     """(k, q_t fitted, S_t): k the node's chromaticity, q_t its (clipped) reflectance RGB."""
+    n = N_CHROMA if n is None else n
     k = np.array([i, j, n - 1 - i - j], dtype=np.float64) / (n - 1)
     kc = np.clip(k, 0.0, None)
     kc /= kc.sum()
@@ -144,30 +224,108 @@ def delta_for(coeffs, s_t: float, log_d, space: str) -> np.ndarray:
     return out
 
 
-def _work(args):
+#: The six lattice neighbours of a node (steps that keep k_r + k_g + k_b = 1).
+NEIGHBOURS = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, -1), (-1, 1))
+
+
+def march_rings(n: int | None = None):
+    """The computed nodes grouped by lattice distance from white, each with its seed.
+
+    Returns a list of rings; ring r lists ``(i, j, (a, b))``: node (i, j) at hexagonal
+    distance r from white and the ring r-1 neighbour (a, b) it starts from, the one whose step
+    to (i, j) points most nearly away from white.  Ring 0 is white, seeded by nothing.
+    """
+    n = N_CHROMA if n is None else n
+    w = (n - 1) // 3
+    nodes = {(i, j) for i in range(n) for j in range(n) if i + j <= n}
+
+    def dist(i, j):
+        return max(abs(i - w), abs(j - w), abs(i + j - 2 * w))
+
+    def vec(i, j):  # the node's k - white, in k space (times n - 1)
+        return np.array([i - w, j - w, w - (i + j - w)], dtype=np.float64)
+
+    rings = [[] for _ in range(max(dist(*p) for p in nodes) + 1)]
+    for i, j in sorted(nodes):
+        r = dist(i, j)
+        if r == 0:
+            rings[0].append((i, j, None))
+            continue
+        v = vec(i, j)
+        best = None
+        for di, dj in NEIGHBOURS:
+            a, b = i + di, j + dj
+            if (a, b) in nodes and dist(a, b) == r - 1:
+                step = vec(i, j) - vec(a, b)
+                score = float(step @ v) / float(np.linalg.norm(step) * np.linalg.norm(v))
+                if best is None or score > best[0]:
+                    best = (score, (a, b))
+        if best is None:
+            raise RuntimeError(f"node {(i, j)} has no neighbour nearer white")
+        rings[r].append((i, j, best[1]))
+    return rings
+
+
+def _work_cold(args):
     i, j, space = args
-    k, q_fit, s_t = node_target(i, j)
+    _, q_fit, _ = node_target(i, j)
     if i * 3 == N_CHROMA - 1 and j * 3 == N_CHROMA - 1:
-        coeffs, err = np.zeros(3), 0.0  # white: the constant reflectance 0.5 is exact
-    else:
-        coeffs, err = fit(q_fit, space)
-    return i, j, coeffs, err
+        return i, j, np.zeros(3), 0.0  # white: the constant reflectance 0.5 is exact
+    c, err = fit(q_fit, space)
+    return i, j, c, err
 
 
-def generate(space: str, processes: int = 2, coeff_cache: str | None = None) -> None:
+def _work_seeded(args):
+    i, j, space, seed, q_seed = args
+    _, q_fit, _ = node_target(i, j)
+    c, err = fit_from(q_fit, space, seed, q_seed)
+    return i, j, c, err
+
+
+def fit_nodes(space: str, processes: int = 2, cold: bool = False):
+    """Fit every computed node; returns {(i, j): (dimensionless coefficients, ΔE76)}.
+
+    ``cold``: each node from colour-science's cold start (the tables before issue #14).
+    Otherwise (default) by continuation: white is exact (coefficients 0), then ring by ring
+    outward, each node from its seed's coefficients (:func:`march_rings`, :func:`fit_from`).
+    """
+    n = N_CHROMA
+    with multiprocessing.get_context("fork").Pool(processes) as pool:
+        if cold:
+            jobs = [(i, j, space) for i in range(n) for j in range(n) if i + j <= n]
+            return {(i, j): (c, e) for i, j, c, e in pool.map(_work_cold, jobs, chunksize=4)}
+        rings = march_rings(n)
+        w = (n - 1) // 3
+        fits = {(w, w): (np.zeros(3), 0.0)}
+        for ring in rings[1:]:
+            jobs = [(i, j, space, fits[ab][0], node_target(*ab)[1]) for i, j, ab in ring]
+            for i, j, c, e in pool.map(_work_seeded, jobs, chunksize=2):
+                fits[(i, j)] = (c, e)
+        return fits
+
+
+def generate(space: str, processes: int = 2, coeff_cache: str | None = None,
+             cold: bool = False, out: pathlib.Path = DATA) -> None:
+    import colour
+    from colour.recovery.jakob2019 import dimensionalise_coefficients
+
     n = N_CHROMA
     log_d = log_d_grid()
-    cache = pathlib.Path(coeff_cache) / f"{file_stem(space)}_fits.npz" if coeff_cache else None
+    tag = "_cold" if cold else ""
+    cache = (pathlib.Path(coeff_cache) / f"{file_stem(space)}{tag}_n{n}_fits.npz"
+             if coeff_cache else None)
     if cache is not None and cache.exists():
         z = np.load(cache)
-        results = [(int(i), int(j), c, float(e)) for i, j, c, e in zip(z["i"], z["j"], z["c"], z["e"])]
+        fits = {(int(i), int(j)): (c, float(e))
+                for i, j, c, e in zip(z["i"], z["j"], z["c"], z["e"])}
     else:
-        jobs = [(i, j, space) for i in range(n) for j in range(n) if i + j <= n]
-        with multiprocessing.Pool(processes) as pool:
-            results = pool.map(_work, jobs, chunksize=4)
+        fits = fit_nodes(space, processes, cold)
         if cache is not None:
-            np.savez(cache, i=[r[0] for r in results], j=[r[1] for r in results],
-                     c=[r[2] for r in results], e=[r[3] for r in results])
+            keys = sorted(fits)
+            np.savez(cache, i=[k[0] for k in keys], j=[k[1] for k in keys],
+                     c=[fits[k][0] for k in keys], e=[fits[k][1] for k in keys])
+    shape = colour.SpectralShape(*FIT_SHAPE)
+    results = [(i, j, dimensionalise_coefficients(c, shape), e) for (i, j), (c, e) in fits.items()]
     table = np.zeros((log_d.size, n, n, 3), dtype=np.float64)
     worst = 0.0
     for i, j, c, err in results:
@@ -180,8 +338,8 @@ def generate(space: str, processes: int = 2, coeff_cache: str | None = None) -> 
         raise RuntimeError("white node is not the tint model")
     table[:, w, w] = 0.0
     stem = file_stem(space)
-    np.save(DATA / f"{stem}.npy", table.astype(np.float32))
-    import colour  # development dependency: only for the version stamp
+    out.mkdir(parents=True, exist_ok=True)
+    np.save(out / f"{stem}.npy", table.astype(np.float32))
 
     meta = {
         "model": "Jakob & Hanika 2019 sigmoid-polynomial reflectance, shifted exactly",
@@ -194,11 +352,13 @@ def generate(space: str, processes: int = 2, coeff_cache: str | None = None) -> 
         "warp": WARP,
         "t_max": float(np.tanh(log_d[-1] / WARP)),
         "fit_shape_nm": list(FIT_SHAPE),
+        "fit": ("cold start per node (colour-science's find_coefficients_Jakob2019)" if cold
+                else "continuation: outward from white, each node from its fitted neighbour"),
         "worst_fit_delta_e76_inside_gamut": worst,
         "colour_science": colour.__version__,
         "generator": "tools/gen_rgb_tables.py",
     }
-    (DATA / f"{stem}.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="ascii")
+    (out / f"{stem}.json").write_text(json.dumps(meta, indent=1) + "\n", encoding="ascii")
     print(f"wrote {stem}.npy {table.shape} (worst fit dE76 {worst:.3g})")
 
 
@@ -207,9 +367,19 @@ def main() -> None:
     p.add_argument("--spaces", nargs="+", default=list(colorspaces.WORKING_SPACES))
     p.add_argument("--processes", type=int, default=2)
     p.add_argument("--coeff-cache", help="folder to keep/reuse the fitted coefficients in")
+    p.add_argument("--cold", action="store_true",
+                   help="fit each node from a cold start (the pre-#14 tables), for comparison")
+    p.add_argument("--out", type=pathlib.Path, default=DATA, help="output folder")
+    p.add_argument("--n-chroma", type=int, default=N_CHROMA,
+                   help="chromaticity nodes per axis (n - 1 divisible by 3: white is a node)")
+    p.add_argument("--n-d", type=int, default=N_D, help="D nodes (odd: D = 1 is a node)")
+    p.add_argument("--warp", type=float, default=WARP, help="scale a of t = tanh(ln D / a)")
     a = p.parse_args()
+    if (a.n_chroma - 1) % 3 or a.n_d % 2 == 0:
+        p.error("--n-chroma must be 3m + 1 and --n-d odd")
+    globals().update(N_CHROMA=a.n_chroma, N_D=a.n_d, WARP=a.warp)  # forked workers inherit them
     for s in a.spaces:
-        generate(s, a.processes, a.coeff_cache)
+        generate(s, a.processes, a.coeff_cache, a.cold, a.out)
 
 
 if __name__ == "__main__":
