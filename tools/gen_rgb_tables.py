@@ -86,7 +86,8 @@ def sigmoid(x):
     """Jakob & Hanika's S(x) = 1/2 + x / (2 sqrt(1 + x^2)), without cancellation for x << 0."""
     x = np.asarray(x, dtype=np.float64)
     r = np.sqrt(1.0 + x * x)
-    return np.where(x >= 0, 0.5 + 0.5 * x / r, 0.5 / (r * (r - x)))
+    with np.errstate(divide="ignore"):  # r - x = 0 for large x > 0: the branch not taken
+        return np.where(x >= 0, 0.5 + 0.5 * x / r, 0.5 / (r * (r - x)))
 
 
 def rest_white(space: str) -> np.ndarray:

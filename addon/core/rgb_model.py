@@ -49,12 +49,16 @@ bluer illuminant; redshifted, it turns into a constant grey.  Every RGB model gu
 
 Table and accuracy
 ------------------
-:math:`\\Delta` on 31 × 31 chromaticity nodes :math:`k_r = i/30, k_g = j/30` (white is a
-node) × 129 nodes uniform in :math:`t = \\tanh(\\ln D / a)`, a = 1.5, up to the Planck LUT's
+:math:`\\Delta` on 43 × 43 chromaticity nodes :math:`k_r = i/42, k_g = j/42` (white is a
+node) × 65 nodes uniform in :math:`t = \\tanh(\\ln D / a)`, a = 1.5, up to the Planck LUT's
 :math:`D_{max}` (dense where the visible window slides over the reflectance), float32,
-(129, 31, 31, 3), 1.5 MB.  Interpolation: bilinear in (k_r, k_g), linear in t; D outside the
-range is clamped.  Accuracy against colour-science's own recovery and exact shift is stated in
-``tests/test_rgb_model.py`` (CIE ΔE2000, judged relative to a white reflector at the same D).
+(65, 43, 43, 3), 1.4 MB per working space.  The node counts are read from the table's shape
+(:attr:`RGBTable.n_chroma`, :attr:`RGBTable.n_d`).  Interpolation: bilinear in (k_r, k_g),
+linear in t; D outside the range is clamped.  Accuracy against colour-science's own recovery
+and exact shift is stated in ``tests/test_rgb_model.py`` and measured by
+``benchmarks/rgb_table_fit.py`` (CIE ΔE2000, judged relative to a white reflector at the same
+D): its error is interpolation error, largest near the gamut's edges and vertices, where
+:math:`\\Delta` changes steeply with chromaticity.
 
 References
 ----------
@@ -90,7 +94,7 @@ __all__ = [
 #: The two models for default-basis content.
 MODELS = ("tint", "spectral")
 #: Working spaces whose table ships in ``data/``.
-SHIPPED_SPACES = ("Linear Rec.709",)
+SHIPPED_SPACES = ("Linear Rec.709", "Linear Rec.2020")
 #: The model used unless chosen otherwise (``benchmarks/rgb_accuracy.py``).
 DEFAULT_MODEL = "spectral"
 
@@ -208,7 +212,7 @@ class RGBTable:
 def load_table(working_space: str = colorspaces.DEFAULT_WORKING_SPACE) -> RGBTable:
     """Load (once, cached) the shipped table of a working space.
 
-    Only ``'Linear Rec.709'`` is shipped so far (:data:`SHIPPED_SPACES`).
+    Shipped: :data:`SHIPPED_SPACES`.
 
     Raises
     ------
