@@ -44,9 +44,10 @@ def _datasets():
     from colour.quality.datasets import SDS_TCS
     from colour.quality.datasets.vs import SDS_VS
 
+    tcs = SDS_TCS["CIE 1995"] if "CIE 1995" in SDS_TCS else SDS_TCS  # keyed from colour 0.4.7
     sets = {
         "ColorChecker (Ohta)": colour.SDS_COLOURCHECKERS["ColorChecker N Ohta"],
-        "CIE TCS": SDS_TCS,
+        "CIE TCS": tcs,
         "NIST CQS 9.0": SDS_VS["NIST CQS 9.0"],
     }
     out = []
@@ -61,6 +62,12 @@ def _values(sd, wl_nm):
     s = sd.copy()
     s.extrapolator_kwargs = {"method": "Constant", "left": None, "right": None}
     return s[wl_nm], (wl_nm >= sd.wavelengths[0]) & (wl_nm <= sd.wavelengths[-1])
+
+
+def _summary(v) -> dict:
+    """Median, 90th and 95th percentile and worst of the non-NaN values."""
+    return {"median": float(np.nanmedian(v)), "p90": float(np.nanpercentile(v, 90)),
+            "p95": float(np.nanpercentile(v, 95)), "max": float(np.nanmax(v))}
 
 
 def main() -> None:
@@ -119,10 +126,9 @@ def main() -> None:
                     res[f"{m}_{scope}_p90"] = np.nanpercentile(vals, 90, axis=0).tolist()
                     res[f"{m}_{scope}_max"] = np.nanmax(vals, axis=0).tolist()
         band = (D_GRID > 0.7) & (D_GRID < 1.4)
-        res["summary_0.7<D<1.4_covered"] = {
-            m: {"median": float(np.nanmedian(np.where(covered, de[m], np.nan)[:, band])),
-                "p90": float(np.nanpercentile(np.where(covered, de[m], np.nan)[:, band], 90))}
-            for m in de}
+        res["summary_0.7<D<1.4_covered"] = {m: _summary(np.where(covered, de[m], np.nan)[:, band])
+                                            for m in de}
+        res["summary_all_d_all_patches"] = {m: _summary(de[m]) for m in de}  # extrapolated
         res["spectral_better_fraction_covered"] = float(
             np.mean((de["spectral"] < de["tint"])[covered]))
         results[ill_name] = res
@@ -135,8 +141,9 @@ def main() -> None:
     (ROOT / "docs" / "rgb_model_accuracy.json").write_text(json.dumps(results, indent=1) + "\n")
     _chart(results)
     for ill_name in ("Planck 6504 K", "D65"):
-        print(ill_name, json.dumps(results[ill_name]["summary_0.7<D<1.4_covered"]),
-              "spectral better in", results[ill_name]["spectral_better_fraction_covered"])
+        for key in ("summary_0.7<D<1.4_covered", "summary_all_d_all_patches"):
+            print(ill_name, key, json.dumps(results[ill_name][key]))
+        print(ill_name, "spectral better in", results[ill_name]["spectral_better_fraction_covered"])
 
 
 def _chart(results) -> None:
