@@ -1,7 +1,9 @@
 """Tests for starbow.addon.core.rgb_model: the spectral (Jakob & Hanika 2019) model of RGB content.
 
-The references are colour-science's own: its Jakob 2019 recovery (needs SciPy: skipped where
-the venv has none, e.g. Blender 5.3.1's), its Planck law, CMFs and BT.709 matrix.
+The references are colour-science's own: its Jakob 2019 recovery (needs SciPy), its Planck law,
+CMFs and RGB colourspace matrices (derived here as ``tests/test_colorspaces.py`` does, not taken
+from Starbow).  Tests that need colour-science, or its recovery's SciPy, skip where the venv
+lacks them; the exact properties (identity at D = 1, white, hue order) need neither.
 """
 
 from __future__ import annotations
@@ -9,15 +11,21 @@ from __future__ import annotations
 import colorsys
 import functools
 import importlib.util
+import warnings
 
-import colour
 import numpy as np
 import pytest
 
 from starbow.addon.core import colorspaces, lut, rgb_model
 
+try:
+    import colour
+except ImportError:  # pragma: no cover - the dev venvs have it
+    colour = None
+
 REC709 = "Linear Rec.709"
 T0 = 6504.0
+SPACES = rgb_model.SHIPPED_SPACES
 
 
 def _have_scipy() -> bool:
@@ -28,6 +36,9 @@ def _have_scipy() -> bool:
 
 
 HAVE_SCIPY = _have_scipy()
+needs_colour = pytest.mark.skipif(colour is None, reason="needs colour-science")
+needs_recovery = pytest.mark.skipif(colour is None or not HAVE_SCIPY,
+                                    reason="colour.recovery's Jakob 2019 fit needs SciPy")
 
 
 @functools.lru_cache(maxsize=None)
@@ -40,35 +51,48 @@ def _rest_white(space=REC709):
     return x1 / (colorspaces.luminance_weights(space) @ x1)
 
 
-# --- the table and exact properties ------------------------------------------------------
+# --- the tables and exact properties -----------------------------------------------------
 
 
-@pytest.mark.parametrize("space", [s for s in colorspaces.WORKING_SPACES
-                                   if s not in rgb_model.SHIPPED_SPACES])
-def test_a_space_without_a_table_is_a_clear_error(space):
-    with pytest.raises(ValueError, match="no spectral RGB table"):
-        rgb_model.apply([1, 0, 0], 0.5, _planck((T0,), space), 0, "spectral")
+def test_every_working_space_has_a_table():
+    assert set(SPACES) == set(colorspaces.WORKING_SPACES)
+    for space in SPACES:
+        assert rgb_model.load_table(space).working_space == space
 
 
-@pytest.mark.parametrize("space", rgb_model.SHIPPED_SPACES)
+def test_a_space_without_a_table_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(rgb_model, "table_file_stem", lambda space: "rgb_jakob2019_none")
+    rgb_model.load_table.cache_clear()
+    try:
+        with pytest.raises(ValueError, match="no spectral RGB table"):
+            rgb_model.apply([1, 0, 0], 0.5, _planck(), 0, "spectral")
+    finally:
+        rgb_model.load_table.cache_clear()
+
+
+@pytest.mark.parametrize("space", SPACES)
 def test_table_is_small_and_exact_at_d1_and_white(space):
     t = rgb_model.load_table(space)
-    assert t.delta.dtype == np.float32 and t.delta.nbytes < 2_000_000
+    assert t.delta.dtype == np.float32 and t.delta.ndim == 4 and t.delta.shape[-1] == 3
+    assert t.delta.shape[1] == t.delta.shape[2] and t.delta.nbytes < 1_600_000
     assert t.log_d[t.center_index] == 0.0
     assert np.all(t.delta[t.center_index] == 0.0)
     w = (t.n_chroma - 1) // 3
+    assert w * 3 == t.n_chroma - 1  # white (1/3, 1/3) is a node
     assert np.all(t.delta[:, w, w] == 0.0)
     assert np.abs(t.delta).max() > 0.1  # not the tint model in disguise
+    assert np.all(np.isfinite(t.delta))
     d_min, d_max = lut.d_range(lut.DEFAULT_BETA_MAX)
     assert np.isclose(np.exp(t.log_d[0]), d_min, rtol=1e-9)
     assert np.isclose(np.exp(t.log_d[-1]), d_max, rtol=1e-9)
 
 
-def test_identity_at_d1_every_content():
+@pytest.mark.parametrize("space", SPACES)
+def test_identity_at_d1_every_content(space):
     rng = np.random.default_rng(1)
     c = np.concatenate([rng.uniform(0, 5, (200, 3)), rng.uniform(-1, 3, (50, 3)),
                         [[0, 0, 0], [1e-30, 0, 0], [1e6, 2e6, 0]]])
-    out = rgb_model.apply(c, np.ones(len(c)), _planck(), 0, "spectral")
+    out = rgb_model.apply(c, np.ones(len(c)), _planck((T0,), space), 0, "spectral")
     assert np.array_equal(out, c)  # exact, not only within 1e-5
 
 
@@ -84,8 +108,9 @@ def test_tint_model_is_the_planck_lut_unchanged(effects):
     assert np.array_equal(rgb_model.apply(c, d, planck, 1, "tint", effects), ref)
 
 
-def test_white_under_the_default_illuminant_is_the_planck_basis():
-    planck = _planck()
+@pytest.mark.parametrize("space", SPACES)
+def test_white_under_the_default_illuminant_is_the_planck_basis(space):
+    planck = _planck((T0,), space)
     d = np.exp(np.linspace(-4.9, 4.9, 301))
     white = 0.37 * planck.rest_rgb[0]
     out = rgb_model.apply(white, d, planck, 0, "spectral")
@@ -93,7 +118,7 @@ def test_white_under_the_default_illuminant_is_the_planck_basis():
     np.testing.assert_allclose(out, rgb_model.apply(white, d, planck, 0, "tint"), rtol=1e-6,
                                atol=1e-300)
     # ... which is Planck(T0 / D), directly integrated (README check 6), within the LUT's error
-    direct = 0.37 * colorspaces.planck_rgb(T0 / d, REC709)
+    direct = 0.37 * colorspaces.planck_rgb(T0 / d, space)
     mid = (d > 0.3) & (d < 3)
     np.testing.assert_allclose(out[mid], direct[mid], rtol=2e-3)
 
@@ -105,17 +130,20 @@ def test_bad_input_is_a_clear_error():
         rgb_model.apply([1, 0, 0], 0.5, _planck(), 0, "rainbow")
     with pytest.raises(ValueError, match="working space"):
         rgb_model.load_table("sRGB")
+    with pytest.raises(ValueError, match="RGB table is for"):
+        rgb_model.apply([1, 0, 0], 0.5, _planck(), 0, "spectral",
+                        table=rgb_model.load_table(SPACES[-1]))
 
 
 # --- hue order ----------------------------------------------------------------------------
 
 
-def _adapted_hue(c, d, model):
+def _adapted_hue(c, d, model, space):
     """HSV hue (degrees) of the output divided by the shifted white's tint (von Kries)."""
-    planck = _planck()
+    planck = _planck((T0,), space)
     out = rgb_model.apply(c, d, planck, 0, model)
     p = planck.lookup(d, 0)
-    rel = out / p / _rest_white()
+    rel = out / p / _rest_white(space)
     return np.array([360 * colorsys.rgb_to_hsv(*np.maximum(r, 0))[0] for r in rel])
 
 
@@ -123,54 +151,76 @@ def _unwrap(h):
     return np.degrees(np.unwrap(np.radians(h)))
 
 
+@pytest.mark.parametrize("space", SPACES)
 @pytest.mark.parametrize("name, q, d_end, sign", [
     ("red, blueshift", (0.5, 0.03, 0.02), 0.8, +1),    # red -> yellow -> green
     ("green, blueshift", (0.03, 0.5, 0.03), 0.8, +1),  # green -> cyan -> blue
     ("green, redshift", (0.03, 0.5, 0.03), 1.2, -1),   # green -> yellow -> red
     ("blue, redshift", (0.03, 0.05, 0.5), 1.4, -1),    # blue -> cyan -> green
 ])
-def test_hue_order_of_saturated_primaries(name, q, d_end, sign):
-    c = np.array(q) * _rest_white()
+def test_hue_order_of_saturated_primaries(space, name, q, d_end, sign):
+    c = np.array(q) * _rest_white(space)
     d = np.linspace(1.0, d_end, 21)
-    h = _unwrap(_adapted_hue(c, d, "spectral"))
+    h = _unwrap(_adapted_hue(c, d, "spectral", space))
     steps = sign * np.diff(h)
     assert np.all(steps > -0.5), (name, h)  # monotone (to 0.5°) in the right direction
-    assert sign * (h[-1] - h[0]) > 40.0, (name, h)  # and far: a visible hue change
-    tint = _adapted_hue(c, d, "tint")
+    assert sign * (h[-1] - h[0]) > HUE_CHANGE_MIN, (name, h)  # and far: a visible hue change
+    tint = _adapted_hue(c, d, "tint", space)
     np.testing.assert_allclose(tint, tint[0], atol=1e-6)  # the tint model keeps the hue
+
+
+#: Smallest hue change (degrees) over the ranges above, in every space.  Measured: 42.8
+#: (Rec.709's blue) to 198 (ACEScg's blue); every step >= 0.35° in the stated direction.
+HUE_CHANGE_MIN = 40.0
 
 
 # --- against colour-science's own recovery -------------------------------------------------
 
-BT709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
-CMFS_1NM = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
-    colour.SpectralShape(360, 830, 1))
+D65 = np.array([0.3127, 0.3290])  # Blender/OCIO's D65
 
 
-def _reference(q, d):
+@functools.lru_cache(maxsize=None)
+def _colour_rgb_to_xyz(space):
+    """RGB → XYZ(D65) from colour-science's primaries, adapted as OCIO does (test_colorspaces)."""
+    if space == "Linear Rec.709":
+        prim, white, cat = colour.RGB_COLOURSPACES["ITU-R BT.709"].primaries, D65, None
+    elif space == "Linear Rec.2020":
+        prim, white, cat = colour.RGB_COLOURSPACES["ITU-R BT.2020"].primaries, D65, None
+    elif space == "ACEScg":
+        cs = colour.RGB_COLOURSPACES["ACEScg"]
+        prim, white, cat = cs.primaries, cs.whitepoint, "Bradford"
+    npm = colour.normalised_primary_matrix(prim, white)
+    if cat:
+        npm = colour.adaptation.matrix_chromatic_adaptation_VonKries(
+            colour.xy_to_XYZ(white), colour.xy_to_XYZ(D65), cat) @ npm
+    return npm
+
+
+def _reference(q, d, space):
     """colour-science: fit rho to reflectance RGB q under Planck(T0), shift exactly, integrate.
 
-    Returns (content c, observed RGB per D, white's observed XYZ per D), in BT.709, with the
+    Returns (content c, observed RGB per D, white's observed XYZ per D), in ``space``, with the
     illuminant normalised to unit luminance at rest.
     """
-    import warnings
-
     from colour.recovery.jakob2019 import find_coefficients_Jakob2019
 
+    m_rgb2xyz = _colour_rgb_to_xyz(space)
+    m_xyz2rgb = np.linalg.inv(m_rgb2xyz)
     shape = colour.SpectralShape(360, 830, 5)
     cmfs5 = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(shape)
     ill = colour.sd_blackbody(T0, shape)
-    wl = CMFS_1NM.wavelengths
-    cmf = CMFS_1NM.values
+    cmfs1 = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
+        colour.SpectralShape(360, 830, 1))
+    wl, cmf = cmfs1.wavelengths, cmfs1.values
     b0 = colour.colorimetry.planck_law(wl * 1e-9, T0)
     y_b = b0 @ cmf[:, 1]
-    u = BT709.matrix_XYZ_to_RGB @ (b0 @ cmf / y_b)
+    u = m_xyz2rgb @ (b0 @ cmf / y_b)
     c = np.asarray(q) * u
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        coef, _ = find_coefficients_Jakob2019(BT709.matrix_RGB_to_XYZ @ c, cmfs5, ill)
+        coef, _ = find_coefficients_Jakob2019(m_rgb2xyz @ c, cmfs5, ill)
     c0, c1, c2 = coef
-    rho1 = colour.recovery.sd_Jakob2019(coef, CMFS_1NM.shape).values
+    rho1 = colour.recovery.sd_Jakob2019(coef, cmfs1.shape).values
     out, white = [], []
     for dd in np.atleast_1d(d):
         lam = wl / dd
@@ -179,14 +229,14 @@ def _reference(q, d):
         if dd == 1.0:
             np.testing.assert_allclose(rho, rho1, rtol=1e-12)  # the formula is colour's
         b = colour.colorimetry.planck_law(wl * 1e-9, T0 / dd)  # = D^-5 B(lambda/D, T0)
-        out.append(BT709.matrix_XYZ_to_RGB @ ((rho * b) @ cmf / y_b))
+        out.append(m_xyz2rgb @ ((rho * b) @ cmf / y_b))
         white.append(b @ cmf / y_b)
     return c, np.array(out), np.array(white)
 
 
-def _delta_e_rel_white(rgb_test, rgb_ref, white_xyz):
+def _delta_e_rel_white(rgb_test, rgb_ref, white_xyz, space):
     """ΔE2000 judged relative to a white reflector at the same D (its Y = 1, its xy the white)."""
-    m = BT709.matrix_RGB_to_XYZ
+    m = _colour_rgb_to_xyz(space)
     s = 1.0 / white_xyz[:, 1:2]
     xy_n = colour.XYZ_to_xy(white_xyz)
     lab = [colour.XYZ_to_Lab(x @ m.T * s, xy_n) for x in (rgb_test, rgb_ref)]
@@ -194,32 +244,43 @@ def _delta_e_rel_white(rgb_test, rgb_ref, white_xyz):
 
 
 D_SAMPLES = np.array([0.3, 0.45, 0.6, 0.75, 0.9, 0.97, 1.0, 1.05, 1.2, 1.5, 2.0, 3.0])
-#: Sample reflectance RGBs (max 0.5, the table's brightness): off the nodes, saturated and not.
+BAND = (D_SAMPLES >= 0.7) & (D_SAMPLES <= 1.4)
+#: Sample reflectance RGBs (max 0.5, the tables' brightness): off the nodes, saturated and not;
+#: the last is within 0.01 of the red vertex.
 SAMPLES = [(0.5, 0.11, 0.07), (0.13, 0.5, 0.21), (0.09, 0.16, 0.5), (0.5, 0.42, 0.08),
            (0.31, 0.5, 0.44), (0.5, 0.27, 0.38), (0.5, 0.005, 0.004)]
-#: Stated tolerances, ΔE2000 relative to white at the same D, of the interpolated table against
-#: colour-science's recovery + exact shift at these off-node samples, 0.3 <= D <= 3.  Measured
-#: (colour-science 0.4.6): median per sample <= 0.35, worst 16.8 (the blue sample at D = 0.6)
-#: and 41.8 for the near-vertex red at D = 2.  The worst cases are not interpolation noise:
-#: colour-science's fit picks a different local solution at neighbouring nodes near the gamut
-#: edge (e.g. c2 = 8.2 at k = (1, 0, 0), 47.5 at (29/30, 0, 1/30)), so the table blends
-#: different spectra that all match the RGB.  A continuation-seeded fit would fix it (not done).
-TOLERANCE_MEDIAN = 1.0
-TOLERANCE_MAX = 20.0
 NEAR_VERTEX = (0.5, 0.005, 0.004)
+#: Stated tolerances: ΔE2000 (relative to white at the same D) of the interpolated table against
+#: colour-science's recovery at the sample colour + exact shift, 0.3 <= D <= 3, per sample: the
+#: median, the worst over 0.7 <= D <= 1.4 and the worst over the whole range.  Measured
+#: (colour-science 0.4.7, 43 x 43 x 65 tables), off-vertex samples: median <= 0.5, band <= 1.6,
+#: worst 4.2 (Rec.709's red sample at D = 3); the near-vertex red: median 1.1 / 1.7 / 1.2,
+#: band 16.2 / 7.6 / 9.7, worst 43.9 (D = 2) / 7.6 / 9.7 (Rec.709 / Rec.2020 / ACEScg).
+#: The tint model: median >= 29, worst >= 47 at every sample.  The worst cases are interpolation error, not fit error (continuation and cold-start
+#: fits agree at these colours): near a vertex Delta changes steeply with chromaticity, and
+#: outside 0.7-1.4 the shifted window sees the sigmoid's extrapolation.
+TOLERANCE_MEDIAN = 1.0
+TOLERANCE_BAND = 3.0
+TOLERANCE_MAX = 8.0
+#: The near-vertex sample's tolerances (median, band, whole range).
+TOLERANCE_VERTEX = (3.0, 25.0, 50.0)
 
 
-@pytest.mark.skipif(not HAVE_SCIPY, reason="colour.recovery's Jakob 2019 fit needs SciPy")
+@needs_recovery
+@pytest.mark.parametrize("space", SPACES)
 @pytest.mark.parametrize("q", SAMPLES)
-def test_table_against_colour_science_recovery(q):
-    c, ref, white = _reference(q, D_SAMPLES)
-    planck = _planck()
+def test_table_against_colour_science_recovery(space, q):
+    c, ref, white = _reference(q, D_SAMPLES, space)
+    planck = _planck((T0,), space)
     out = rgb_model.apply(c, D_SAMPLES, planck, 0, "spectral")
-    de = _delta_e_rel_white(out, ref, white)
+    de = _delta_e_rel_white(out, ref, white, space)
     msg = dict(zip(D_SAMPLES.tolist(), de.round(3).tolist()))
-    assert np.median(de) < TOLERANCE_MEDIAN, msg
-    if q != NEAR_VERTEX:
-        assert de.max() < TOLERANCE_MAX, msg
+    tol = TOLERANCE_VERTEX if q == NEAR_VERTEX else (TOLERANCE_MEDIAN, TOLERANCE_BAND,
+                                                      TOLERANCE_MAX)
+    assert np.median(de) < tol[0], msg
+    assert de[BAND].max() < tol[1], msg
+    assert de.max() < tol[2], msg
     # the tint model is far from the recovered spectrum (the test can tell the models apart)
-    de_tint = _delta_e_rel_white(rgb_model.apply(c, D_SAMPLES, planck, 0, "tint"), ref, white)
-    assert np.median(de_tint) > 10 * TOLERANCE_MEDIAN and de_tint.max() > 40.0
+    de_tint = _delta_e_rel_white(rgb_model.apply(c, D_SAMPLES, planck, 0, "tint"), ref, white,
+                                 space)
+    assert np.median(de_tint) > 10 * TOLERANCE_MEDIAN and de_tint.max() > 40.0, de_tint

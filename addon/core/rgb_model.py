@@ -94,7 +94,7 @@ __all__ = [
 #: The two models for default-basis content.
 MODELS = ("tint", "spectral")
 #: Working spaces whose table ships in ``data/``.
-SHIPPED_SPACES = ("Linear Rec.709", "Linear Rec.2020")
+SHIPPED_SPACES = ("Linear Rec.709", "Linear Rec.2020", "ACEScg")
 #: The model used unless chosen otherwise (``benchmarks/rgb_accuracy.py``).
 DEFAULT_MODEL = "spectral"
 
@@ -212,7 +212,7 @@ class RGBTable:
 def load_table(working_space: str = colorspaces.DEFAULT_WORKING_SPACE) -> RGBTable:
     """Load (once, cached) the shipped table of a working space.
 
-    Shipped: :data:`SHIPPED_SPACES`.
+    Every working space has one (:data:`SHIPPED_SPACES`).
 
     Raises
     ------
