@@ -74,6 +74,14 @@ def test_zip_ships_only_the_extension(built_zip):
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
     assert "addon/core/data/cie1931_2deg.csv" in names
+    from starbow.addon.core import rgb_model
+
+    infos = {i.filename: i for i in zipfile.ZipFile(built_zip).infolist()}
+    for space in rgb_model.SHIPPED_SPACES:  # every spectral RGB table, whole
+        stem = f"addon/core/data/{rgb_model.table_file_stem(space)}"
+        assert f"{stem}.json" in names, stem
+        assert infos[f"{stem}.npy"].file_size == (ROOT / f"{stem}.npy").stat().st_size, stem
+    assert sum(i.file_size for n, i in infos.items() if "/rgb_jakob2019_" in n) < 6_000_000
     for banned in ("tests/", "benchmarks/", "sample_scenes/", "tools/", ".ci/", ".venv/",
                    "dist/", "pyproject.toml", "setup.sh", "constraints.txt"):
         assert not any(n.startswith(banned) for n in names), banned
