@@ -2,13 +2,13 @@
 
 For sample reflectance RGBs off the table's nodes (interior, near a gamut edge, near a vertex;
 max component 0.5, the tables' brightness), the reference is colour-science's
-``find_coefficients_Jakob2019`` fitted at that very colour under Planck(6504 K) (its cold start),
-its sigmoid-polynomial spectrum shifted exactly, L_obs = rho(lambda/D) B(lambda, T0/D), and
-integrated at 1 nm against the CIE 1931 CMFs.  The table's answer is ``rgb_model.apply`` (the
-interpolated Delta).  Error: CIE ΔE2000 relative to a white reflector at the same D (Y = 1, its
-xy the Lab white), over 25 D from 0.3 to 3 and over the 9 of them in 0.7-1.4.  Reference fits are cached (``--cache``), so tables
-(e.g. cold-start vs continuation fits, ``tools/gen_rgb_tables.py --cold``) are compared on the
-same references.  Run from the repository root::
+``find_coefficients_Jakob2019`` fitted at that very colour under Planck(6504 K) (its cold
+start), its sigmoid-polynomial spectrum shifted exactly, L_obs = rho(lambda/D) B(lambda, T0/D),
+and integrated at 1 nm against the CIE 1931 CMFs. The table's answer is ``rgb_model.apply`` (the
+interpolated Delta). Error: CIE ΔE2000 relative to a white reflector at the same D (Y = 1, its
+xy the Lab white), over 25 D from 0.3 to 3 and over the 9 of them in 0.7-1.4. Reference fits are
+cached (``--cache``), so tables (e.g. cold-start vs continuation fits, ``tools/gen_rgb_tables.py
+--cold``) are compared on the same references.  Run from the repository root::
 
     PYTHONPATH=.. .venv/bin/python benchmarks/rgb_table_fit.py [--tables FOLDER] [--spaces ...]
 """

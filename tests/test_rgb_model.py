@@ -36,9 +36,10 @@ def _have_scipy() -> bool:
 
 
 HAVE_SCIPY = _have_scipy()
-needs_colour = pytest.mark.skipif(colour is None, reason="needs colour-science")
-needs_recovery = pytest.mark.skipif(colour is None or not HAVE_SCIPY,
-                                    reason="colour.recovery's Jakob 2019 fit needs SciPy")
+needs_recovery = pytest.mark.skipif(
+    colour is None or not HAVE_SCIPY,
+    reason=("needs colour-science" if colour is None
+            else "colour.recovery's Jakob 2019 fit needs SciPy"))
 
 
 @functools.lru_cache(maxsize=None)
@@ -256,9 +257,10 @@ NEAR_VERTEX = (0.5, 0.005, 0.004)
 #: (colour-science 0.4.7, 43 x 43 x 65 tables), off-vertex samples: median <= 0.5, band <= 1.6,
 #: worst 4.2 (Rec.709's red sample at D = 3); the near-vertex red: median 1.1 / 1.7 / 1.2,
 #: band 16.2 / 7.6 / 9.7, worst 43.9 (D = 2) / 7.6 / 9.7 (Rec.709 / Rec.2020 / ACEScg).
-#: The tint model: median >= 29, worst >= 47 at every sample.  The worst cases are interpolation error, not fit error (continuation and cold-start
+#: The table's worst cases are interpolation error, not fit error (continuation and cold-start
 #: fits agree at these colours): near a vertex Delta changes steeply with chromaticity, and
-#: outside 0.7-1.4 the shifted window sees the sigmoid's extrapolation.
+#: outside 0.7-1.4 the shifted window sees the sigmoid's extrapolation.  The tint model, for
+#: contrast: median >= 29, worst >= 47 at every sample.
 TOLERANCE_MEDIAN = 1.0
 TOLERANCE_BAND = 3.0
 TOLERANCE_MAX = 8.0

@@ -123,7 +123,7 @@ def shifted_rgb(coeffs, log_d, space: str) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def _fit_setup(space: str):
-    """colour-science's CMFs and illuminant on FIT_SHAPE, and the illuminant's xy (the Lab white)."""
+    """colour-science's CMFs and illuminant on FIT_SHAPE, and the illuminant's xy (Lab white)."""
     import colour  # development dependency: only the generator and the tests use it
 
     shape = colour.SpectralShape(*FIT_SHAPE)
