@@ -8,7 +8,9 @@ and integrated at 1 nm against the CIE 1931 CMFs. The table's answer is ``rgb_mo
 interpolated Delta). Error: CIE ΔE2000 relative to a white reflector at the same D (Y = 1, its
 xy the Lab white), over 25 D from 0.3 to 3 and over the 9 of them in 0.7-1.4. Reference fits are
 cached (``--cache``), so tables (e.g. cold-start vs continuation fits, ``tools/gen_rgb_tables.py
---cold``) are compared on the same references.  Run from the repository root::
+--cold``) are compared on the same references.  Where colour-science's own fit misses the
+sample's colour by more than 1 ΔE76 (wide-gamut colours beyond the sigmoid's reach at max 0.5)
+its spectrum is no reference; the ``all, fit reached`` line leaves those samples out.  Run from the repository root::
 
     PYTHONPATH=.. .venv/bin/python benchmarks/rgb_table_fit.py [--tables FOLDER] [--spaces ...]
 """
@@ -69,7 +71,7 @@ def _rest_white(space):
     return x1 / (colorspaces.luminance_weights(space) @ x1)
 
 
-def reference_rgb(coef, space):
+def reference_rgb(coef, space, d_values=D):
     """colour-science's spectrum for ``coef``, shifted exactly; (rgb per D, white XYZ per D)."""
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
         colour.SpectralShape(360, 830, 1))
@@ -79,7 +81,7 @@ def reference_rgb(coef, space):
     y_b = colour.colorimetry.planck_law(wl * 1e-9, T0) @ cmf[:, 1]
     m = colorspaces.xyz_to_rgb_matrix(space)
     out, white = [], []
-    for d in D:
+    for d in d_values:
         x = coef[0] * (wl / d) ** 2 + coef[1] * (wl / d) + coef[2]
         rho = 0.5 + x / (2.0 * np.sqrt(1.0 + x * x))  # colour.recovery.sd_Jakob2019 at wl / D
         b = colour.colorimetry.planck_law(wl * 1e-9, T0 / d)  # = D^-5 B(lambda / D, T0)
@@ -132,9 +134,16 @@ def main() -> None:
         table = table_from(a.tables, space)
         res = {g: [] for g in ("interior", "edge", "vertex")}
         worst = (0.0, None, None)
+        missed = []
         for (g, q), coef in zip(smp, coefs):
             ref, white = reference_rgb(coef, space)
             c = q * _rest_white(space)
+            rest, white1 = reference_rgb(coef, space, [1.0])
+            m = colorspaces.rgb_to_xyz_matrix(space)
+            xy_n = colour.XYZ_to_xy(white1[0])
+            fit_de76 = float(np.linalg.norm(colour.XYZ_to_Lab(m @ rest[0], xy_n)
+                                            - colour.XYZ_to_Lab(m @ c, xy_n)))
+            missed.append(fit_de76 > 1.0)  # colour-science's own fit misses this colour
             de = delta_e(rgb_model.apply(c, D, planck, 0, "spectral", table=table), ref, white,
                          space)
             res[g].append(de)
@@ -143,13 +152,17 @@ def main() -> None:
                 worst = (float(de.max()), q.round(4).tolist(), float(D[i]))
         stats = {}
         band = (D >= 0.7) & (D <= 1.4)
-        for g, v in list(res.items()) + [("all", sum(res.values(), []))]:
+        reached = [v for v, miss in zip(sum(res.values(), []), sum(
+            ([m for (g2, _), m in zip(smp, missed) if g2 == g] for g in res), [])) if not miss]
+        for g, v in list(res.items()) + [("all", sum(res.values(), [])),
+                                         ("all, fit reached", reached)]:
             v = np.array(v)
             for name, sel in (("", slice(None)), (" 0.7<=D<=1.4", band)):
                 stats[g + name] = {"median": round(float(np.median(v[:, sel])), 3),
                                    "p95": round(float(np.percentile(v[:, sel], 95)), 2),
                                    "max": round(float(v[:, sel].max()), 2)}
         stats["worst_at"] = {"q": worst[1], "d": worst[2]}
+        stats["colours colour-science's fit misses by > 1 dE76"] = int(sum(missed))
         result[space] = stats
         print(space)
         for g, v in stats.items():
