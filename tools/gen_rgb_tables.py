@@ -39,10 +39,15 @@ from that neighbour's colour to its own (in more steps if a step does not conver
 colour-science's own optimisation step (``error_function``, L-BFGS-B, ``max_error``).
 ``--cold`` fits every node from colour-science's cold start instead (the tables before #14;
 note that ``find_coefficients_Jakob2019`` ignores its ``coefficients_0`` argument, so it cannot
-be seeded from outside).  Measured (``benchmarks/rgb_table_fit.py``): the two give the same
-solutions (the fit is unique to within colour-science's tolerance) and tables of the same
-accuracy; continuation is about 10x faster.  The error that remains at the gamut edge is
-interpolation error, which the 43-node grid (31 before, with 129 D nodes) reduces.
+be seeded from outside).  Measured (``benchmarks/rgb_table_fit.py``, 43 x 65 grid, against
+colour-science's cold-start recovery at 144 off-node colours, 0.3 <= D <= 3): where the fit
+reaches its target (all of Rec.709) both give the same solutions, to within colour-science's
+tolerance, and tables of the same accuracy; at the wide spaces' vertices, whose 0.5-max
+reflectances no sigmoid reaches, continuation fits closer (Rec.2020: worst node ΔE76 8.3
+against 21.3; table p95 ΔE2000 10.9 against 19.0, worst at the vertices 28 against 38).  It is
+also about 10x faster.  The error that remains at the gamut edge is interpolation error (a
+fit at the sample colour agrees with colour-science's; the bilinear table does not), which
+the 43-node grid reduces (Rec.709 p95 16.0 -> 9.8 against 31 nodes x 129 D, same size).
 
 colour-science (with SciPy) is a development dependency only; the extension reads the .npy.
 Run from the repository root (about 1 minute per working space on 2 idle cores)::
