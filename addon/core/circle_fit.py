@@ -98,7 +98,7 @@ def fit_circle(x, y):
         raise ValueError("a circle needs at least 3 points")
     a = np.stack([x, y, np.ones_like(x)], axis=1)
     (d, e, f), *_ = np.linalg.lstsq(a, -(x * x + y * y), rcond=None)
-    cx, cy = -d / 2, -e / 2
+    cx, cy = float(-d / 2), float(-e / 2)
     r = math.sqrt(max(cx * cx + cy * cy - f, 0.0))
     return cx, cy, r, np.hypot(x - cx, y - cy) - r
 
