@@ -62,21 +62,63 @@ VR_PANELS = (
     ("d", "(d) + searchlight, intensity × 0.1", dict(effects="all", exposure=math.log2(0.1))),
 )
 
-#: Sizes: (default, quick).
+#: Sizes: (default, quick).  ``samples`` are Cycles' samples per pixel of the render (the
+#: direct method's view, or a full capture's faces); ``face`` is a full capture's cube face.
 SIZES = {
-    "fig3": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(8, 4)),
+    "fig3": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(16, 4)),
     "penrose_terrell": dict(resolution=((640, 360), (320, 180)), face=(512, 256),
-                            samples=(8, 4)),
-    "vr360": dict(resolution=((1024, 512), (512, 256)), face=(512, 256), samples=(8, 4)),
-    "flythrough": dict(resolution=((480, 270), (240, 135)), face=(192, 128), samples=(2, 2)),
+                            samples=(16, 4)),
+    "vr360": dict(resolution=((1024, 512), (512, 256)), face=(512, 256), samples=(16, 4)),
+    "flythrough": dict(resolution=((480, 270), (240, 135)), face=(192, 128), samples=(4, 2)),
+    "colour_shift": dict(resolution=((320, 96), (160, 48)), face=(256, 128), samples=(16, 4)),
 }
 FLY_QUICK_STEP = 12  # --quick renders every 12th frame: 1, 13, ..., 73
 
+#: How each gallery image is rendered: the method the speed/accuracy study recommends for it
+#: (README, "Speed against accuracy": with Cycles prefer ``--method direct``, the most accurate
+#: variant on the tunnel, 16 spp ΔE2000 0.29 against 0.40 adaptive and 1.18 for the full capture
+#: at face 512, and tied with adaptive on Penrose–Terrell at a third of its time).  Every scene
+#: here is Cycles, so every image is direct: it resamples nothing, so it is as sharp where
+#: D > 1 (magnified: the Penrose–Terrell spheres at 67.5°–135°, the 360° view's rear half, the
+#: fly-through's rim) as anywhere, where a full capture at the old face sizes is blurred
+#: (``benchmarks/gallery_sharpness.py`` measures it).  ``{"method": "cubemap", "capture":
+#: "full"}`` renders an image the old way, at its ``face`` size.
+RENDER = {
+    "fig3": dict(method="direct"),
+    "penrose_terrell": dict(method="direct"),
+    "vr360": dict(method="direct"),
+    "flythrough": dict(method="direct"),
+    "colour_shift": dict(method="direct"),
+}
 
-def _size(name, quick):
+
+def image_size(name, quick):
     s = SIZES[name]
     i = 1 if quick else 0
     return s["resolution"][i], s["face"][i], s["samples"][i]
+
+
+def frame_settings(name, quick, cache_dir=None, render=None, **overrides):
+    """The :class:`FrameSettings` keywords of gallery image ``name`` (:data:`RENDER`,
+    :data:`SIZES`); ``render`` replaces its :data:`RENDER` entry, ``overrides`` add to it.
+
+    Examples
+    --------
+    >>> frame_settings("vr360", quick=True)
+    {'method': 'direct', 'samples': 4}
+    >>> frame_settings("vr360", quick=True, render=dict(method="cubemap", capture="full"),
+    ...                cache_dir="c")
+    {'method': 'cubemap', 'capture': 'full', 'samples': 4, 'face_size': 256, 'cache_dir': 'c'}
+    """
+    _, face, samples = image_size(name, quick)
+    kw = dict(RENDER[name] if render is None else render)
+    kw["samples"] = samples
+    if kw.get("method", "cubemap") == "cubemap":
+        if kw.get("capture") != "adaptive":
+            kw["face_size"] = face
+        kw["cache_dir"] = cache_dir
+    kw.update(overrides)
+    return kw
 
 
 def _file_backed(blend):
@@ -93,12 +135,19 @@ def _build(name, size, out_dir, blend_name, quick, **kw):
     Returns ``(module, scene, blend, resolution, face)``: the scene script's module too.
     """
     start_bpy()
-    res, face, samples = _size(size, quick)
+    res, face, samples = image_size(size, quick)
     blend = out_dir / blend_name
     module = load_scene_module(name)
     scene = module.build(str(blend), resolution=res, samples=samples, **kw)
     _file_backed(blend)
     return module, scene, blend, res, face
+
+
+def _render_info(name, quick):
+    """What ``measurements.json`` records of how image ``name`` was rendered."""
+    kw = frame_settings(name, quick)
+    kw.pop("cache_dir", None)
+    return {"render": kw}
 
 
 def load_scene_module(name):
@@ -123,14 +172,17 @@ def read_gray(path):
 # Rendering
 # --------------------------------------------------------------------------------------------
 
-def render_panels(scene, panels, prefix, out_dir, *, face, progress=None, label=""):
-    """Render one still per panel ``(key, caption, FrameSettings overrides)``."""
+def render_panels(scene, panels, prefix, out_dir, *, name, quick, progress=None, label="",
+                  render=None):
+    """Render one still per panel ``(key, caption, FrameSettings overrides)``, each with the
+    settings of gallery image ``name`` (:func:`frame_settings`)."""
     from ..blender import pipeline  # Blender glue: bpy, started by start_bpy
 
     paths, seconds = [], []
     for key, _, kw in panels:
         path = str(out_dir / f"{prefix}_{key}.png")
-        settings = pipeline.FrameSettings(face_size=face, cache_dir=str(out_dir / "cache"), **kw)
+        settings = pipeline.FrameSettings(**frame_settings(
+            name, quick, str(out_dir / "cache"), render, **kw))
         res = pipeline.render_frame(scene, scene.frame_current, path, settings,
                                     progress=progress)
         paths.append(path)
@@ -147,12 +199,13 @@ def fig3(out_dir, *, quick=False, progress=None):
 
 def _fig3(out_dir, *, quick, progress):
     _, scene, blend, res, face = _build("tunnel", "fig3", out_dir, "tunnel.blend", quick)
-    paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, face=face,
+    paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, name="fig3",
+                                   quick=quick,
                                    progress=progress, label="tunnel Fig. 3")
     sheet = out_dir / "fig3_tunnel.png"
     contact_sheet(paths, [p[1] for p in FIG3_PANELS], sheet,
                   "The tunnel (3 500 K, 5 900 K, 10 000 K) seen moving toward its end at β = 0.6")
-    return [*paths, str(sheet), str(blend)], {"resolution": res, "face_size": face,
+    return [*paths, str(sheet), str(blend)], {"resolution": res, **_render_info("fig3", quick),
                                               "seconds": seconds}
 
 
@@ -160,7 +213,8 @@ def penrose_terrell(out_dir, *, quick=False, progress=None):
     """The Penrose–Terrell stills, the sheet, and the centre sphere's circle fit."""
     pt, scene, blend, res, face = _build("penrose_terrell", "penrose_terrell", out_dir,
                                          "penrose_terrell.blend", quick)
-    paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, face=face,
+    paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, name="penrose_terrell",
+                                   quick=quick,
                                    progress=progress, label="Penrose–Terrell")
     fits = {}
     for key in ("b", "c", "d"):
@@ -180,7 +234,8 @@ def penrose_terrell(out_dir, *, quick=False, progress=None):
                   "Identical 10 000 K spheres passed sideways at β = 0.9: the centre one's "
                   f"outline is a circle to {b['rms']:.2f} px rms (r = {b['radius']:.1f} px)")
     return [*paths, str(sheet), str(fit_png), str(blend)], {
-        "resolution": res, "face_size": face, "seconds": seconds, "centre_sphere": pt.HERO,
+        "resolution": res, **_render_info("penrose_terrell", quick), "seconds": seconds,
+        "centre_sphere": pt.HERO,
         "circle_fit": fits}
 
 
@@ -223,12 +278,13 @@ def vr360(out_dir, *, quick=False, progress=None):
     """The tunnel seen in 360° (equirectangular) at β = 0.9: four panels and the sheet."""
     _, scene, blend, res, face = _build("vr360", "vr360", out_dir, "vr360.blend", quick,
                                         scene="tunnel")
-    paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, face=face,
+    paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, name="vr360",
+                                   quick=quick,
                                    progress=progress, label="360°")
     sheet = out_dir / "vr360_tunnel.png"
     contact_sheet(paths, [p[1] for p in VR_PANELS], sheet,
                   "360° from the middle of the tunnel, moving toward its end (centre) at β = 0.9")
-    return [*paths, str(sheet), str(blend)], {"resolution": res, "face_size": face,
+    return [*paths, str(sheet), str(blend)], {"resolution": res, **_render_info("vr360", quick),
                                               "seconds": seconds}
 
 
@@ -253,7 +309,7 @@ def flythrough(out_dir, *, quick=False, progress=None):
         old.unlink()
     rows, paths = [], []
     with tempfile.TemporaryDirectory(prefix="starbow-fly-") as cache:
-        settings = pipeline.FrameSettings(face_size=face, cache_dir=cache)
+        settings = pipeline.FrameSettings(**frame_settings("flythrough", quick, cache))
         for f in frames:
             path = str(folder / f"frame_{f:04d}.png")
             r = pipeline.render_frame(scene, f, path, settings, progress=progress)
@@ -287,7 +343,7 @@ def flythrough(out_dir, *, quick=False, progress=None):
     if progress:
         progress.step_done(f"fly-through: {len(frames)} frames, {np.mean(secs):.2f} s per frame "
                            f"→ {gif}")
-    return written, {"resolution": res, "face_size": face, "frames": rows,
+    return written, {"resolution": res, **_render_info("flythrough", quick), "frames": rows,
                      "seconds_per_frame_mean": round(float(np.mean(secs)), 3)}
 
 
