@@ -8,11 +8,17 @@ What it writes (``--quick``: smaller images and a fly-through of 7 frames instea
   sheet ``penrose_terrell.png`` and ``penrose_terrell_fit.png``, the centre sphere's outline with
   the circle fitted to it (:func:`outline_circle`);
 * the tunnel in 360° (equirectangular, β = 0.9): ``vr360_{a,b,c,d}.png`` and ``vr360_tunnel.png``;
+* the colour shift (red, green, blue, yellow and a checker, RGB emission, approached and left
+  behind at β = 0.1 … 0.6 under both RGB models): ``colour_shift_{tint,spectral}_*.png`` and
+  the sheet ``colour_shift.png``;
 * the fly-through (β from 0 to 0.99 in 3 s, with the β/γ/time overlay):
   ``flythrough/frame_####.png``, ``flythrough.gif``, ``flythrough.mp4`` (when Blender has FFmpeg)
   and the sheet ``flythrough.png``;
-* each scene's ``.blend``, ``measurements.json`` (circle fits, per-frame β, γ and times) and
-  ``cache/`` (the stills' radiance maps).
+* each scene's ``.blend`` and ``measurements.json`` (how each image was rendered, circle fits,
+  per-frame β, γ and times).
+
+Every image is rendered with the method the speed/accuracy study recommends for it
+(:data:`RENDER`).
 
 Development-side only (it needs the repository's ``sample_scenes/`` and matplotlib); the
 extension itself never runs it.
@@ -33,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import lut
 from ..core.circle_fit import outline_circle
 from ..core.errors import StarbowError
 from ..core.progress import ProgressLine
@@ -61,6 +68,94 @@ VR_PANELS = (
     ("c", "(c) + Doppler shift", dict(effects="doppler")),
     ("d", "(d) + searchlight, intensity × 0.1", dict(effects="all", exposure=math.log2(0.1))),
 )
+
+#: The colour-shift panel's speeds, top row first: (label, β toward the row; negative: away).
+COLOUR_SPEEDS = (("receding", -0.3), ("receding", -0.1), ("at rest", 0.0), ("approaching", 0.1),
+                 ("approaching", 0.2), ("approaching", 0.3), ("approaching", 0.6))
+#: Its columns: the RGB models (``FrameSettings.rgb_model``), left to right.
+COLOUR_MODELS = ("tint", "spectral")
+
+
+def doppler_ahead(beta):
+    """D = γ (1 − β) = √((1 − β)/(1 + β)) straight ahead of a camera moving at ``beta`` along
+    its view (negative: away from it); Weiskopf 2000, eq. (2).
+
+    Examples
+    --------
+    >>> f"{doppler_ahead(0.6):.2f} {doppler_ahead(-0.6):.2f}"
+    '0.50 2.00'
+    """
+    return math.sqrt((1.0 - beta) / (1.0 + beta))
+
+
+def white_exposure(d, temperature=6504.0):
+    """The exposure (stops) that keeps a white of the default basis (Planck at
+    ``temperature``) at its rest luminance under Effects = Doppler at Doppler factor ``d``.
+
+    With the wavelength shift alone, :math:`L_{obs}(\\lambda) = L_{rest}(\\lambda/D)`, a
+    Planck spectrum becomes :math:`D^5\\,B(\\lambda, T/D)` (Weiskopf 2000, eq. (4)); its
+    luminance relative to the rest one is read from Starbow's Doppler LUT.
+
+    Examples
+    --------
+    >>> white_exposure(1.0)
+    0.0
+    >>> bool(white_exposure(0.5) > 0 > white_exposure(2.0))  # dimmer ahead, brighter behind
+    True
+    """
+    if d == 1.0:
+        return 0.0
+    planck = lut.build_lut([temperature])
+    white = planck.rest_rgb[:1]  # (1 basis, 3): the basis itself
+    ratio = float(planck.apply(white, d, "doppler") @ planck.luminance
+                  / (white[0] @ planck.luminance))
+    return -math.log2(ratio)
+
+
+def colour_rows():
+    """The colour-shift panel's row labels, top first (:data:`COLOUR_SPEEDS`).
+
+    Examples
+    --------
+    >>> colour_rows()[:3]
+    ('receding, β = 0.3\nD = 1.36', 'receding, β = 0.1\nD = 1.11', 'at rest, β = 0')
+    """
+    return tuple(f"{label}, β = {abs(b):g}" + (f"\nD = {doppler_ahead(b):.2f}" if b else "")
+                 for label, b in COLOUR_SPEEDS)
+
+
+def colour_panels():
+    """``(key, caption, FrameSettings overrides)`` of the colour-shift panel, row by row
+    (:data:`COLOUR_SPEEDS`), each row the models of :data:`COLOUR_MODELS` in order.
+
+    Every tile is Effects = Doppler (aberration and colour, no searchlight), exposed by
+    :func:`white_exposure` of the D straight ahead, so a white panel would look equally bright
+    in every row: what changes is the colour.
+
+    Examples
+    --------
+    >>> key, caption, kw = colour_panels()[-1]
+    >>> key, caption
+    ('spectral_a60', 'spectral: approaching, β = 0.6 (D = 0.50)')
+    >>> kw["velocity"], kw["effects"], kw["rgb_model"], round(kw["exposure"], 2)
+    ((0.0, 0.6, 0.0), 'doppler', 'spectral', 1.92)
+    """
+    panels = []
+    for label, beta in COLOUR_SPEEDS:
+        tag = ("a" if beta > 0 else "r" if beta < 0 else "") + f"{round(abs(beta) * 100):02d}"
+        speed = f"β = {abs(beta):g}" + (f" (D = {doppler_ahead(beta):.2f})" if beta else "")
+        exposure = white_exposure(doppler_ahead(beta))
+        for model in COLOUR_MODELS:
+            panels.append((f"{model}_{tag}", f"{model}: {label}, {speed}",
+                           dict(velocity=(0.0, beta + 0.0, 0.0), effects="doppler",
+                                exposure=exposure, rgb_model=model)))
+    return tuple(panels)
+
+
+COLOUR_PANELS = colour_panels()
+COLOUR_TITLE = ("Red, green, blue and yellow RGB emission and a checker, approached and left "
+                "behind: Doppler colour without the searchlight, exposed so white keeps its "
+                "brightness")
 
 #: Sizes: (default, quick).  ``samples`` are Cycles' samples per pixel of the render (the
 #: direct method's view, or a full capture's faces); ``face`` is a full capture's cube face.
@@ -288,6 +383,24 @@ def vr360(out_dir, *, quick=False, progress=None):
                                               "seconds": seconds}
 
 
+def colour_shift(out_dir, *, quick=False, progress=None):
+    """The colour-shift panel: RGB-coloured objects at :data:`COLOUR_SPEEDS` under both RGB
+    models (:data:`COLOUR_PANELS`), and the sheet ``colour_shift.png`` (2 columns: the models)."""
+    _, scene, blend, res, _ = _build("colour_shift", "colour_shift", out_dir,
+                                     "colour_shift.blend", quick)
+    paths, seconds = render_panels(scene, COLOUR_PANELS, "colour_shift", out_dir,
+                                   name="colour_shift", quick=quick, progress=progress,
+                                   label="colour shift")
+    sheet = out_dir / "colour_shift.png"
+    layout = grid_sheet(paths, colour_rows(), COLOUR_MODELS, sheet, COLOUR_TITLE)
+    return [*paths, str(sheet), str(blend)], {
+        "resolution": res, **_render_info("colour_shift", quick), "seconds": seconds,
+        "layout": layout,
+        "panels": [{"key": k, "caption": c, "velocity": list(kw["velocity"]),
+                    "exposure": round(kw["exposure"], 4), "rgb_model": kw["rgb_model"]}
+                   for k, c, kw in COLOUR_PANELS]}
+
+
 def fly_frames(scene, quick):
     frames = list(range(scene.frame_start, scene.frame_end + 1))
     if quick:
@@ -429,8 +542,9 @@ def _save_figure(fig, output):
     os.replace(tmp, output)
 
 
-def contact_sheet(paths, captions, output, title):
-    """Lay out images in a 2-column grid with captions (matplotlib), written atomically."""
+def contact_sheet(paths, captions, output, title, *, cols=2):
+    """Lay out images in a ``cols``-column grid, row by row, with captions (matplotlib),
+    written atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -439,7 +553,6 @@ def contact_sheet(paths, captions, output, title):
 
     imgs = [mpimg.imread(p) for p in paths]
     h, w = imgs[0].shape[:2]
-    cols = 2
     rows = math.ceil(len(imgs) / cols)
     title = textwrap.fill(title, width=max(30, int(cols * w / 8)))  # ~8 px per character
     lines = title.count("\n") + 1
@@ -455,6 +568,55 @@ def contact_sheet(paths, captions, output, title):
     _save_figure(fig, output)
 
 
+def grid_sheet(paths, row_labels, col_labels, output, title):
+    """Lay out images in a grid, row by row, labelled by row (left) and column (top)
+    (matplotlib), written atomically.
+
+    Returns
+    -------
+    dict
+        The layout: ``rows`` and ``columns`` (the labels) and ``cells``, each row's file names.
+
+    Raises
+    ------
+    StarbowError
+        The number of images is not rows × columns.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+
+    rows, cols = len(row_labels), len(col_labels)
+    if len(paths) != rows * cols:
+        raise StarbowError(f"a {rows} × {cols} sheet needs {rows * cols} images, "
+                           f"got {len(paths)}")
+    imgs = [mpimg.imread(p) for p in paths]
+    h, w = imgs[0].shape[:2]
+    label_in = 1.5  # inches for the row labels
+    title = textwrap.fill(title, width=max(30, int((cols * w / 100 + label_in) * 12)))
+    lines = title.count("\n") + 1
+    fig, axes = plt.subplots(rows, cols, squeeze=False, dpi=100, layout="constrained",
+                             figsize=(cols * w / 100 + label_in,
+                                      rows * (h / 100 + 0.06) + 0.35 + 0.2 * lines))
+    for i, ax in enumerate(axes.flat):
+        ax.imshow(imgs[i])
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for spine in ax.spines.values():
+            spine.set_visible(False)
+    for ax, label in zip(axes[0], col_labels):
+        ax.set_title(label, fontsize=10)
+    for ax, label in zip(axes[:, 0], row_labels):
+        ax.set_ylabel(label, fontsize=9, rotation=0, ha="right", va="center")
+    fig.suptitle(title, fontsize=10)
+    _save_figure(fig, output)
+    names = [os.path.basename(p) for p in paths]
+    return {"rows": list(row_labels), "columns": list(col_labels),
+            "cells": [names[r * cols:(r + 1) * cols] for r in range(rows)]}
+
+
 # --------------------------------------------------------------------------------------------
 # The job
 # --------------------------------------------------------------------------------------------
@@ -464,10 +626,12 @@ def main(out_dir="out", *, quick=False):
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     n_fly = len(range(1, 74)[::FLY_QUICK_STEP]) if quick else 73
-    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(VR_PANELS) + n_fly + 1)
+    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(VR_PANELS)
+                        + len(COLOUR_PANELS) + n_fly + 1)
     written, report = [], {"quick": quick}
     for name, job in (("fig3", _fig3), ("penrose_terrell", penrose_terrell),
-                      ("vr360", vr360), ("flythrough", flythrough)):
+                      ("vr360", vr360), ("colour_shift", colour_shift),
+                      ("flythrough", flythrough)):
         t = time.perf_counter()
         paths, info = job(out, quick=quick, progress=prog)
         info["seconds_total"] = round(time.perf_counter() - t, 1)
@@ -485,7 +649,8 @@ def main(out_dir="out", *, quick=False):
         f"starbow: demo done in {report['seconds_total']:.0f} s "
         f"(Fig. 3 {report['fig3']['seconds_total']:.0f} s, Penrose–Terrell "
         f"{report['penrose_terrell']['seconds_total']:.0f} s, 360° "
-        f"{report['vr360']['seconds_total']:.0f} s, fly-through "
+        f"{report['vr360']['seconds_total']:.0f} s, colour shift "
+        f"{report['colour_shift']['seconds_total']:.0f} s, fly-through "
         f"{report['flythrough']['seconds_total']:.0f} s); the centre sphere's outline is a "
         f"circle of r = {fit['radius']:.1f} px to {fit['rms']:.2f} px rms, {fit['max']:.2f} px "
         f"max; wrote\n")
