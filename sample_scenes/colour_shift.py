@@ -15,9 +15,12 @@ D = γ (1 ∓ β) = √((1 ∓ β)/(1 ± β)) (approaching / receding): 0.90, 0.
 β = 0.1, 0.2, 0.3 and 0.6 approaching, 1.11 and 1.36 at 0.1 and 0.3 receding.  With the
 spectral model each colour is read as a reflectance spectrum lit by 6504 K and shifted (what
 left at λ arrives at λ D), and the visible band spans less than a factor 2, so small speeds
-suffice: approaching, the red panel turns orange (β = 0.1), yellow (0.2), yellow-green (0.3),
-the green one blue; receding, green turns red-orange and blue turns cyan.  Beyond the fitted
-360–830 nm every RGB model guesses (``addon/core/rgb_model.py``).  With the tint model only
+suffice.  On screen (the numpy model, ``addon/core/rgb_model.py``, display hues) the red panel
+turns orange at β = 0.1 approaching (hue 3° → 42°) and yellow at 0.2 (60°), the green one cyan
+(192°) then blue (246°), the yellow one green then blue; receding at 0.1 green turns orange
+(42°) and blue cyan-blue (206°).  Further out the visible band sees reflectance outside the
+fitted 360–830 nm, where every RGB model guesses (receding at 0.3 the red panel's fit rises
+again in the ultraviolet and it turns blue).  With the tint model only
 the illuminant shifts (c' = c ⊙ X(D)/X(1)): each panel keeps its hue and turns bluer-white or
 redder.  The row also shrinks (approaching) or swells
 (receding) by aberration: ahead the sky is magnified by D.
