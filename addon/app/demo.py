@@ -78,7 +78,8 @@ COLOUR_MODELS = ("tint", "spectral")
 
 def doppler_ahead(beta):
     """D = γ (1 − β) = √((1 − β)/(1 + β)) straight ahead of a camera moving at ``beta`` along
-    its view (negative: away from it); Weiskopf 2000, eq. (2).
+    its view (negative: away from it); eq. (2) of D. Weiskopf, "Fast Visualization of Special
+    Relativistic Effects on Geometry and Illumination", Data Visualization 2000.
 
     Examples
     --------
@@ -93,15 +94,21 @@ def white_exposure(d, temperature=6504.0):
     ``temperature``) at its rest luminance under Effects = Doppler at Doppler factor ``d``.
 
     With the wavelength shift alone, :math:`L_{obs}(\\lambda) = L_{rest}(\\lambda/D)`, a
-    Planck spectrum becomes :math:`D^5\\,B(\\lambda, T/D)` (Weiskopf 2000, eq. (4)); its
-    luminance relative to the rest one is read from Starbow's Doppler LUT.
+    Planck spectrum becomes :math:`D^5\\,B(\\lambda, T/D)` (the searchlight law, eq. (3) of
+    [1]_, without its :math:`D^{-5}`); its luminance relative to the rest one is read from
+    Starbow's Doppler LUT.
+
+    References
+    ----------
+    .. [1] D. Weiskopf, "Fast Visualization of Special Relativistic Effects on Geometry and
+       Illumination", Data Visualization 2000 (Proc. VisSym).
 
     Examples
     --------
     >>> white_exposure(1.0)
     0.0
-    >>> bool(white_exposure(0.5) > 0 > white_exposure(2.0))  # dimmer ahead, brighter behind
-    True
+    >>> round(white_exposure(0.5), 2), round(white_exposure(1.36), 2)  # dimmer, then brighter
+    (1.92, -0.13)
     """
     if d == 1.0:
         return 0.0
@@ -118,7 +125,7 @@ def colour_rows():
     Examples
     --------
     >>> colour_rows()[:3]
-    ('receding, β = 0.3\nD = 1.36', 'receding, β = 0.1\nD = 1.11', 'at rest, β = 0')
+    ('receding, β = 0.3\\nD = 1.36', 'receding, β = 0.1\\nD = 1.11', 'at rest, β = 0')
     """
     return tuple(f"{label}, β = {abs(b):g}" + (f"\nD = {doppler_ahead(b):.2f}" if b else "")
                  for label, b in COLOUR_SPEEDS)
