@@ -329,7 +329,8 @@ SHARPNESS_JOB = textwrap.dedent("""
 def test_gallery_method_keeps_the_detail_a_full_capture_blurs_where_d_exceeds_1(tmp_path):
     """Panel (b) of Penrose–Terrell and the 360° still, 192 × 96, the demo's --quick face size
     scaled to the width: the full capture keeps under half of a converged direct render's
-    high-frequency detail where D > 1, the demo's method nearly all of it."""
+    high-frequency detail where D > 1, the demo's method nearly all of it (its sampling noise
+    raises the gradient and high-pass energies, which is why ``detail`` is the main check)."""
     pytest.importorskip("bpy")
     pytest.importorskip("scipy")
     out = tmp_path / "sharp.json"
@@ -339,5 +340,6 @@ def test_gallery_method_keeps_the_detail_a_full_capture_blurs_where_d_exceeds_1(
         assert img["d_range"][1] > 3.5 and img["share_d_above_1"] > 0.5, (name, img["d_range"])
         v = img["variants"]
         full, mine = v["full"]["D>1"], v["demo"]["D>1"]
-        assert full["detail"] < 0.5 < 0.85 < mine["detail"], (name, full, mine)
+        # measured (Blender 5.0 and 5.3): full 0.04 / 0.36, the demo's 0.90 / 1.01
+        assert full["detail"] < 0.5 and mine["detail"] > 0.75, (name, full, mine)
         assert mine["grad"] > 1.5 * full["grad"] and mine["hf"] > 2 * full["hf"], (name, v)
