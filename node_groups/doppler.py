@@ -35,6 +35,7 @@ the LUT lookup and the spectral step.  Precision: float32, as the lens.
 
 from __future__ import annotations
 
+from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
 from .subgroups import (
     build_aberration_group,
@@ -43,6 +44,8 @@ from .subgroups import (
     build_lut_row_group,
     look_and_camera_sockets,
     lut_panel,
+    rgb_panel,
+    RGB_INPUTS,
     spectral_step,
 )
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
@@ -62,7 +65,7 @@ _DOPPLER_INPUTS = ("Exposure", "Effects", "Beta", "Projection", "Rotation", "Sca
                    "LUT Luminance")
 
 
-def _doppler_spec(map_names):
+def _doppler_spec(map_names, rgb=False):
     s = 36.0 / (1920 * 50.0)  # a 36 mm / 50 mm camera at 1920 × 1080 until the inputs are set
     return [
         sock("OUTPUT", "Image", "NodeSocketColor"),
@@ -73,10 +76,12 @@ def _doppler_spec(map_names):
                            "is the output's") for n in map_names],
         *look_and_camera_sockets(s),
         lut_panel(),
+        *([rgb_panel()] if rgb else []),
     ]
 
 
-def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True):
+def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True,
+                        rgb_basis=None):
     """Build (or rebuild in place) the compositor node group "Starbow Doppler".
 
     Parameters
@@ -91,6 +96,9 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     cross_terms : bool or sequence of bool
         Whether basis j adds the LUT's cross term ``(w·c_j) Q_j(D)``
         (``lut.flagged.any(axis=1)``; the others are all zero and skipped).
+    rgb_basis : int, optional
+        Index of the default basis: adds the *RGB Content* panel and the spectral model of its
+        content, as :func:`.lens.build_lens_group`.
 
     Returns
     -------
@@ -103,14 +111,14 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     and pixel positions are counted in it), ``Exposure`` (stops), ``Effects`` (menu: Geometry /
     Doppler / All), ``Beta`` (world frame); panel *Camera*: ``Projection``, ``Rotation``,
     ``Scale X/Y``, ``Offset X/Y`` as the lens (:func:`.subgroups.build_camera_ray_group`); panel
-    *Doppler LUT* as the lens.  Fill them in with :func:`doppler_inputs` /
-    :func:`set_doppler_inputs`.
+    *Doppler LUT* and (with ``rgb_basis``) *RGB Content* as the lens.  Fill them in with
+    :func:`doppler_inputs` / :func:`set_doppler_inputs`.
     """
     n_basis = int(n_basis)
     if n_basis < 1:
         raise ValueError(f"the Doppler group needs at least one basis, got {n_basis}")
     names = basis_socket_names(n_basis, basis_names)
-    if set(_DOPPLER_INPUTS) & set(names):
+    if set(_DOPPLER_INPUTS + RGB_INPUTS) & set(names):
         raise ValueError(f"basis names clash with the group's own inputs: {names}")
     if isinstance(cross_terms, bool):
         cross = [cross_terms] * n_basis
@@ -124,7 +132,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     pos_tree = build_lut_position_group()
     row_tree = build_lut_row_group()
 
-    spec = _doppler_spec(names)
+    spec = _doppler_spec(names, rgb=rgb_basis is not None)
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -154,7 +162,8 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
     img = spectral_step(g, n_basis, cross, row_tree, pos,
                         lambda j, gim, r0: gim[names[j]],
-                        lambda j: f"{names[j]}: c_j ⊙ R_j(D)")
+                        lambda j: f"{names[j]}: c_j ⊙ R_j(D)",
+                        rgb_basis=rgb_basis, doppler=dop)
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
@@ -163,7 +172,8 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
                               f"{n_basis} basis channel(s): D from each pixel's own ray")
 
 
-def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
+def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0, rgb_table=None,
+                   rgb_model=DEFAULT_RGB_MODEL):
     """The values of the Doppler group node's non-image inputs for one frame.
 
     As :func:`.lens.lens_inputs` (same checks, same camera and LUT inputs), without the
@@ -180,6 +190,9 @@ def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
     effects : {'geometry', 'doppler', 'all'}
     exposure : float
         Stops.
+    rgb_table : RGBTable, optional
+        For a group built with ``rgb_basis``: the *RGB Content* panel's values.
+    rgb_model : {'spectral', 'tint'}
 
     Returns
     -------
@@ -191,7 +204,8 @@ def doppler_inputs(camera, beta, lut=None, effects="all", exposure=0.0):
     ValueError
         As :func:`.lens.lens_inputs`.
     """
-    values = lens_inputs(camera, beta, lut, effects, exposure)
+    values = lens_inputs(camera, beta, lut, effects, exposure, rgb_table=rgb_table,
+                         rgb_model=rgb_model)
     values.pop("Interpolation")
     return values
 

@@ -5,7 +5,9 @@
 into a float Non-Color ``bpy.types.Image`` (Blender's pixels run bottom-up);
 :func:`new_canvas_image` makes the blank image whose size sets a lens's output size;
 :func:`new_lut_image` stores a :class:`~starbow.addon.core.lut.DopplerLUT` in the row layout the
-"Starbow LUT Row" group (:func:`.subgroups.build_lut_row_group`) reads.
+"Starbow LUT Row" group (:func:`.subgroups.build_lut_row_group`) reads; :func:`new_rgb_table_image`
+stores the spectral RGB model's :class:`~starbow.addon.core.rgb_model.RGBTable` as the tile atlas
+:func:`.subgroups.rgb_spectral_term` reads (:func:`rgb_table_atlas`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ __all__ = [
     "new_float_image",
     "new_canvas_image",
     "new_lut_image",
+    "rgb_table_atlas",
+    "new_rgb_table_image",
 ]
 
 
@@ -110,3 +114,83 @@ def new_lut_image(lut, name="Starbow LUT", *, pack=True):
     if rows.ndim != 3 or rows.shape[-1] != 4 or rows.shape[1] < 2:
         raise ValueError(f"LUT image rows must be (rows, size >= 2, 4), got {rows.shape}")
     return new_float_image(name, rows[::-1], pack=pack)
+
+
+def rgb_table_atlas(table, columns=None):
+    r"""The RGB table :math:`\Delta(k_r, k_g, D)` as a tile atlas, in Blender's pixel order.
+
+    Node ``m`` of the D axis is the tile in tile column ``m % columns`` and tile row
+    ``m // columns`` (from the bottom); each tile is ``n + 2`` texels square (``n`` =
+    ``table.n_chroma``): texel ``(1 + i, 1 + j)`` of the tile (column, row from its
+    bottom-left) holds ``table.delta[m, i, j]`` (:math:`k_r = i/(n-1)`, :math:`k_g = j/(n-1)`),
+    and a one-texel border repeats the tile's edge.  A bilinear sample at the texel centres
+    ``x + 1½`` with :math:`x = k_r (n - 1) \in [0, n - 1]` is then the table's bilinear
+    interpolation (:meth:`RGBTable.lookup`), and rounding past a tile's edge only reads the
+    edge again, never the neighbouring tile.
+
+    Parameters
+    ----------
+    table : RGBTable
+    columns : int, optional
+        Tiles per atlas row (default ``ceil(sqrt(n_d))``, a near-square image); the node graph
+        reads it back as ``floor(W / (n + 2))``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(rows·(n + 2), columns·(n + 2), 4)`` float32, row 0 at the bottom (``image.pixels``
+        order), alpha 1; unused tiles are 0.
+
+    Raises
+    ------
+    ValueError
+        The table's ``delta`` is not ``(n_d, n, n, 3)``.
+
+    Examples
+    --------
+    >>> from starbow.addon.core import rgb_model
+    >>> t = rgb_model.load_table("Linear Rec.709")
+    >>> a = rgb_table_atlas(t)
+    >>> a.shape
+    (363, 396, 4)
+    >>> s, m, i, j = t.n_chroma + 2, 70, 4, 9
+    >>> bool(np.array_equal(a[(m // 12) * s + 1 + j, (m % 12) * s + 1 + i, :3],
+    ...                     t.delta[m, i, j]))
+    True
+    """
+    delta = np.asarray(table.delta, dtype=np.float32)
+    if delta.ndim != 4 or delta.shape[1] != delta.shape[2] or delta.shape[3] != 3 \
+            or delta.shape[1] < 2:
+        raise ValueError(f"RGB table must be (n_d, n, n, 3), got {delta.shape}")
+    n_d, n = delta.shape[0], delta.shape[1]
+    cols = int(columns) if columns else int(np.ceil(np.sqrt(n_d)))
+    rows = -(-n_d // cols)
+    s = n + 2
+    atlas = np.zeros((rows * s, cols * s, 4), dtype=np.float32)
+    atlas[..., 3] = 1.0
+    for m in range(n_d):
+        ty, tx = divmod(m, cols)
+        # tile[row j, column i] = delta[m, i, j], its edges repeated
+        tile = np.pad(delta[m].transpose(1, 0, 2), ((1, 1), (1, 1), (0, 0)), mode="edge")
+        atlas[ty * s:(ty + 1) * s, tx * s:(tx + 1) * s, :3] = tile
+    return atlas
+
+
+def new_rgb_table_image(table, name="Starbow RGB Table", *, pack=True):
+    """The RGB table as a float image for the groups' ``RGB Table`` input
+    (:func:`rgb_table_atlas`).
+
+    Parameters
+    ----------
+    table : RGBTable
+    name : str
+        Name of the new image.
+    pack : bool
+        Pack it into the .blend (a saved compositor set-up needs it); temporary renders pass
+        ``False``.
+
+    Returns
+    -------
+    bpy.types.Image
+    """
+    return new_float_image(name, rgb_table_atlas(table)[::-1], pack=pack)

@@ -78,6 +78,7 @@ import numpy as np
 
 from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
+from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
@@ -86,6 +87,8 @@ from .subgroups import (
     build_lut_row_group,
     look_and_camera_sockets,
     lut_panel,
+    rgb_panel,
+    RGB_INPUTS,
     spectral_step,
 )
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
@@ -98,8 +101,10 @@ __all__ = [
     "INTERPOLATIONS",
     "build_lens_group",
     "basis_socket_names",
+    "RGB_MODEL_ITEMS",
     "lens_inputs",
     "map_inputs",
+    "rgb_inputs",
     "set_lens_inputs",
     "rotation_to_euler_xyz",
 ]
@@ -112,6 +117,8 @@ PROJECTIONS = {"PERSP": "Perspective", "EQUIRECT": "Equirectangular"}
 EFFECT_ITEMS = {"geometry": "Geometry", "doppler": "Doppler", "all": "All"}
 #: ``ObserverMap.projection`` → item of the group's "Map Projection" menu.
 MAP_PROJECTIONS = {"EQUIRECT": "Equirectangular", "PERSP": "Perspective"}
+#: ``rgb_model.MODELS`` name → item of the group's "RGB Model" menu.
+RGB_MODEL_ITEMS = {"tint": "Tint", "spectral": "Spectral"}
 #: Items of Map UV's interpolation menu that the "Interpolation" input passes through.
 INTERPOLATIONS = ("Nearest", "Bilinear", "Bicubic", "Anisotropic")
 
@@ -142,7 +149,7 @@ _LENS_INPUTS = ("Canvas", "Interpolation", "Exposure", "Effects", "Beta", "Proje
                 "LUT log D min", "LUT log D max", "LUT Luminance")
 
 
-def _lens_spec(map_names):
+def _lens_spec(map_names, rgb=False):
     # A 36 mm / 50 mm camera at 1920 × 1080 until lens_inputs() sets the real plane.
     s = 36.0 / (1920 * 50.0)
     return [
@@ -175,6 +182,7 @@ def _lens_spec(map_names):
                  description="Window offset (z unused)"),
         ], closed=True),
         lut_panel(),
+        *([rgb_panel()] if rgb else []),
     ]
 
 
@@ -228,7 +236,8 @@ def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
     return uv
 
 
-def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True):
+def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True,
+                     rgb_basis=None):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
     Parameters
@@ -244,6 +253,11 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         Whether basis j adds the LUT's cross term ``(w·c_j) Q_j(D)`` (:mod:`.lut`; only bases
         with flagged channels have a non-zero one: ``lut.flagged.any(axis=1)``).  Skipping
         the all-zero ones saves two LUT samples per pixel and basis.
+    rgb_basis : int, optional
+        Index of the default basis (RGB content, at the RGB table's 6504 K): adds the *RGB
+        Model* panel and the spectral model of that basis's content
+        (:func:`.subgroups.rgb_spectral_term`, :mod:`starbow.addon.core.rgb_model`).  Without
+        it every basis is a Planck basis (the tint model, as before).
 
     Returns
     -------
@@ -273,6 +287,9 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     Panel *Doppler LUT*: ``LUT`` (the image of :meth:`DopplerLUT.to_image_rows`, see
         :func:`.images.new_lut_image`), ``LUT log D min``, ``LUT log D max`` (``lut.log_d[0]``,
         ``lut.log_d[-1]``), ``LUT Luminance`` (``lut.luminance``).
+    Panel *RGB Content* (only with ``rgb_basis``): ``RGB Model`` (menu: Tint / Spectral),
+        ``RGB Table`` (:func:`.images.new_rgb_table_image`), ``RGB Rest White``, ``RGB Warp``,
+        ``RGB t max``, ``RGB D Nodes``, ``RGB Chroma Nodes`` (:func:`.subgroups.rgb_panel`).
 
     Use :func:`lens_inputs` / :func:`set_lens_inputs` to fill the values in.
     """
@@ -280,7 +297,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     if n_basis < 1:
         raise ValueError(f"the lens needs at least one basis, got {n_basis}")
     map_names = basis_socket_names(n_basis, basis_names)
-    if set(_LENS_INPUTS) & set(map_names):
+    if set(_LENS_INPUTS + RGB_INPUTS) & set(map_names):
         raise ValueError(f"basis names clash with the lens's own inputs: {map_names}")
     if isinstance(cross_terms, bool):
         cross = [cross_terms] * n_basis
@@ -295,7 +312,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     pos_tree = build_lut_position_group()
     row_tree = build_lut_row_group()
 
-    spec = _lens_spec(map_names)
+    spec = _lens_spec(map_names, rgb=rgb_basis is not None)
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -330,7 +347,8 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
                         "Extend", 5, r0, label=f"{mname} (Repeat × Extend)")
 
     img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
-                        lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)")
+                        lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",
+                        rgb_basis=rgb_basis, doppler=dop)
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
@@ -359,7 +377,7 @@ def rotation_to_euler_xyz(rotation):
 
 
 def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolation="Bilinear",
-                observer_map=None):
+                observer_map=None, rgb_table=None, rgb_model=DEFAULT_RGB_MODEL):
     """The values of the lens group node's non-image inputs for one frame.
 
     Parameters
@@ -379,6 +397,11 @@ def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolati
         The maps' geometry (:mod:`starbow.addon.core.capture_plan`): adds the *Map* panel's
         values (:func:`map_inputs`).  Without it they are left as they are (the defaults:
         a full capture's map).
+    rgb_table : RGBTable, optional
+        For a group built with ``rgb_basis``: the *RGB Content* panel's values
+        (:func:`rgb_inputs`; its image is fed separately, :func:`.images.new_rgb_table_image`).
+    rgb_model : {'spectral', 'tint'}
+        The *RGB Model* menu (with ``rgb_table``).
 
     Returns
     -------
@@ -390,7 +413,8 @@ def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolati
     ------
     ValueError
         Bad ``beta`` (:func:`optics.validate_beta`), unknown ``effects`` or
-        ``interpolation``, a missing LUT, a non-increasing LUT grid, a non-finite exposure.
+        ``interpolation``, a missing LUT, a non-increasing LUT grid, a non-finite exposure,
+        an unknown ``rgb_model``, an RGB table of another working space than the LUT's.
     """
     b = optics.validate_beta(beta)
     if b.shape != (3,):
@@ -425,7 +449,29 @@ def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolati
         values["LUT Luminance"] = tuple(float(x) for x in np.asarray(lut.luminance))
     if observer_map is not None:
         values.update(map_inputs(observer_map))
+    if rgb_table is not None:
+        if lut is not None and rgb_table.working_space != lut.working_space:
+            raise ValueError(f"the RGB table is for {rgb_table.working_space!r}, the LUT for "
+                             f"{lut.working_space!r}")
+        values.update(rgb_inputs(rgb_table, rgb_model))
     return values
+
+
+def rgb_inputs(table, model=DEFAULT_RGB_MODEL):
+    """The *RGB Content* panel's values (:func:`.subgroups.rgb_panel`) for an
+    :class:`~starbow.addon.core.rgb_model.RGBTable` and a model.
+
+    Raises
+    ------
+    ValueError
+        ``model`` is not one of :data:`starbow.addon.core.rgb_model.MODELS`.
+    """
+    if model not in RGB_MODEL_ITEMS:
+        raise ValueError(f"rgb model must be one of {tuple(RGB_MODEL_ITEMS)}, got {model!r}")
+    return {"RGB Model": RGB_MODEL_ITEMS[model],
+            "RGB Rest White": tuple(float(x) for x in np.asarray(table.rest_white)),
+            "RGB Warp": float(table.warp), "RGB t max": float(table.t_max),
+            "RGB D Nodes": int(table.n_d), "RGB Chroma Nodes": int(table.n_chroma)}
 
 
 def map_inputs(observer_map=None):

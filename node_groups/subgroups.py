@@ -40,6 +40,9 @@ __all__ = [
     "build_lut_row_group",
     "look_and_camera_sockets",
     "lut_panel",
+    "RGB_INPUTS",
+    "rgb_panel",
+    "rgb_spectral_term",
     "spectral_step",
 ]
 
@@ -389,7 +392,217 @@ def lut_panel():
     )
 
 
-def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
+#: The inputs of the *RGB Content* panel (:func:`rgb_panel`).
+RGB_INPUTS = ("RGB Model", "RGB Table", "RGB Rest White", "RGB Warp", "RGB t max",
+              "RGB D Nodes", "RGB Chroma Nodes")
+
+
+def rgb_panel():
+    """The *RGB Content* panel: the spectral model of default-basis (RGB) content.
+
+    Returns
+    -------
+    tuple
+        An interface spec panel (:func:`.toolkit.panel`): ``RGB Model`` (menu: Tint /
+        Spectral), ``RGB Table`` (the atlas of :func:`.images.rgb_table_atlas`), ``RGB Rest
+        White`` (:attr:`RGBTable.rest_white`), ``RGB Warp``, ``RGB t max`` (the table's D
+        axis), ``RGB D Nodes`` and ``RGB Chroma Nodes`` (its shape).  The defaults are those
+        of the shipped Rec.709 table; :func:`.lens.lens_inputs` sets them from the table.
+    """
+    return panel("RGB Content", [
+        sock("INPUT", "RGB Model", "NodeSocketMenu", default="Spectral",
+             description="Doppler colour of default-basis (RGB) content. Tint: the "
+                         "illuminant's colour shifts, the surface's hue never does. "
+                         "Spectral: a smooth reflectance spectrum per RGB (Jakob & Hanika "
+                         "2019), shifted exactly"),
+        sock("INPUT", "RGB Table", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+             description="Float image of rgb_table_atlas(): one tile of Δ(k_r, k_g) per "
+                         "D node, with a one-texel replicated border"),
+        sock("INPUT", "RGB Rest White", "NodeSocketVector",
+             default=(0.9505, 1.0, 1.0888),
+             description="u = X(1)/Y(X(1)): the default illuminant's rest colour at unit "
+                         "luminance"),
+        sock("INPUT", "RGB Warp", "NodeSocketFloat", default=1.5, min_value=1e-6,
+             description="D axis: t = tanh(ln D / warp)"),
+        sock("INPUT", "RGB t max", "NodeSocketFloat", default=0.9973, min_value=1e-6,
+             description="D axis: t of the last node"),
+        sock("INPUT", "RGB D Nodes", "NodeSocketInt", default=129, min_value=3,
+             description="Nodes on the D axis (odd: the centre one is D = 1)"),
+        sock("INPUT", "RGB Chroma Nodes", "NodeSocketInt", default=31, min_value=2,
+             description="Chromaticity nodes per axis (k_r, k_g)"),
+    ], closed=True)
+
+
+def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
+    r"""The spectral model's term :math:`S\, \rho_Y(D)\, \Delta(k, D)` of one pixel
+    (:func:`starbow.addon.core.rgb_model.spectral_term`), built into ``g``.
+
+    With the group inputs of :func:`rgb_panel` (u, the table atlas and its axes) and
+    ``LUT Luminance`` (w): :math:`q = \max(c \oslash u, 0)`, :math:`S = \sum q`,
+    :math:`k = q/S` (:math:`S` floored at 1e-30: where :math:`S = 0`, :math:`q = 0` and the
+    term is 0 whatever :math:`k`), :math:`\rho_Y(D) = w\cdot(u \odot R_j(D) + (w\cdot u)
+    Q_j(D))` (the cross part only where the basis has one).  :math:`\Delta` is read
+    bilinearly in :math:`(k_r, k_g)` from two tiles of the atlas (:func:`.images.
+    rgb_table_atlas`), nodes :math:`m_0` and :math:`m_0 + 1` around the D position
+    :math:`u_D = \mathrm{clamp}(c_m + c_m \tanh(\ln D / a)/t_{max}, 0, n_D - 1)`,
+    :math:`c_m = (n_D - 1)/2` (:meth:`RGBTable.d_position`), and blended linearly in
+    :math:`u_D` (:meth:`RGBTable.lookup`).  Sample coordinates are texel centres inside a
+    tile's replicated border, so a tile never bleeds into its neighbour.  At D = 1,
+    :math:`u_D = c_m` exactly and the centre tile is exactly 0: the term is exactly 0.
+
+    Parameters
+    ----------
+    g : Graph
+        The group being built; it needs the inputs of :func:`rgb_panel` and ``LUT Luminance``.
+    c : bpy.types.NodeSocket
+        The default basis's colour :math:`c_j`.
+    ratio, cross_row : bpy.types.NodeSocket or None
+        :math:`R_j(D)` and :math:`Q_j(D)` (None: the basis has no cross term).
+    doppler : bpy.types.NodeSocket
+        The pixel's Doppler factor D (unclamped).
+    col, row : float
+        Grid position of the block.
+
+    Returns
+    -------
+    bpy.types.NodeSocket
+        The term (a vector).
+
+    References
+    ----------
+    .. [1] W. Jakob and J. Hanika, "A Low-Dimensional Function Space for Efficient Spectral
+       Upsampling", Computer Graphics Forum 38(2), 147-155 (2019), doi:10.1111/cgf.13626.
+    """
+    g.frame("Frame RGB Spectral", "RGB spectral model: S ρ_Y(D) Δ(k, D) (Jakob & Hanika "
+            "2019)", col, row)
+    gi = g.group_input("Group Input RGB", col, row)
+    u = gi["RGB Rest White"]
+    w = gi["LUT Luminance"]
+
+    # -- amount S and chromaticity k of the reflectance q = max(c/u, 0) -------------------
+    q = g.vmath("RGB Reflectance", "MAXIMUM",
+                g.vmath("RGB Over White", "DIVIDE", c, u, col=col + 1, row=row, label="c ⊘ u"),
+                (0.0, 0.0, 0.0), col=col + 2, row=row, label="q = max(c ⊘ u, 0)")
+    s = g.vmath("RGB Amount", "DOT_PRODUCT", q, (1.0, 1.0, 1.0), col=col + 3, row=row + 0.5,
+                label="S = Σ q", out=1)
+    s_floor = g.math("RGB Amount Floor", "MAXIMUM", s, 1e-30, col=col + 4, row=row + 0.5,
+                     label="max(S, 1e-30)")
+    qr, qg, _ = g.separate("RGB Reflectance XYZ", q, col + 3, row, label="q_r, q_g")
+    n = gi["RGB Chroma Nodes"]
+    last = g.math("RGB Chroma Last", "SUBTRACT", n, 1.0, col=col + 1, row=row + 1.5,
+                  label="n − 1")
+
+    def chroma_index(name, qc, r):
+        k = g.math(f"RGB k_{name}", "DIVIDE", qc, s_floor, col=col + 5, row=r, label=f"k_{name}")
+        kc = g.math(f"RGB k_{name} Clamped", "MINIMUM",
+                    g.math(f"RGB k_{name} At Least 0", "MAXIMUM", k, 0.0, col=col + 6, row=r),
+                    1.0, col=col + 7, row=r, label=f"k_{name} in [0, 1]")
+        return g.math(f"RGB Index {name}", "MULTIPLY", kc, last, col=col + 8, row=r,
+                      label=f"k_{name}·(n − 1)")
+
+    x = chroma_index("r", qr, row)
+    y = chroma_index("g", qg, row + 0.5)
+
+    # -- the D position on the table's tanh axis ------------------------------------------
+    n_d = gi["RGB D Nodes"]
+    centre = g.math("RGB D Centre", "MULTIPLY",
+                    g.math("RGB D Last", "SUBTRACT", n_d, 1.0, col=col + 1, row=row + 2.5,
+                           label="n_D − 1"),
+                    0.5, col=col + 2, row=row + 2.5, label="c_m = (n_D − 1)/2")
+    ln_d = g.math("RGB Log D", "LOGARITHM",
+                  g.math("RGB D Floor", "MAXIMUM", doppler, 1e-30, col=col + 1, row=row + 2,
+                         label="max(D, 1e-30)"),
+                  math.e, col=col + 2, row=row + 2, label="ln D")
+    t = g.math("RGB t", "TANH", g.math("RGB Log D Over Warp", "DIVIDE", ln_d, gi["RGB Warp"],
+                                       col=col + 3, row=row + 2, label="ln D / a"),
+               col=col + 4, row=row + 2, label="t = tanh(ln D / a)")
+    u_d = g.math("RGB D Position", "MULTIPLY_ADD",
+                 g.math("RGB t Ratio", "DIVIDE", t, gi["RGB t max"], col=col + 5, row=row + 2,
+                        label="t / t_max"),
+                 centre, centre, col=col + 6, row=row + 2, label="u_D = c_m + c_m t/t_max")
+    u_last = g.math("RGB D Last Index", "SUBTRACT", n_d, 1.0, col=col + 6, row=row + 2.5)
+    u_dc = g.math("RGB D Position Clamped", "MINIMUM",
+                  g.math("RGB D Position At Least 0", "MAXIMUM", u_d, 0.0, col=col + 7,
+                         row=row + 2),
+                  u_last, col=col + 8, row=row + 2, label="u_D in [0, n_D − 1]")
+    m0 = g.math("RGB Node Below", "MINIMUM",
+                g.math("RGB Floor D", "FLOOR", u_dc, col=col + 9, row=row + 2,
+                       label="⌊u_D⌋"),
+                g.math("RGB D Second Last", "SUBTRACT", n_d, 2.0, col=col + 9, row=row + 2.5,
+                       label="n_D − 2"),
+                col=col + 10, row=row + 2, label="m₀ = min(⌊u_D⌋, n_D − 2)")
+    frac = g.math("RGB D Fraction", "SUBTRACT", u_dc, m0, col=col + 11, row=row + 2,
+                  label="f = u_D − m₀")
+
+    # -- two tiles of the atlas, bilinear in (k_r, k_g) ----------------------------------
+    info = g.node("CompositorNodeImageInfo", "RGB Table Info", col + 1, row + 3,
+                  label="atlas size")
+    g.set(info.inputs[0], gi["RGB Table"])
+    width, height, _ = g.separate("RGB Table Resolution", info.outputs["Resolution"], col + 2,
+                                  row + 3, label="W, H")
+    stride = g.math("RGB Tile Stride", "ADD", n, 2.0, col=col + 2, row=row + 3.5,
+                    label="n + 2 (with the border)")
+    tiles_x = g.math("RGB Tile Columns", "FLOOR",
+                     g.math("RGB Width In Tiles", "DIVIDE", width, stride, col=col + 3,
+                            row=row + 3.5),
+                     col=col + 4, row=row + 3.5, label="tile columns ⌊W/(n + 2)⌋")
+    px = g.math("RGB Texel X", "ADD", x, 1.5, col=col + 9, row=row, label="x + 1 + ½")
+    py = g.math("RGB Texel Y", "ADD", y, 1.5, col=col + 9, row=row + 0.5, label="y + 1 + ½")
+
+    def tile_sample(tag, m, c0):
+        ty = g.math(f"RGB Tile Row {tag}", "FLOOR",
+                    g.math(f"RGB Tile Div {tag}", "DIVIDE", m, tiles_x, col=c0, row=row + 4),
+                    col=c0 + 1, row=row + 4, label="tile row ⌊m / columns⌋")
+        tx = g.math(f"RGB Tile Column {tag}", "MULTIPLY_ADD", ty,
+                    g.math(f"RGB Minus Columns {tag}", "MULTIPLY", tiles_x, -1.0, col=c0,
+                           row=row + 4.5),
+                    m, col=c0 + 2, row=row + 4, label="tile column m − row·columns")
+        uu = g.math(f"RGB Atlas U {tag}", "DIVIDE",
+                    g.math(f"RGB Atlas X {tag}", "MULTIPLY_ADD", tx, stride, px, col=c0 + 3,
+                           row=row + 4),
+                    width, col=c0 + 4, row=row + 4, label="u = (tx(n+2) + x + 1½)/W")
+        vv = g.math(f"RGB Atlas V {tag}", "DIVIDE",
+                    g.math(f"RGB Atlas Y {tag}", "MULTIPLY_ADD", ty, stride, py, col=c0 + 3,
+                           row=row + 4.5),
+                    height, col=c0 + 4, row=row + 4.5, label="v = (ty(n+2) + y + 1½)/H")
+        uv = g.combine(f"RGB Atlas UV {tag}", uu, vv, 1.0, c0 + 5, row + 4.2)
+        return g.map_uv(f"RGB Tile Sample {tag}", gi["RGB Table"], uv, "Bilinear", "Extend",
+                        "Extend", c0 + 6, row + 4.2, label=f"Δ at node m₀{tag} (Bilinear)")
+
+    lo = tile_sample("", m0, col + 3)
+    hi = tile_sample(" + 1", g.math("RGB Node Above", "ADD", m0, 1.0, col=col + 11,
+                                    row=row + 2.5, label="m₀ + 1"), col + 3.5)
+    delta = g.vmath("RGB Delta", "ADD",
+                    g.vmath("RGB Delta Low", "SCALE", lo,
+                            scale=g.math("RGB One Minus f", "SUBTRACT", 1.0, frac,
+                                         col=col + 12, row=row + 2.5, label="1 − f"),
+                            col=col + 11, row=row + 4),
+                    g.vmath("RGB Delta High", "SCALE", hi, scale=frac, col=col + 11,
+                            row=row + 4.6),
+                    col=col + 12, row=row + 4.3, label="Δ(k, D), linear in u_D")
+
+    # -- ρ_Y(D) = w·(u ⊙ R_j + (w·u) Q_j) --------------------------------------------------
+    rho = g.vmath("RGB White Ratio", "DOT_PRODUCT",
+                  g.vmath("RGB White Shifted", "MULTIPLY", u, ratio, col=col + 10, row=row + 1,
+                          label="u ⊙ R_j"),
+                  w, col=col + 11, row=row + 1, label="w·(u ⊙ R_j)", out=1)
+    if cross_row is not None:
+        wu = g.vmath("RGB White Luminance", "DOT_PRODUCT", u, w, col=col + 10, row=row + 1.5,
+                     label="w·u", out=1)
+        wq = g.vmath("RGB White Cross", "DOT_PRODUCT", cross_row, w, col=col + 10,
+                     row=row + 2.0, label="w·Q_j", out=1)
+        rho = g.math("RGB White Ratio Cross", "MULTIPLY_ADD", wu, wq, rho, col=col + 12,
+                     row=row + 1, label="ρ_Y = w·(u ⊙ R_j) + (w·u)(w·Q_j)")
+    amount = g.math("RGB Amount Times Ratio", "MULTIPLY", s, rho, col=col + 13, row=row + 1,
+                    label="S ρ_Y(D)")
+    term = g.vmath("RGB Spectral Term", "SCALE", delta, scale=amount, col=col + 13,
+                   row=row + 4.3, label="S ρ_Y(D) Δ(k, D)")
+    g.end_frame()
+    return term
+
+
+def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=None,
+                  doppler=None):
     """Build the per-pixel spectral step shared by the lens and the direct method's group.
 
     Per basis j: ``c_j ⊙ R_j(D)``, plus ``(w·c_j) Q_j(D)`` where ``cross[j]`` (the LUT's rows
@@ -414,12 +627,24 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
         outputs of a Group Input node placed for basis j, ``row``: its grid row).
     caption : callable
         ``caption(j)`` → the label of basis j's frame.
+    rgb_basis : int, optional
+        Index of the default basis (RGB content at the RGB table's temperature): its term
+        gets the *RGB Model* switch, Tint (the term as above) or Spectral (plus
+        :func:`rgb_spectral_term`).  The group then needs the inputs of :func:`rgb_panel`.
+    doppler : bpy.types.NodeSocket, optional
+        The pixel's Doppler factor; needed with ``rgb_basis``.
 
     Returns
     -------
     bpy.types.NodeSocket
         The exposed image.
     """
+    if rgb_basis is not None:
+        rgb_basis = int(rgb_basis)
+        if not 0 <= rgb_basis < n_basis or doppler is None:
+            raise ValueError(f"the RGB model needs a basis index in [0, {n_basis}) and the "
+                             f"Doppler factor, got {rgb_basis}")
+
     def lut_row(gim, j, row, col, r):
         n = g.group(f"LUT Row {row}", row_tree, col, r,
                     label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
@@ -447,6 +672,8 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
                                    label="(w·c_j) Q_j"),
                            col=8, row=r0 + 0.6, label="term j")
         g.end_frame()
+        if j == rgb_basis:
+            term = _rgb_switch(g, j, term, c, ratio, q if cross[j] else None, doppler, n_basis)
         if j == 0:
             sum_geom, sum_lut = c, term
         else:
@@ -476,3 +703,19 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
                   label="× 2^Exposure")
     g.end_frame()
     return img
+
+
+def _rgb_switch(g, j, term, c, ratio, cross_row, doppler, n_basis):
+    """Basis j's term under the *RGB Model* menu: Tint (``term``) or Spectral (plus the term
+    of :func:`rgb_spectral_term`)."""
+    r0 = 2.6 + 1.8 * n_basis
+    spec = rgb_spectral_term(g, c, ratio, cross_row, doppler, 0, r0)
+    spectral = g.vmath("RGB Spectral Sum", "ADD", term, spec, col=14, row=r0 + 4.3,
+                       label="term j + spectral term")
+    sw = g.menu_switch("RGB Model Switch", "VECTOR", ("Tint", "Spectral"), 15, r0 + 4.3,
+                       label="RGB Model")
+    gi = g.group_input("Group Input RGB Model", 14, r0 + 5)
+    g.set(sw.inputs["Menu"], gi["RGB Model"])
+    g.set(sw.inputs["Tint"], term)
+    g.set(sw.inputs["Spectral"], spectral)
+    return sw.outputs[0]
