@@ -310,3 +310,238 @@ def test_rest_is_the_tint_output_bit_for_bit(tmp_path, table, planck, group):
                                       table=table)
     np.testing.assert_array_equal(out["spectral"], out["tint"])
     np.testing.assert_array_equal(out["tint"], out["plain"])
+
+
+# --------------------------------------------------------------------------------------------
+# Resolving the model: the fallback to tint, with one warning line
+# --------------------------------------------------------------------------------------------
+
+
+def test_rgb_choice_and_its_fallbacks():
+    from starbow.addon.blender import frame
+    from starbow.addon.core.errors import StarbowError
+
+    temps = [3000.0, T0]
+    ok = frame.rgb_choice("spectral", temps, T0, "Linear Rec.709")
+    assert (ok.model, ok.basis, ok.warning) == ("spectral", 1, None)
+    assert ok.table is rgb_model.load_table("Linear Rec.709")
+    tint = frame.rgb_choice("tint", temps, T0, "Linear Rec.709")
+    assert (tint.model, tint.basis, tint.table, tint.warning) == ("tint", None, None, None)
+    # No default basis in the frame: no RGB content, nothing to say.
+    none = frame.rgb_choice("spectral", [3000.0], T0, "Linear Rec.709")
+    assert none.table is None and none.warning is None
+    # Another default temperature than the table's: tint, with the reason.
+    hot = frame.rgb_choice("spectral", [5000.0], 5000.0, "Linear Rec.709")
+    assert hot.model == "tint" and hot.table is None
+    assert "6504 K" in hot.warning and "5000 K" in hot.warning and "\n" not in hot.warning
+    for space in [s for s in ("Linear Rec.2020", "ACEScg") if s not in rgb_model.SHIPPED_SPACES]:
+        w = frame.rgb_choice("spectral", temps, T0, space)
+        assert w.model == "tint" and w.table is None and space in w.warning
+    with pytest.raises(StarbowError, match="RGB model"):
+        frame.rgb_choice("rainbow", temps, T0)
+
+
+# --------------------------------------------------------------------------------------------
+# End to end: the command line on coloured emitters, against colour-science
+# --------------------------------------------------------------------------------------------
+
+
+def _have_scipy() -> bool:
+    try:  # colour-science leaves a stand-in "scipy" (no __spec__) where SciPy is missing
+        return importlib.util.find_spec("scipy.optimize") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+#: Reflectance-like colours (max q = c/u of 0.5, the table's fitting brightness) of the four
+#: sky quadrants (tests/helpers/make_rgb_scene.py).
+QUADRANT_COLOURS = [(0.5, 0.1, 0.05), (0.1, 0.5, 0.2), (0.08, 0.15, 0.5), (0.5, 0.4, 0.08)]
+#: β along the view axis: D from 0.72 (ahead) to 1.39 (behind).
+E2E_BETA = (0.0, 0.32, 0.0)
+#: Stated tolerances of the product against colour-science's recovery + exact shift, ΔE2000
+#: relative to a white reflector at the same D, 0.72 ≤ D ≤ 1.39.  Measured (colour-science
+#: 0.4.7, cubemap and direct alike): median 0.16, worst 6.9 (red at D = 1.37; the table's own
+#: interpolation error between fits near the gamut edge, tests/test_rgb_model.py, not the
+#: wiring: the node output equals rgb_model.apply to 1e-4).  The tint model: median 22.
+E2E_MEDIAN, E2E_MAX = 1.0, 10.0
+
+
+def starbow_cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def rgb_scene(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rgb_scene")
+    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_rgb_scene.py"),
+                        str(d / "rgb_sky.blend"), json.dumps(QUADRANT_COLOURS)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return d / "rgb_sky.blend"
+
+
+@pytest.fixture(scope="module")
+def e2e_renders(rgb_scene, tmp_path_factory):
+    """Cubemap (full capture, 32-px faces) and direct renders under both models, and rest."""
+    d = tmp_path_factory.mktemp("rgb_renders")
+    out = {}
+    for method in ("cubemap", "direct"):
+        for model, beta in (("tint", E2E_BETA), ("spectral", E2E_BETA),
+                            ("spectral", (0.0, 0.0, 0.0)), ("tint", (0.0, 0.0, 0.0))):
+            key = (method, model, beta == E2E_BETA)
+            path = d / f"{method}_{model}_{int(key[2])}.exr"
+            extra = ("--capture", "full", "--face-size", "32") if method == "cubemap" else ()
+            p = starbow_cli("render", rgb_scene, "--output", path, "--velocity", *beta,
+                            "--method", method, "--rgb-model", model, *extra)
+            assert p.returncode == 0, p.stderr[-2000:]
+            assert "warning" not in p.stderr, p.stderr
+            from test_lens_nodes import read_exr
+            out[key] = read_exr(path)[..., :3].astype(np.float64)
+    return out
+
+
+def _e2e_geometry():
+    """Each pixel's D, its quadrant (the rest direction's signs of x and z) and whether it is
+    clear of the quadrant edges (6°, two map texels at 32-px faces)."""
+    cam = CameraModel(64, 32, projection="EQUIRECT", rotation=euler_matrix(math.pi / 2, 0, 0))
+    d_obs = cam.world_directions()
+    d = optics.doppler_factor(d_obs, E2E_BETA)
+    rest = optics.aberrate(d_obs, E2E_BETA)
+    quadrant = (rest[..., 0] > 0).astype(int) + 2 * (rest[..., 2] > 0).astype(int)
+    m = math.sin(math.radians(6.0))
+    clear = (np.abs(rest[..., 0]) > m) & (np.abs(rest[..., 2]) > m)
+    return d, quadrant, clear
+
+
+def _colour_science_reference(d, quadrant):
+    """Observed linear BT.709 RGB of each pixel and a white reflector's XYZ at its D.
+
+    Independent of Starbow: colour-science's Jakob 2019 fit of the quadrant's reflectance
+    q = c/u (scaled to max 0.5, the convention of tools/gen_rgb_tables.py) under its Planck
+    law at T0 (5-nm fit grid, as the generator), the exact shift L_obs(λ) = ρ(λ/D) B(λ, T0/D)
+    at 1 nm, its CIE 1931 CMFs and BT.709 matrix; the illuminant at unit luminance at rest.
+    """
+    import warnings
+
+    import colour
+    from colour.recovery.jakob2019 import find_coefficients_Jakob2019
+
+    bt709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
+    cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
+        colour.SpectralShape(360, 830, 1))
+    wl, cmf = cmfs.wavelengths, cmfs.values
+    b0 = colour.colorimetry.planck_law(wl * 1e-9, T0)
+    y_b = b0 @ cmf[:, 1]
+    u = bt709.matrix_XYZ_to_RGB @ (b0 @ cmf / y_b)
+    shape5 = colour.SpectralShape(360, 830, 5)
+    cmfs5 = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(shape5)
+    ill = colour.sd_blackbody(T0, shape5)
+    fits = []
+    for c in QUADRANT_COLOURS:
+        q = np.asarray(c) / u
+        scale = q.max() / 0.5
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            coef, _ = find_coefficients_Jakob2019(bt709.matrix_RGB_to_XYZ @ (q / scale * u),
+                                                  cmfs5, ill)
+        fits.append((coef, scale))
+    rgb = np.zeros(d.shape + (3,))
+    white = np.zeros(d.shape + (3,))
+    for idx in np.ndindex(d.shape):
+        (c0, c1, c2), scale = fits[quadrant[idx]]
+        lam = wl / d[idx]
+        x = c0 * lam ** 2 + c1 * lam + c2
+        rho = 0.5 + x / (2.0 * np.sqrt(1.0 + x * x))
+        b = colour.colorimetry.planck_law(wl * 1e-9, T0 / d[idx])  # = D⁻⁵ B(λ/D, T0)
+        rgb[idx] = scale * bt709.matrix_XYZ_to_RGB @ ((rho * b) @ cmf / y_b)
+        white[idx] = b @ cmf / y_b
+    return rgb, white
+
+
+def _delta_e_rel_white(rgb_test, rgb_ref, white_xyz):
+    import colour
+
+    m = colour.RGB_COLOURSPACES["ITU-R BT.709"].matrix_RGB_to_XYZ
+    s = 1.0 / white_xyz[..., 1:2]
+    xy_n = colour.XYZ_to_xy(white_xyz)
+    lab = [colour.XYZ_to_Lab((x @ m.T) * s, xy_n) for x in (rgb_test, rgb_ref)]
+    return colour.delta_E(lab[0], lab[1], method="CIE 2000")
+
+
+@pytest.mark.skipif(importlib.util.find_spec("colour") is None or not _have_scipy(),
+                    reason="the reference needs colour-science and SciPy")
+@pytest.mark.parametrize("method", ["cubemap", "direct"])
+def test_end_to_end_against_colour_science(e2e_renders, method):
+    d, quadrant, clear = _e2e_geometry()
+    assert d.min() < 0.73 and d.max() > 1.38 and clear.sum() > 1000
+    ref, white = _colour_science_reference(d, quadrant)
+    spectral = e2e_renders[(method, "spectral", True)]
+    tint = e2e_renders[(method, "tint", True)]
+    de = _delta_e_rel_white(spectral, ref, white)[clear]
+    de_tint = _delta_e_rel_white(tint, ref, white)[clear]
+    msg = f"spectral ΔE2000 median {np.median(de):.3g} max {de.max():.3g}; " \
+          f"tint median {np.median(de_tint):.3g}"
+    assert np.median(de) < E2E_MEDIAN and de.max() < E2E_MAX, msg
+    assert np.median(de_tint) > 10 * E2E_MEDIAN, msg  # the test tells the models apart
+
+
+@pytest.mark.parametrize("method", ["cubemap", "direct"])
+def test_cli_models_tint_is_the_old_output_and_spectral_moves_hues(e2e_renders, method):
+    d, quadrant, clear = _e2e_geometry()
+    tint = e2e_renders[(method, "tint", True)]
+    spectral = e2e_renders[(method, "spectral", True)]
+    # tint: the Planck basis's LUT on the rest colour, as before the spectral model existed
+    c = np.asarray(QUADRANT_COLOURS)[quadrant]
+    old = lut_mod.build_lut([T0]).apply(c[None], d)
+    # direct: measured 4e-6; cubemap: 2e-3 (the cube faces → equirect map → lens resampling
+    # blends in up to 0.2 % of a neighbouring quadrant near the map's seam)
+    assert pixel_error(tint[clear], old[clear]) < (1e-4 if method == "direct" else 5e-3)
+    # rest: both models are the plain render, bit for bit
+    np.testing.assert_array_equal(e2e_renders[(method, "spectral", False)],
+                                  e2e_renders[(method, "tint", False)])
+    # spectral: red ahead (D < 0.85) turns toward yellow (more green per red than tint), blue
+    # behind (D > 1.2) toward cyan (more green per blue).
+    red = clear & (quadrant == 0) & (d < 0.85)
+    blue = clear & (quadrant == 2) & (d > 1.2)
+    assert red.sum() > 20 and blue.sum() > 20
+    g_r = lambda im, sel: im[sel][:, 1] / im[sel][:, 0]  # noqa: E731
+    g_b = lambda im, sel: im[sel][:, 1] / im[sel][:, 2]  # noqa: E731
+    assert np.all(g_r(spectral, red) > 1.2 * g_r(tint, red))
+    assert np.all(g_b(spectral, blue) > 1.2 * g_b(tint, blue))
+
+
+def test_cli_bad_rgb_model_is_one_line(rgb_scene, tmp_path):
+    p = starbow_cli("render", rgb_scene, "--output", tmp_path / "o.exr", "--rgb-model", "hue")
+    assert p.returncode == 2
+    lines = [line for line in p.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("starbow: error: ") and "--rgb-model" in \
+        lines[0], p.stderr
+    assert not (tmp_path / "o.exr").exists()
+
+
+def test_cli_falls_back_to_tint_with_one_warning(tmp_path):
+    """A default temperature other than the table's 6504 K: the spectral model cannot apply;
+    the frame renders with the tint model and says why in one line."""
+    blend = tmp_path / "warm.blend"
+    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_rgb_scene.py"),
+                        str(blend), json.dumps(QUADRANT_COLOURS), "5000"],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    from test_lens_nodes import read_exr
+    out = {}
+    for model in ("spectral", "tint"):
+        p = starbow_cli("render", blend, "--output", tmp_path / f"{model}.exr", "--velocity",
+                        *E2E_BETA, "--method", "direct", "--rgb-model", model)
+        assert p.returncode == 0, p.stderr[-2000:]
+        warnings = [line for line in p.stderr.splitlines() if "warning" in line]
+        if model == "spectral":
+            assert len(warnings) == 1, p.stderr
+            assert warnings[0].startswith("starbow: warning: frame 1: the spectral RGB model "
+                                          "needs the default temperature 6504 K"), warnings
+            assert "5000 K" in warnings[0] and "tint" in warnings[0]
+        else:
+            assert warnings == [], p.stderr
+        out[model] = read_exr(tmp_path / f"{model}.exr")
+    np.testing.assert_array_equal(out["spectral"], out["tint"])
+    assert out["tint"][..., :3].max() > 0.01  # not a black image

@@ -27,7 +27,7 @@ from . import camera_bridge, compat
 from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
-__all__ = ["Compositor", "lens_compositor", "write_composite"]
+__all__ = ["Compositor", "lens_compositor", "rgb_basis", "feed_rgb_table", "write_composite"]
 
 
 
@@ -139,25 +139,45 @@ class Compositor:
         self._groups_before = None
 
 
-def lens_compositor(scene, rmap, lut, *, name="Starbow Frame"):
+def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None):
     """A temporary compositor running the Starbow Lens on ``rmap``'s basis maps.
 
-    The inputs that do not change within a frame are set (maps, canvas, LUT image); the look
-    (camera, β, effects) is set per frame with :func:`..node_groups.lens.set_lens_inputs`.
+    The inputs that do not change within a frame are set (maps, canvas, LUT image, and with
+    ``rgb`` (:class:`.frame.RGBChoice`) of the spectral model the RGB table image); the look
+    (camera, β, effects, RGB model) is set per frame with
+    :func:`..node_groups.lens.set_lens_inputs`.
     """
     names = rmap.names()
+    basis = rgb_basis(rgb)
     comp = Compositor(name, lambda: lens.build_lens_group(
-        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1))))
+        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
+        rgb_basis=basis))
     try:
         for n, m in zip(names, rmap.basis):
             comp.feed_array(n, f"Starbow Map {n}", m)
         w, h = camera_bridge.render_size(scene)
         comp.feed("Canvas", comp.own(node_images.new_canvas_image(w, h, "Starbow Canvas")))
         comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow LUT", pack=False)))
+        if basis is not None:
+            feed_rgb_table(comp, rgb.table)
     except BaseException:
         comp.remove()
         raise
     return comp
+
+
+def rgb_basis(rgb):
+    """The group's ``rgb_basis`` for an :class:`.frame.RGBChoice` (None: no RGB block)."""
+    if rgb is None or rgb.table is None:
+        return None
+    return rgb.basis
+
+
+def feed_rgb_table(comp, table, name="Starbow RGB Table", *, pack=False, label=None):
+    """Feed the spectral RGB model's table image to ``comp``'s ``RGB Table`` input."""
+    img = comp.own(node_images.new_rgb_table_image(table, name, pack=pack))
+    comp.feed("RGB Table", img, label=label)
+    return img
 
 
 #: The stamp fields turned off for the overlay (only the note, Starbow's text, is shown).

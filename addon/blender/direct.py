@@ -60,7 +60,7 @@ from ..core import optics
 from ..core.errors import StarbowError
 from ..core.settings import FrameResult
 from . import capture, compat, scene_analysis, scene_state
-from .compositor import Compositor
+from .compositor import Compositor, feed_rgb_table, rgb_basis
 from . import frame
 from .frame import black_frame_warning, capture_defaults, resolve_engine
 from .quiet import captured_output, quiet_blender
@@ -373,16 +373,21 @@ def render_passes(ctx, settings, progress=None):
                 residual=residual, warnings=list(session.warnings), timings=timings)
 
 
-def doppler_compositor(scene, temperatures, basis, lut):
-    """A temporary compositor running "Starbow Doppler" on the rendered channels ``basis``."""
+def doppler_compositor(scene, temperatures, basis, lut, rgb=None):
+    """A temporary compositor running "Starbow Doppler" on the rendered channels ``basis``
+    (with ``rgb``, a :class:`.frame.RGBChoice` of the spectral model: its table too)."""
     names = [scene_analysis.basis_name(t) for t in temperatures]
+    rgb_j = rgb_basis(rgb)
     comp = Compositor("Starbow Direct Frame", lambda: doppler.build_doppler_group(
-        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1))))
+        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
+        rgb_basis=rgb_j))
     try:
         for name, c in zip(names, basis):
             comp.feed_array(name, f"Starbow Direct {name}", c)
         comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow Direct LUT",
                                                             pack=False)))
+        if rgb_j is not None:
+            feed_rgb_table(comp, rgb.table, "Starbow Direct RGB Table")
     except BaseException:
         comp.remove()
         raise
@@ -412,21 +417,25 @@ def render(ctx, output, settings, progress=None):
     passes = render_passes(ctx, settings, progress)
     t0 = time.perf_counter()
     lut = frame.build_lut(passes["temperatures"])
+    default_t, _ = capture_defaults(ctx.camera_object, settings)
+    rgb = frame.rgb_choice(ctx.rgb_model, passes["temperatures"], default_t)
     t1 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
-    comp = doppler_compositor(ctx.scene, passes["temperatures"], passes["basis"], lut)
+    comp = doppler_compositor(ctx.scene, passes["temperatures"], passes["basis"], lut, rgb)
     try:
         try:
             times = comp.render(ctx.scene, doppler.doppler_inputs(
-                ctx.camera, ctx.velocity.beta, lut, ctx.effects, ctx.exposure), output,
-                ctx.overlay)
+                ctx.camera, ctx.velocity.beta, lut, ctx.effects, ctx.exposure,
+                rgb_table=rgb.table, rgb_model=rgb.model), output, ctx.overlay)
         except ValueError as e:
             raise StarbowError(str(e)) from None
     finally:
         comp.remove()
     timings = {**passes["timings"], "lut": t1 - t0, **times}
     warnings = list(passes["warnings"])
+    if rgb.warning:
+        warnings.append(f"frame {ctx.frame}: {rgb.warning}")
     black = black_frame_warning(ctx, lut)
     if black:
         warnings.append(black)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core import lut as lut_mod
 from ..core import optics
+from ..core import rgb_model
 from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.settings import check_engine, engine_id
@@ -25,6 +26,7 @@ from .scene_analysis import DEFAULT_TEMPERATURE
 __all__ = ["FrameContext", "frame_context", "resolve_engine", "resolve_capture",
            "resolve_face_size", "resolve_velocity", "auto_face_size", "capture_defaults",
            "build_lut", "working_space", "black_frame_warning", "overlay_text",
+           "RGBChoice", "resolve_rgb_model", "rgb_choice",
            "AUTO_FACE_MIN", "AUTO_FACE_MAX", "BLACK_RATIO"]
 
 
@@ -157,6 +159,7 @@ class FrameContext:
     exposure: float
     interpolation: str
     overlay: str | None  # the text to print on the frame, if any
+    rgb_model: str = rgb_model.DEFAULT_MODEL  # 'tint' | 'spectral' (asked for; rgb_choice)
 
 
 def frame_context(scene, frame, settings):
@@ -176,7 +179,85 @@ def frame_context(scene, frame, settings):
         effects=_effective(settings, cam, "effects", "all"),
         exposure=float(_effective(settings, cam, "exposure", 0.0)),
         interpolation=_effective(settings, cam, "interpolation", "Bicubic"),
-        overlay=overlay_text(scene, frame, v) if overlay else None)
+        overlay=overlay_text(scene, frame, v) if overlay else None,
+        rgb_model=resolve_rgb_model(cam, settings))
+
+
+def resolve_rgb_model(cam, settings):
+    """The RGB model asked for: ``settings.rgb_model``, else the camera's, else
+    :data:`..core.rgb_model.DEFAULT_MODEL`."""
+    return str(_effective(settings, cam, "rgb_model", rgb_model.DEFAULT_MODEL))
+
+
+@dataclass(frozen=True)
+class RGBChoice:
+    """How a frame's default-basis (RGB) content is coloured (:func:`rgb_choice`).
+
+    Attributes
+    ----------
+    model : str
+        The model in effect, ``'tint'`` or ``'spectral'``.
+    basis : int or None
+        Index of the default basis the spectral term applies to (None: none; the groups are
+        built without the *RGB Content* panel).
+    table : RGBTable or None
+        The spectral model's table (with ``basis``).
+    warning : str or None
+        Why the spectral model fell back to the tint model, one line.
+    """
+
+    model: str
+    basis: int | None = None
+    table: object = None
+    warning: str | None = None
+
+
+def rgb_choice(model, temperatures, default_temperature, space=None):
+    """Resolve the RGB model of a frame against its bases and the file's working space.
+
+    The spectral model needs a shipped table for the working space
+    (:data:`..core.rgb_model.SHIPPED_SPACES`) and the default temperature at the table's
+    illuminant (6504 K).  Without them it falls back to the tint model with one warning line
+    (never an error: the frame renders as before the spectral model existed).  A frame
+    without a default basis (every light has its own temperature) has no RGB content: nothing
+    to do, no warning.
+
+    Parameters
+    ----------
+    model : {'spectral', 'tint'}
+    temperatures : sequence of float
+        The frame's basis temperatures, in channel order.
+    default_temperature : float
+        The temperature of the default basis (K).
+    space : str, optional
+        The working space (default: the file's).
+
+    Returns
+    -------
+    RGBChoice
+    """
+    if model not in rgb_model.MODELS:
+        raise StarbowError(f"RGB model must be one of {', '.join(rgb_model.MODELS)}, "
+                           f"got {model!r}")
+    if model == "tint":
+        return RGBChoice("tint")
+    temps = [float(round(float(t))) for t in temperatures]
+    t0 = float(round(float(default_temperature)))
+    if t0 not in temps:
+        return RGBChoice("spectral")
+    space = space or working_space()
+    try:
+        table = rgb_model.load_table(space)
+    except ValueError:
+        return RGBChoice("tint", warning=(
+            f"the spectral RGB model has no table for the working space {space!r} (shipped: "
+            f"{', '.join(rgb_model.SHIPPED_SPACES)}): RGB content uses the tint model"))
+    if abs(t0 - table.temperature) > 0.5:
+        return RGBChoice("tint", warning=(
+            f"the spectral RGB model needs the default temperature {table.temperature:g} K "
+            f"(its table's illuminant), this one is {t0:g} K: RGB content uses the tint "
+            "model"))
+    return RGBChoice("spectral", temps.index(t0), table)
 
 
 #: The file's scene-linear working space.

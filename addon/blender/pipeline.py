@@ -130,20 +130,24 @@ def _render_cubemap(ctx, output, settings, progress):
     rmap, extra_inputs = capture_map(ctx, settings, progress)
     t1 = time.perf_counter()
     lut = frame.build_lut(rmap.temperatures)
+    rgb = frame.rgb_choice(ctx.rgb_model, rmap.temperatures, rmap.default_temperature)
     t2 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
-    comp = lens_compositor(ctx.scene, rmap, lut)
+    comp = lens_compositor(ctx.scene, rmap, lut, rgb=rgb)
     t3 = time.perf_counter()
     try:
         values = lens.lens_inputs(ctx.camera, ctx.velocity.beta, lut, ctx.effects,
-                                  ctx.exposure, interpolation=ctx.interpolation)
+                                  ctx.exposure, interpolation=ctx.interpolation,
+                                  rgb_table=rgb.table, rgb_model=rgb.model)
         times = comp.render(ctx.scene, {**values, **extra_inputs}, output, ctx.overlay)
     finally:
         comp.remove()
     cache.remember_state(ctx.scene, rmap)
     timings = {"capture": t1 - t0, "lut": t2 - t1, "compositor_setup": t3 - t2, **times}
     warnings = list(rmap.info.get("warnings", []))
+    if rgb.warning:
+        warnings.append(f"frame {ctx.frame}: {rgb.warning}")
     black = black_frame_warning(ctx, lut)
     if black:
         warnings.append(black)

@@ -7,6 +7,7 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty)
 
+from ..core import rgb_model
 from ..core import velocity as vel
 
 LIMIT = vel.BETA_LIMIT
@@ -70,6 +71,17 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
         description="Planck temperature of the basis for content without a temperature "
                     "(RGB emission, HDRIs, textures)",
         default=6504.0, min=1000.0, max=40000.0, subtype="TEMPERATURE",
+    )
+    rgb_model: EnumProperty(
+        name="RGB Colour",
+        description="Doppler colour of content without a temperature (textures, HDRIs, RGB "
+                    "emission)",
+        items=(("spectral", "Spectral", "A smooth reflectance spectrum per RGB (Jakob & "
+                                        "Hanika 2019), shifted exactly: hues change with "
+                                        "speed (needs the default temperature 6504 K)"),
+               ("tint", "Tint", "The illuminant's colour shifts, the surface's hue never "
+                                "does")),
+        default=rgb_model.DEFAULT_MODEL,
     )
     method: EnumProperty(
         name="Method",

@@ -372,7 +372,8 @@ class LiveSession:
         try:
             node, img = (_map_image(tree) if tree is not None else (None, None))
             if img is not None and tree.get("starbow_camera") == cam.name \
-                    and _linked_passes(node) == set(names):
+                    and _linked_passes(node) == set(names) \
+                    and tree.get("starbow_rgb_model") == cam.starbow.rgb_model:
                 _repoint(img, path)
             else:
                 # 1: Live built the first Starbow tree; 2: it replaced set-up's.

@@ -52,8 +52,8 @@ from bpy_extras import anim_utils
 from ...node_groups import images as node_images
 from ...node_groups import lens
 from ..blender import cache, camera_bridge, compat
-from ..blender.compositor import Compositor
-from ..blender.frame import build_lut
+from ..blender.compositor import Compositor, feed_rgb_table, rgb_basis
+from ..blender.frame import build_lut, rgb_choice
 from ..core import velocity as vel
 from ..core.errors import StarbowError
 from .common import Progress, bake_current_frame, busy, describe_map, one_line, run_reporting
@@ -392,26 +392,33 @@ def _fresh_name(collection, base):
     return f"{base} {k}"
 
 
-def build_compositor(scene, cam, rmap, map_path):
+def build_compositor(scene, cam, rmap, map_path, warnings=None):
     """Make the "Starbow Compositor" tree of ``scene`` from a baked map; returns the tree.
 
     The tree is the shared builder's (:class:`..blender.compositor.Compositor`) with the map
-    read from its file, a packed LUT and drivers from the camera.  The previous set-up of
-    ``scene`` (if any) is replaced; the group it replaced stays the one
-    :func:`remove_compositor` restores.
+    read from its file, a packed LUT (and, for the spectral RGB model, its packed table) and
+    drivers from the camera.  The previous set-up of ``scene`` (if any) is replaced; the
+    group it replaced stays the one :func:`remove_compositor` restores.  Why the spectral RGB
+    model fell back to tint, if it did, is appended to ``warnings``; the model the tree
+    shows is its ``starbow_rgb_model`` (the camera's setting when it was built).
     """
     model = camera_bridge.camera_model(scene, cam)
     s = cam.starbow
     lut = build_lut(rmap.temperatures)
+    rgb = rgb_choice(s.rgb_model, rmap.temperatures, rmap.default_temperature)
+    if rgb.warning and warnings is not None:
+        warnings.append(rgb.warning)
     names = rmap.names()
     values = lens.lens_inputs(model, (0.0, 0.0, 0.0), lut, s.effects, s.exposure,
-                              interpolation=s.interpolation)
+                              interpolation=s.interpolation, rgb_table=rgb.table,
+                              rgb_model=rgb.model)
 
     # Fresh names: build_lens_group rebuilds a group of the same name in place, and the old
     # set-up must stay intact until the new one is complete.
     comp = Compositor(_fresh_name(bpy.data.node_groups, TREE_NAME), lambda: lens.build_lens_group(
         len(names), name=_fresh_name(bpy.data.node_groups, LENS_GROUP), basis_names=names,
-        cross_terms=list(lut.flagged.any(axis=1))), node_name=LENS_NODE)
+        cross_terms=list(lut.flagged.any(axis=1)), rgb_basis=rgb_basis(rgb)),
+        node_name=LENS_NODE)
     try:
         tree, group = comp.tree, comp.group
         tree[TAG] = scene.name
@@ -431,7 +438,11 @@ def build_compositor(scene, cam, rmap, map_path):
         canvas = comp.own(node_images.new_canvas_image(w, h, f"Starbow Canvas ({scene.name})"))
         lut_img = comp.own(node_images.new_lut_image(lut, f"Starbow LUT ({scene.name})",
                                                      pack=True))
-        for idb in (img, canvas, lut_img):
+        parts = [img, canvas, lut_img]
+        if rgb_basis(rgb) is not None:
+            parts.append(feed_rgb_table(comp, rgb.table, f"Starbow RGB Table ({scene.name})",
+                                        pack=True, label="Starbow RGB Table"))
+        for idb in parts:
             idb[PART_TAG] = scene.name
         src = None
         for name in names:
@@ -454,6 +465,7 @@ def build_compositor(scene, cam, rmap, map_path):
     tree["starbow_camera"] = cam.name
     tree["starbow_velocity_mode"] = s.velocity_mode
     tree["starbow_map"] = map_path
+    tree["starbow_rgb_model"] = s.rgb_model
 
     old_trees = compositor_trees(scene)
     displaced = compat.install_lens_effect(scene, tree)
@@ -495,7 +507,7 @@ class STARBOW_OT_setup_compositor(bpy.types.Operator):
     """Bake the current frame's radiance map and make the scene's compositor the relativistic \
 lens, driven by the camera (β, rotation, exposure, focal length): F12 and the viewport \
 compositor then show it without rendering the scene again. Run it again after changing \
-Effects, Interpolation, the resolution or the camera's position"""
+Effects, Interpolation, RGB Colour, the resolution or the camera's position"""
 
     bl_idname = "starbow.setup_compositor"
     bl_label = "Set Up Relativistic Compositor"
@@ -531,7 +543,8 @@ Effects, Interpolation, the resolution or the camera's position"""
                     bake_motion_velocity(scene, cam, frames)
                     progress.step_done(f"keyed the camera's motion β on frames "
                                        f"{frames[0]}-{frames[-1]}")
-                tree = build_compositor(scene, cam, rmap, path)
+                rgb_warnings = []
+                tree = build_compositor(scene, cam, rmap, path, rgb_warnings)
                 prune_maps(scene)
             finally:
                 progress.end()
@@ -539,7 +552,7 @@ Effects, Interpolation, the resolution or the camera's position"""
             scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
             if self.viewport:
                 _set_viewports(context, "CAMERA", ("DISABLED",))
-            for w in rmap.info.get("warnings", []):
+            for w in list(rmap.info.get("warnings", [])) + rgb_warnings:
                 self.report({"WARNING"}, one_line(w))
             if not bpy.data.filepath:
                 self.report({"WARNING"}, "The .blend is not saved: the radiance map is in the "
@@ -547,7 +560,8 @@ Effects, Interpolation, the resolution or the camera's position"""
                                          "to keep it next to the file")
             self.report({"INFO"}, f"{tree.name}: frame {rmap.frame}, "
                                   f"{len(rmap.temperatures)} bases; set up again after changing "
-                                  "Effects, Interpolation, resolution or camera position")
+                                  "Effects, Interpolation, RGB Colour, resolution or camera "
+                                  "position")
             return {"FINISHED"}
 
         return run_reporting(self, run)

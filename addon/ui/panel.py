@@ -3,7 +3,7 @@
 
 import bpy
 
-from ..blender import compat, props
+from ..blender import compat, frame, props
 from ..core.errors import StarbowError
 
 
@@ -48,6 +48,12 @@ class STARBOW_PT_camera(bpy.types.Panel):
 
         col = layout.column(heading="Spectrum")
         col.prop(s, "default_temperature")
+        row = col.row()
+        # Greyed out where the spectral model falls back to tint (another default temperature
+        # than its table's, a working space without a table).
+        t = s.default_temperature
+        row.active = s.rgb_model == "tint" or frame.rgb_choice("spectral", [t], t).warning is None
+        row.prop(s, "rgb_model")
 
         col = layout.column(heading="Capture")
         col.prop(s, "method")
