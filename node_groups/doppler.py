@@ -17,6 +17,7 @@ applies the Doppler–searchlight LUT (:meth:`DopplerLUT.apply`)::
                            LUT ──► Starbow LUT Position ◄──┘
                                          │ u
     Basis j ──────────────┬──► c_j ⊙ R_j(D) + (w·c_j) Q_j(D)     (Q only where flagged)
+                          │    default basis, Spectral: + S ρ_Y(D) Δ(k, D)  (rgb_model)
                           ▼
        Effects: Geometry Σ c_j │ All Σ term j │ Doppler D⁵ Σ term j   × 2^Exposure ──► Image
 

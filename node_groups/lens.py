@@ -24,6 +24,7 @@ Structure (each step is its own, reusable node group, from :mod:`.subgroups`)::
                        │ c_j                  └─► Starbow LUT Row n + j ──► Q_j(D)
                        ▼
        term j = c_j ⊙ R_j(D) + (w·c_j) Q_j(D)        (DopplerLUT.apply; Q only if flagged)
+       default basis, RGB Model Spectral: + S ρ_Y(D) Δ(k, D)   (rgb_model.spectral_term)
        Effects: Geometry Σ c_j │ All Σ term j │ Doppler D⁵ Σ term j
                        │
               × 2^Exposure ──► Image          (and D ──► Doppler Factor)

@@ -17,8 +17,10 @@ asset of ``node_groups/starbow_nodes.blend`` (:mod:`.build_library`):
 
 plus what the two top-level groups (:mod:`.lens`, :mod:`.doppler`) share in their own trees:
 the per-pixel spectral step (:func:`spectral_step`, :meth:`DopplerLUT.apply` and the effects
-switch) and the interface specs of their common inputs (:func:`look_and_camera_sockets`,
-:func:`lut_panel`).  The compositor facts the builders rely on are listed in :mod:`.lens`.
+switch), the spectral RGB model's term of the default basis (:func:`rgb_spectral_term`, kept
+apart from the Planck bases' step: :func:`starbow.addon.core.rgb_model.spectral_term`) and the
+interface specs of their common inputs (:func:`look_and_camera_sockets`, :func:`lut_panel`,
+:func:`rgb_panel`).  The compositor facts the builders rely on are listed in :mod:`.lens`.
 """
 
 from __future__ import annotations

@@ -545,3 +545,136 @@ def test_cli_falls_back_to_tint_with_one_warning(tmp_path):
         out[model] = read_exr(tmp_path / f"{model}.exr")
     np.testing.assert_array_equal(out["spectral"], out["tint"])
     assert out["tint"][..., :3].max() > 0.01  # not a black image
+
+
+# --------------------------------------------------------------------------------------------
+# The camera setting, the panel row and the Set Up Compositor operator
+# --------------------------------------------------------------------------------------------
+
+UI = '''
+import starbow
+from starbow.addon.blender import pipeline
+from starbow.addon.core import rgb_model
+from starbow.addon.ui import op_setup_compositor as osc
+from starbow.addon.ui import panel
+
+blend, out = sys.argv[1], sys.argv[2]
+starbow.register()
+bpy.ops.wm.open_mainfile(filepath=blend)
+scene = bpy.context.scene
+exr_output(scene)
+cam = scene.camera
+s = cam.starbow
+s.capture, s.face_size, s.samples = "full", 32, 1
+s.velocity_mode, s.velocity = "WORLD", (0.0, 0.32, 0.0)
+r = {"default": s.rgb_model, "items": [i.identifier for i in
+                                       s.bl_rna.properties["rgb_model"].enum_items]}
+
+class Layout:
+    """Records the properties the panel draws and whether their row is active."""
+    def __init__(self, log, active=True):
+        self.log, self.active = log, active
+    def __getattr__(self, name):
+        return lambda *a, **k: None
+    def _child(self, **k):
+        return Layout(self.log, self.active)
+    box = row = column = _child
+    def __setattr__(self, name, value):
+        object.__setattr__(self, name, value)
+    def prop(self, data, name, **k):
+        self.log.append([name, bool(self.active)])
+
+class PanelContext:
+    def __init__(self):
+        self.scene, self.object, self.camera = scene, cam, cam.data
+
+def draw():
+    log = []
+    stub = type("PanelStub", (), {})()
+    stub.layout = Layout(log)
+    panel.STARBOW_PT_camera.draw(stub, PanelContext())
+    return [p for p in log if p[0] == "rgb_model"]
+
+class Op:
+    viewport = False
+    def __init__(self):
+        self.reports = []
+    def report(self, kind, message):
+        self.reports.append([sorted(kind)[0], message])
+
+def setup():
+    op = Op()
+    res = osc.STARBOW_OT_setup_compositor.execute(op, bpy.context)
+    tree = scene.compositing_node_group
+    node = tree.nodes["Starbow Lens"]
+    img = tree.nodes.get("Starbow RGB Table")
+    return dict(result=sorted(res), reports=op.reports, tree_model=tree["starbow_rgb_model"],
+                menu=node.inputs["RGB Model"].default_value if "RGB Model" in node.inputs
+                else None,
+                table_packed=img is not None and img.image.packed_file is not None)
+
+r["panel_spectral"] = draw()
+try:
+    s.rgb_model = "hue"
+    r["bad"] = "accepted"
+except TypeError as e:
+    r["bad"] = str(e).splitlines()[0]
+
+r["setup_spectral"] = setup()
+f12_spectral = f12(scene, os.path.join(out, "f12_spectral.exr"))
+fs = dict(face_size=32, samples=1, capture="full")
+pipeline.render_frame(scene, 1, os.path.join(out, "cam.exr"), pipeline.FrameSettings(**fs))
+cam_spectral = read_rgb(os.path.join(out, "cam.exr"))
+pipeline.render_frame(scene, 1, os.path.join(out, "over.exr"),
+                      pipeline.FrameSettings(rgb_model="tint", **fs))
+override_tint = read_rgb(os.path.join(out, "over.exr"))
+r["f12_vs_pipeline_spectral"] = float(np.abs(f12_spectral - cam_spectral).max()
+                                      / cam_spectral.max())
+
+s.rgb_model = "tint"
+r["setup_tint"] = setup()
+f12_tint = f12(scene, os.path.join(out, "f12_tint.exr"))
+pipeline.render_frame(scene, 1, os.path.join(out, "cam_tint.exr"), pipeline.FrameSettings(**fs))
+cam_tint = read_rgb(os.path.join(out, "cam_tint.exr"))
+r["override_is_camera_tint"] = bool(np.array_equal(override_tint, cam_tint))
+r["f12_vs_pipeline_tint"] = float(np.abs(f12_tint - cam_tint).max() / cam_tint.max())
+r["spectral_vs_tint"] = float(np.abs(cam_spectral - cam_tint).max() / cam_tint.max())
+
+s.rgb_model = "spectral"
+s.default_temperature = 5000.0
+r["panel_warm"] = draw()
+r["setup_warm"] = setup()
+report(**r)
+'''
+
+
+def test_camera_setting_panel_and_setup_compositor(rgb_scene, tmp_path):
+    from test_ui import run_script
+
+    import shutil
+    shutil.copy(rgb_scene, tmp_path / "rgb_sky.blend")
+    out = tmp_path / "out"
+    out.mkdir()
+    r, p = run_script(tmp_path, "rgb_ui", UI, tmp_path / "rgb_sky.blend", out, timeout=600)
+    assert r["default"] == rgb_model.DEFAULT_MODEL == "spectral"
+    assert set(r["items"]) == set(rgb_model.MODELS) and len(r["items"]) == 2
+    assert r["panel_spectral"] == [["rgb_model", True]]
+    assert "hue" in r["bad"] and r["bad"] != "accepted"
+    sp = r["setup_spectral"]
+    assert sp["result"] == ["FINISHED"] and sp["menu"] == "Spectral" and sp["table_packed"]
+    assert sp["tree_model"] == "spectral" and not [m for m in sp["reports"]
+                                                   if m[0] == "WARNING" and "RGB" in m[1]]
+    assert r["f12_vs_pipeline_spectral"] < 1e-5  # F12 from the set-up is the command line's
+    tint = r["setup_tint"]
+    assert tint["menu"] is None and not tint["table_packed"] and tint["tree_model"] == "tint"
+    assert r["f12_vs_pipeline_tint"] < 1e-5
+    assert r["override_is_camera_tint"]  # FrameSettings.rgb_model overrides the camera's
+    assert r["spectral_vs_tint"] > 0.05
+    # 5000 K: the row is greyed out and set-up falls back to tint with one warning
+    assert r["panel_warm"] == [["rgb_model", False]]
+    warm = r["setup_warm"]
+    assert warm["result"] == ["FINISHED"] and warm["menu"] is None
+    rgb_warnings = [m for m in warm["reports"] if "spectral RGB model" in m[1]]
+    assert len(rgb_warnings) == 1 and rgb_warnings[0][0] == "WARNING", warm["reports"]
+    assert "6504 K" in rgb_warnings[0][1] and "\\n" not in rgb_warnings[0][1]
+    assert "Traceback" not in p.stderr
