@@ -421,12 +421,12 @@ def rgb_panel():
              description="Float image of rgb_table_atlas(): one tile of Δ(k_r, k_g) per "
                          "D node, with a one-texel replicated border"),
         sock("INPUT", "RGB Rest White", "NodeSocketVector",
-             default=(0.9505, 1.0, 1.0888),
+             default=(1.0430537, 0.9836057, 1.0355966),
              description="u = X(1)/Y(X(1)): the default illuminant's rest colour at unit "
                          "luminance"),
         sock("INPUT", "RGB Warp", "NodeSocketFloat", default=1.5, min_value=1e-6,
              description="D axis: t = tanh(ln D / warp)"),
-        sock("INPUT", "RGB t max", "NodeSocketFloat", default=0.9973, min_value=1e-6,
+        sock("INPUT", "RGB t max", "NodeSocketFloat", default=0.99732485, min_value=1e-6,
              description="D axis: t of the last node"),
         sock("INPUT", "RGB D Nodes", "NodeSocketInt", default=129, min_value=3,
              description="Nodes on the D axis (odd: the centre one is D = 1)"),

@@ -76,12 +76,12 @@ def random_colours(h, w, seed=0):
 
 
 def render_doppler(path, channels, camera, beta, planck, effects="all", exposure=0.0,
-                   model="spectral", rgb_basis=None, table=None):
+                   model="spectral", rgb_basis=None, table=None, device="CPU"):
     """Composite the Doppler group on per-pixel channels; (H, W, 4), top row first."""
     group = doppler.build_doppler_group(len(channels),
                                         cross_terms=list(planck.flagged.any(axis=1)),
                                         rgb_basis=rgb_basis)
-    comp = Compositor(camera.width, camera.height)
+    comp = Compositor(camera.width, camera.height, device)
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
@@ -102,10 +102,10 @@ def render_doppler(path, channels, camera, beta, planck, effects="all", exposure
 
 
 def render_lens_rgb(path, maps, camera, beta, planck, effects="all", exposure=0.0,
-                    model="spectral", rgb_basis=None, table=None, output="Image"):
+                    model="spectral", rgb_basis=None, table=None, output="Image", device="CPU"):
     group = lens.build_lens_group(len(maps), cross_terms=list(planck.flagged.any(axis=1)),
                                   rgb_basis=rgb_basis)
-    comp = Compositor(camera.width, camera.height)
+    comp = Compositor(camera.width, camera.height, device)
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
@@ -210,6 +210,12 @@ def test_group_interface_has_the_rgb_panel_only_when_asked():
     assert {"RGB Model", "RGB Table", "RGB Rest White", "RGB Warp", "RGB t max",
             "RGB D Nodes", "RGB Chroma Nodes"} <= names(rgb)
     assert rgb.interface.items_tree["RGB Model"].default_value == "Spectral"
+    # the defaults are the shipped table's (a group used without lens_inputs still works)
+    table = rgb_model.load_table("Linear Rec.709")
+    v = lens.rgb_inputs(table)
+    for key in ("RGB Rest White", "RGB Warp", "RGB t max", "RGB D Nodes", "RGB Chroma Nodes"):
+        np.testing.assert_allclose(rgb.interface.items_tree[key].default_value, v[key],
+                                   rtol=1e-6, err_msg=key)
     with pytest.raises(ValueError, match="basis index"):
         doppler.build_doppler_group(2, name="Starbow Test Bad", rgb_basis=2)
     for t in (plain, rgb):
@@ -310,6 +316,59 @@ def test_rest_is_the_tint_output_bit_for_bit(tmp_path, table, planck, group):
                                       table=table)
     np.testing.assert_array_equal(out["spectral"], out["tint"])
     np.testing.assert_array_equal(out["tint"], out["plain"])
+
+
+_GPU_SCRIPT = textwrap.dedent("""
+    import sys
+    sys.path.insert(0, sys.argv[1])
+    import numpy as np
+    import test_rgb_wiring as t
+    out = sys.argv[2]
+    table = t.rgb_model.load_table("Linear Rec.709")
+    planck = t.lut_mod.build_lut([1500.0, t.T0, 12000.0])
+    rot = t.euler_matrix(1.3, 0.1, 0.5)
+    cam = t.CameraModel(48, 32, lens=12.0, rotation=rot)
+    beta = 0.9 * rot[:, 0]
+    chans = [t.random_colours(32, 48, k) for k in range(3)]
+    maps = t.make_maps(3)
+    for dev in ("CPU", "GPU"):
+        np.save(f"{out}/doppler_{dev}.npy", t.render_doppler(
+            f"{out}/d_{dev}.exr", chans, cam, beta, planck, rgb_basis=1, table=table,
+            device=dev))
+        np.save(f"{out}/lens_{dev}.npy", t.render_lens_rgb(
+            f"{out}/l_{dev}.exr", maps, cam, beta, planck, rgb_basis=1, table=table,
+            device=dev))
+    d = t.optics.doppler_factor(cam.world_directions(), beta)
+    c64 = [c.astype(np.float64) for c in chans]
+    np.save(f"{out}/doppler_ref.npy", t.doppler_reference(c64, d, planck, 1, "spectral", "all",
+                                                           0.0, table))
+    np.save(f"{out}/doppler_tint.npy", t.doppler_reference(c64, d, planck, 1, "tint", "all",
+                                                            0.0, table))
+    print("DONE")
+""")
+
+
+def test_cpu_and_gpu_compositor_devices_agree(tmp_path):
+    """The spectral block on the GPU compositor device gives the CPU's image (and the
+    reference).  Where Blender runs the GPU device on the CPU (Mesa's llvmpipe here), this
+    checks the GPU code path's nodes and texel conventions, not a GPU's texture filtering."""
+    from test_lens_nodes import gpu_compositor_probe
+
+    gpu_compositor_probe(tmp_path)
+    script = tmp_path / "gpu.py"
+    script.write_text(_GPU_SCRIPT)
+    p = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), str(tmp_path)],
+                       capture_output=True, text=True, timeout=600, cwd=str(ROOT))
+    assert p.returncode == 0 and "DONE" in p.stdout, (p.stderr or p.stdout)[-2000:]
+    ref = np.load(tmp_path / "doppler_ref.npy")
+    tint = np.load(tmp_path / "doppler_tint.npy")
+    for name in ("doppler", "lens"):
+        cpu = np.load(tmp_path / f"{name}_CPU.npy")[..., :3]
+        gpu = np.load(tmp_path / f"{name}_GPU.npy")[..., :3]
+        assert np.all(np.isfinite(gpu))
+        assert pixel_error(gpu, cpu) < TOL, name
+    gpu = np.load(tmp_path / "doppler_GPU.npy")[..., :3]
+    assert pixel_error(gpu, ref, tint) < TOL
 
 
 # --------------------------------------------------------------------------------------------
