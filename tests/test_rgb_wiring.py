@@ -16,10 +16,11 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-import os
+import shutil
 import subprocess
 import sys
 import textwrap
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 OpenEXR = pytest.importorskip("OpenEXR")
 
-from test_lens_nodes import Compositor, euler_matrix, make_maps, rel_error, unit  # noqa: E402
+from test_lens_nodes import Compositor, euler_matrix, make_maps, read_exr, unit  # noqa: E402
 
 from starbow.addon.core import lut as lut_mod  # noqa: E402
 from starbow.addon.core import optics, remap, rgb_model, settings  # noqa: E402
@@ -59,7 +60,6 @@ def planck_cross():
     base = lut_mod.build_lut([T0])
     cross = np.array(base.cross, dtype=np.float64) + 0.05 * base.ratio[..., ::-1]  # smooth in D
     flagged = np.ones_like(base.flagged, dtype=bool)
-    from dataclasses import replace
     return replace(base, cross=cross, flagged=flagged)
 
 
@@ -455,7 +455,6 @@ def e2e_renders(rgb_scene, tmp_path_factory):
                             "--method", method, "--rgb-model", model, *extra)
             assert p.returncode == 0, p.stderr[-2000:]
             assert "warning" not in p.stderr, p.stderr
-            from test_lens_nodes import read_exr
             out[key] = read_exr(path)[..., :3].astype(np.float64)
     return out
 
@@ -587,7 +586,6 @@ def test_cli_falls_back_to_tint_with_one_warning(tmp_path):
                         str(blend), json.dumps(QUADRANT_COLOURS), "5000"],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
-    from test_lens_nodes import read_exr
     out = {}
     for model in ("spectral", "tint"):
         p = starbow_cli("render", blend, "--output", tmp_path / f"{model}.exr", "--velocity",
@@ -710,7 +708,6 @@ report(**r)
 def test_camera_setting_panel_and_setup_compositor(rgb_scene, tmp_path):
     from test_ui import run_script
 
-    import shutil
     shutil.copy(rgb_scene, tmp_path / "rgb_sky.blend")
     out = tmp_path / "out"
     out.mkdir()
