@@ -128,8 +128,9 @@ def render_lens_rgb(path, maps, camera, beta, planck, effects="all", exposure=0.
 
 
 #: Float32 node graph against the float64 model, relative to the pixel's scale
-#: (:func:`pixel_error`), over D from 0.02 to 45 (β = 0.999) and saturated colours whose
-#: spectral term reaches 100× c (measured: at most 1.1e-4, at β = 0.999; 3e-5 at β ≤ 0.9).
+#: (:func:`pixel_error`), over D from 0.044 to 11 (β = 0.999) and random colours, saturated
+#: (up to 40), black and out of gamut (measured: 1.1e-4 at β = 0.999, 7e-5 at β = 0.9, 2e-5
+#: with the tint model).
 TOL = 2e-4
 
 
