@@ -735,3 +735,56 @@ def test_camera_setting_panel_and_setup_compositor(rgb_scene, tmp_path):
     assert len(rgb_warnings) == 1 and rgb_warnings[0][0] == "WARNING", warm["reports"]
     assert "6504 K" in rgb_warnings[0][1] and "\\n" not in rgb_warnings[0][1]
     assert "Traceback" not in p.stderr
+
+
+LIVE = r'''
+import starbow
+from starbow.addon.blender import compat
+from starbow.addon.ui import op_live
+starbow.register()
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+scene = bpy.context.scene
+exr_output(scene)
+cam = scene.camera
+cam.starbow.live_face_size, cam.starbow.live_samples = 16, 1
+renders = []
+bpy.app.handlers.render_pre.append(lambda sc, *a: renders.append(sc.camera.name))
+
+def state():
+    tree = compat.compositor_group(scene)
+    node = tree.nodes["Starbow Lens"]
+    return dict(model=tree.get("starbow_rgb_model"), table="Starbow RGB Table" in tree.nodes,
+                menu=node.inputs["RGB Model"].default_value if "RGB Model" in node.inputs
+                else None)
+
+r = {}
+cam.starbow.live = True
+s = op_live.session_for(scene)
+steps = [s.tick() for _ in range(8)]
+r["steps"] = steps
+r["spectral"] = state()
+n = len(renders)
+cam.starbow.rgb_model = "tint"
+r["tint_step"] = s.tick()
+r["tint"] = state()
+cam.starbow.rgb_model = "spectral"
+r["back_step"] = s.tick()
+r["back"] = state()
+r["renders_after_capture"] = len(renders) - n
+cam.starbow.live = False
+report(**r)
+'''
+
+
+def test_live_preview_follows_the_rgb_model(rgb_scene, tmp_path):
+    from test_ui import run_script
+
+    shutil.copy(rgb_scene, tmp_path / "rgb_sky.blend")
+    r, p = run_script(tmp_path, "rgb_live", LIVE, tmp_path / "rgb_sky.blend", timeout=600)
+    assert "done" in r["steps"], r["steps"]
+    assert r["spectral"] == {"model": "spectral", "table": True, "menu": "Spectral"}
+    assert r["tint_step"] == "cached" and r["back_step"] == "cached"
+    assert r["tint"] == {"model": "tint", "table": False, "menu": None}
+    assert r["back"] == r["spectral"]
+    assert r["renders_after_capture"] == 0  # rebuilt from the same map, nothing captured
+    assert "Traceback" not in p.stderr

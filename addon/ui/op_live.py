@@ -7,7 +7,8 @@ again from the camera's new position, at the preview's face size (``live_face_si
 matched to the preview's width) and sample count (``live_samples``, default 4), and the
 viewport compositor shows it through the Set-up lens (the same lens group, LUT, effects and
 drivers as Set Up Relativistic Compositor and the final render: only the map's resolution and
-samples differ).  The capture runs one cube face per timer tick
+samples differ; switching the camera's *RGB Colour* rebuilds it from the same map).  The
+capture runs one cube face per timer tick
 (:func:`..blender.capture.capture_steps`; between ticks the scene is exactly the user's), the
 newest request wins (a request the camera or frame has left is dropped unfinished), and the
 status bar shows ``Starbow Live: frame 12, face 3/6``.
@@ -414,7 +415,7 @@ class LiveSession:
         hit = cached_map(want.key)
         if hit is not None:
             self._drop()
-            if self.shown != want.key:
+            if self.shown != want.key or self.rgb_stale():
                 self.show(want, *hit)
             self.status = f"Starbow Live: frame {want.frame} (cached preview map, " \
                           f"{want.describe()})"
@@ -451,9 +452,17 @@ class LiveSession:
         hit = cached_map(want.key)
         if hit is None:
             return False
-        if self.shown != want.key:
+        if self.shown != want.key or self.rgb_stale():
             self.show(want, *hit)
         return True
+
+    def rgb_stale(self):
+        """Whether the compositor shows another RGB model than the camera's (it was switched
+        while Live runs): the next tick rebuilds it from the same map, with no capture."""
+        tree = _tree(self.scene)
+        s = getattr(self.scene.camera, "starbow", None)
+        return (tree is not None and s is not None
+                and tree.get("starbow_rgb_model") != s.rgb_model)
 
     def suspend(self):
         """Undo what Live changed (kept running: :meth:`tick` or :meth:`show_cached` shows the
