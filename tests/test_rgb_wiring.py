@@ -185,6 +185,18 @@ def test_atlas_layout_and_border(table):
         :, table.center_index % cols * s:][:, :s] == 0.0)
 
 
+def test_atlas_docstring_example_runs():
+    import doctest
+
+    finder = doctest.DocTestFinder()
+    runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    tests = [t for t in finder.find(images) if t.examples]
+    assert any(t.name.endswith("rgb_table_atlas") for t in tests)
+    for t in tests:
+        runner.run(t)
+    assert runner.failures == 0
+
+
 def test_rgb_inputs(table, planck):
     v = lens.rgb_inputs(table, "tint")
     assert v["RGB Model"] == "Tint" and v["RGB D Nodes"] == 129 and v["RGB Chroma Nodes"] == 31
