@@ -7,8 +7,7 @@ sharpness where D > 1.
 * The colour-shift panel: its layout and labels (D from ``optics``, exposures from a
   colour-science integration of Planck's law), the scene's colours at rest, the tint model's
   unchanged hues, and the spectral model's hue shift (red toward yellow approaching, green
-  toward red receding).  The last needs ``FrameSettings.rgb_model`` wired into the compositor,
-  which lands separately: until then it is an expected failure (``SPECTRAL_WIRED``).
+  toward red receding), and every tile against Starbow's numpy model.
 """
 
 import colorsys
@@ -28,11 +27,6 @@ from starbow.addon.core.errors import StarbowError
 from starbow.addon.core.settings import FrameSettings
 
 ROOT = Path(__file__).resolve().parents[1]
-
-#: The spectral hue-shift test passes once ``rgb_model`` reaches the compositor (branch
-#: h-rgbwire); until then the tint and spectral tiles are identical.  Set True after the merge.
-SPECTRAL_WIRED = False
-
 
 # --------------------------------------------------------------------------------------------
 # Which method renders each image (pure)
@@ -248,9 +242,6 @@ def test_colour_panel_tint_model_keeps_each_hue(colour_panel):
 
 
 @pytest.mark.blender
-@pytest.mark.xfail(not SPECTRAL_WIRED, strict=False,
-                   reason="FrameSettings.rgb_model reaches the compositor with branch "
-                          "h-rgbwire; until then the spectral tiles equal the tint tiles")
 def test_colour_panel_spectral_model_shifts_hue_toward_shorter_wavelengths_approaching(
         colour_panel):
     """Approaching (D < 1) the light left at longer wavelengths: a red reflectance's rising
@@ -291,12 +282,7 @@ def _predicted_display(rgb, centre, beta, model, exposure):
 
 
 @pytest.mark.blender
-@pytest.mark.parametrize("model", [
-    "tint",
-    pytest.param("spectral", marks=pytest.mark.xfail(
-        not SPECTRAL_WIRED, strict=False,
-        reason="FrameSettings.rgb_model reaches the compositor with branch h-rgbwire")),
-])
+@pytest.mark.parametrize("model", ["tint", "spectral"])
 def test_colour_panel_matches_the_numpy_rgb_model(colour_panel, model):
     """Each plain panel's rendered colour against :func:`_predicted_display`, to 0.05 of the
     display range (the panels' own D, sampling noise and the 8-bit PNG)."""
