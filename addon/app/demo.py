@@ -8,11 +8,17 @@ What it writes (``--quick``: smaller images and a fly-through of 7 frames instea
   sheet ``penrose_terrell.png`` and ``penrose_terrell_fit.png``, the centre sphere's outline with
   the circle fitted to it (:func:`outline_circle`);
 * the tunnel in 360° (equirectangular, β = 0.9): ``vr360_{a,b,c,d}.png`` and ``vr360_tunnel.png``;
+* the colour shift (red, green, blue, yellow and a checker, RGB emission, approached and left
+  behind at β = 0.1 … 0.6 under both RGB models): ``colour_shift_{tint,spectral}_*.png`` and
+  the sheet ``colour_shift.png``;
 * the fly-through (β from 0 to 0.99 in 3 s, with the β/γ/time overlay):
   ``flythrough/frame_####.png``, ``flythrough.gif``, ``flythrough.mp4`` (when Blender has FFmpeg)
   and the sheet ``flythrough.png``;
-* each scene's ``.blend``, ``measurements.json`` (circle fits, per-frame β, γ and times) and
-  ``cache/`` (the stills' radiance maps).
+* each scene's ``.blend`` and ``measurements.json`` (how each image was rendered, circle fits,
+  per-frame β, γ and times).
+
+Every image is rendered with the method the speed/accuracy study recommends for it
+(:data:`RENDER`).
 
 Development-side only (it needs the repository's ``sample_scenes/`` and matplotlib); the
 extension itself never runs it.
@@ -33,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core import lut
 from ..core.circle_fit import outline_circle
 from ..core.errors import StarbowError
 from ..core.progress import ProgressLine
@@ -62,21 +69,158 @@ VR_PANELS = (
     ("d", "(d) + searchlight, intensity × 0.1", dict(effects="all", exposure=math.log2(0.1))),
 )
 
-#: Sizes: (default, quick).
+#: The colour-shift panel's speeds, top row first: (label, β toward the row; negative: away).
+COLOUR_SPEEDS = (("receding", -0.3), ("receding", -0.1), ("at rest", 0.0), ("approaching", 0.1),
+                 ("approaching", 0.2), ("approaching", 0.3), ("approaching", 0.6))
+#: Its columns: the RGB models (``FrameSettings.rgb_model``), left to right.
+COLOUR_MODELS = ("tint", "spectral")
+
+
+def doppler_ahead(beta):
+    """D = γ (1 − β) = √((1 − β)/(1 + β)) straight ahead of a camera moving at ``beta`` along
+    its view (negative: away from it); eq. (2) of D. Weiskopf, "Fast Visualization of Special
+    Relativistic Effects on Geometry and Illumination", Data Visualization 2000.
+
+    Examples
+    --------
+    >>> f"{doppler_ahead(0.6):.2f} {doppler_ahead(-0.6):.2f}"
+    '0.50 2.00'
+    """
+    return math.sqrt((1.0 - beta) / (1.0 + beta))
+
+
+def white_exposure(d, temperature=6504.0):
+    """The exposure (stops) that keeps a white of the default basis (Planck at
+    ``temperature``) at its rest luminance under Effects = Doppler at Doppler factor ``d``.
+
+    With the wavelength shift alone, :math:`L_{obs}(\\lambda) = L_{rest}(\\lambda/D)`, a
+    Planck spectrum becomes :math:`D^5\\,B(\\lambda, T/D)` (the searchlight law, eq. (3) of
+    [1]_, without its :math:`D^{-5}`); its luminance relative to the rest one is read from
+    Starbow's Doppler LUT.
+
+    References
+    ----------
+    .. [1] D. Weiskopf, "Fast Visualization of Special Relativistic Effects on Geometry and
+       Illumination", Data Visualization 2000 (Proc. VisSym).
+
+    Examples
+    --------
+    >>> white_exposure(1.0)
+    0.0
+    >>> round(white_exposure(0.5), 2), round(white_exposure(1.36), 2)  # dimmer, then brighter
+    (1.92, -0.13)
+    """
+    if d == 1.0:
+        return 0.0
+    planck = lut.build_lut([temperature])
+    white = planck.rest_rgb[:1]  # (1 basis, 3): the basis itself
+    ratio = float(planck.apply(white, d, "doppler") @ planck.luminance
+                  / (white[0] @ planck.luminance))
+    return -math.log2(ratio)
+
+
+def colour_rows():
+    """The colour-shift panel's row labels, top first (:data:`COLOUR_SPEEDS`).
+
+    Examples
+    --------
+    >>> colour_rows()[:3]
+    ('receding, β = 0.3\\nD = 1.36', 'receding, β = 0.1\\nD = 1.11', 'at rest, β = 0')
+    """
+    return tuple(f"{label}, β = {abs(b):g}" + (f"\nD = {doppler_ahead(b):.2f}" if b else "")
+                 for label, b in COLOUR_SPEEDS)
+
+
+def colour_panels():
+    """``(key, caption, FrameSettings overrides)`` of the colour-shift panel, row by row
+    (:data:`COLOUR_SPEEDS`), each row the models of :data:`COLOUR_MODELS` in order.
+
+    Every tile is Effects = Doppler (aberration and colour, no searchlight), exposed by
+    :func:`white_exposure` of the D straight ahead, so a white panel would look equally bright
+    in every row: what changes is the colour.
+
+    Examples
+    --------
+    >>> key, caption, kw = colour_panels()[-1]
+    >>> key, caption
+    ('spectral_a60', 'spectral: approaching, β = 0.6 (D = 0.50)')
+    >>> kw["velocity"], kw["effects"], kw["rgb_model"], round(kw["exposure"], 2)
+    ((0.0, 0.6, 0.0), 'doppler', 'spectral', 1.92)
+    """
+    panels = []
+    for label, beta in COLOUR_SPEEDS:
+        tag = ("a" if beta > 0 else "r" if beta < 0 else "") + f"{round(abs(beta) * 100):02d}"
+        speed = f"β = {abs(beta):g}" + (f" (D = {doppler_ahead(beta):.2f})" if beta else "")
+        exposure = white_exposure(doppler_ahead(beta))
+        for model in COLOUR_MODELS:
+            panels.append((f"{model}_{tag}", f"{model}: {label}, {speed}",
+                           dict(velocity=(0.0, beta + 0.0, 0.0), effects="doppler",
+                                exposure=exposure, rgb_model=model)))
+    return tuple(panels)
+
+
+COLOUR_PANELS = colour_panels()
+COLOUR_TITLE = ("Red, green, blue and yellow RGB emission and a checker, approached and left "
+                "behind: Doppler colour without the searchlight, exposed so white keeps its "
+                "brightness")
+
+#: Sizes: (default, quick).  ``samples`` are Cycles' samples per pixel of the render (the
+#: direct method's view, or a full capture's faces); ``face`` is a full capture's cube face.
 SIZES = {
-    "fig3": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(8, 4)),
+    "fig3": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(16, 4)),
     "penrose_terrell": dict(resolution=((640, 360), (320, 180)), face=(512, 256),
-                            samples=(8, 4)),
-    "vr360": dict(resolution=((1024, 512), (512, 256)), face=(512, 256), samples=(8, 4)),
-    "flythrough": dict(resolution=((480, 270), (240, 135)), face=(192, 128), samples=(2, 2)),
+                            samples=(16, 4)),
+    "vr360": dict(resolution=((1024, 512), (512, 256)), face=(512, 256), samples=(16, 4)),
+    "flythrough": dict(resolution=((480, 270), (240, 135)), face=(192, 128), samples=(4, 2)),
+    "colour_shift": dict(resolution=((320, 96), (160, 48)), face=(256, 128), samples=(16, 4)),
 }
 FLY_QUICK_STEP = 12  # --quick renders every 12th frame: 1, 13, ..., 73
 
+#: How each gallery image is rendered: the method the speed/accuracy study recommends for it
+#: (README, "Speed against accuracy": with Cycles prefer ``--method direct``, the most accurate
+#: variant on the tunnel, 16 spp ΔE2000 0.29 against 0.40 adaptive and 1.18 for the full capture
+#: at face 512, and tied with adaptive on Penrose–Terrell at a third of its time).  Every scene
+#: here is Cycles, so every image is direct: it resamples nothing, so it is as sharp where
+#: D > 1 (magnified: the Penrose–Terrell spheres at 67.5°–135°, the 360° view's rear half, the
+#: fly-through's rim) as anywhere, where a full capture at the old face sizes is blurred
+#: (``benchmarks/gallery_sharpness.py`` measures it).  ``{"method": "cubemap", "capture":
+#: "full"}`` renders an image the old way, at its ``face`` size.
+RENDER = {
+    "fig3": dict(method="direct"),
+    "penrose_terrell": dict(method="direct"),
+    "vr360": dict(method="direct"),
+    "flythrough": dict(method="direct"),
+    "colour_shift": dict(method="direct"),
+}
 
-def _size(name, quick):
+
+def image_size(name, quick):
     s = SIZES[name]
     i = 1 if quick else 0
     return s["resolution"][i], s["face"][i], s["samples"][i]
+
+
+def frame_settings(name, quick, cache_dir=None, render=None, **overrides):
+    """The :class:`FrameSettings` keywords of gallery image ``name`` (:data:`RENDER`,
+    :data:`SIZES`); ``render`` replaces its :data:`RENDER` entry, ``overrides`` add to it.
+
+    Examples
+    --------
+    >>> frame_settings("vr360", quick=True)
+    {'method': 'direct', 'samples': 4}
+    >>> frame_settings("vr360", quick=True, render=dict(method="cubemap", capture="full"),
+    ...                cache_dir="c")
+    {'method': 'cubemap', 'capture': 'full', 'samples': 4, 'face_size': 256, 'cache_dir': 'c'}
+    """
+    _, face, samples = image_size(name, quick)
+    kw = dict(RENDER[name] if render is None else render)
+    kw["samples"] = samples
+    if kw.get("method", "cubemap") == "cubemap":
+        if kw.get("capture") != "adaptive":
+            kw["face_size"] = face
+        kw["cache_dir"] = cache_dir
+    kw.update(overrides)
+    return kw
 
 
 def _file_backed(blend):
@@ -93,12 +237,19 @@ def _build(name, size, out_dir, blend_name, quick, **kw):
     Returns ``(module, scene, blend, resolution, face)``: the scene script's module too.
     """
     start_bpy()
-    res, face, samples = _size(size, quick)
+    res, face, samples = image_size(size, quick)
     blend = out_dir / blend_name
     module = load_scene_module(name)
     scene = module.build(str(blend), resolution=res, samples=samples, **kw)
     _file_backed(blend)
     return module, scene, blend, res, face
+
+
+def _render_info(name, quick):
+    """What ``measurements.json`` records of how image ``name`` was rendered."""
+    kw = frame_settings(name, quick)
+    kw.pop("cache_dir", None)
+    return {"render": kw}
 
 
 def load_scene_module(name):
@@ -123,14 +274,17 @@ def read_gray(path):
 # Rendering
 # --------------------------------------------------------------------------------------------
 
-def render_panels(scene, panels, prefix, out_dir, *, face, progress=None, label=""):
-    """Render one still per panel ``(key, caption, FrameSettings overrides)``."""
+def render_panels(scene, panels, prefix, out_dir, *, name, quick, progress=None, label="",
+                  render=None):
+    """Render one still per panel ``(key, caption, FrameSettings overrides)``, each with the
+    settings of gallery image ``name`` (:func:`frame_settings`)."""
     from ..blender import pipeline  # Blender glue: bpy, started by start_bpy
 
     paths, seconds = [], []
     for key, _, kw in panels:
         path = str(out_dir / f"{prefix}_{key}.png")
-        settings = pipeline.FrameSettings(face_size=face, cache_dir=str(out_dir / "cache"), **kw)
+        settings = pipeline.FrameSettings(**frame_settings(
+            name, quick, str(out_dir / "cache"), render, **kw))
         res = pipeline.render_frame(scene, scene.frame_current, path, settings,
                                     progress=progress)
         paths.append(path)
@@ -147,12 +301,13 @@ def fig3(out_dir, *, quick=False, progress=None):
 
 def _fig3(out_dir, *, quick, progress):
     _, scene, blend, res, face = _build("tunnel", "fig3", out_dir, "tunnel.blend", quick)
-    paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, face=face,
+    paths, seconds = render_panels(scene, FIG3_PANELS, "fig3", out_dir, name="fig3",
+                                   quick=quick,
                                    progress=progress, label="tunnel Fig. 3")
     sheet = out_dir / "fig3_tunnel.png"
     contact_sheet(paths, [p[1] for p in FIG3_PANELS], sheet,
                   "The tunnel (3 500 K, 5 900 K, 10 000 K) seen moving toward its end at β = 0.6")
-    return [*paths, str(sheet), str(blend)], {"resolution": res, "face_size": face,
+    return [*paths, str(sheet), str(blend)], {"resolution": res, **_render_info("fig3", quick),
                                               "seconds": seconds}
 
 
@@ -160,7 +315,8 @@ def penrose_terrell(out_dir, *, quick=False, progress=None):
     """The Penrose–Terrell stills, the sheet, and the centre sphere's circle fit."""
     pt, scene, blend, res, face = _build("penrose_terrell", "penrose_terrell", out_dir,
                                          "penrose_terrell.blend", quick)
-    paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, face=face,
+    paths, seconds = render_panels(scene, PT_PANELS, "penrose_terrell", out_dir, name="penrose_terrell",
+                                   quick=quick,
                                    progress=progress, label="Penrose–Terrell")
     fits = {}
     for key in ("b", "c", "d"):
@@ -180,7 +336,8 @@ def penrose_terrell(out_dir, *, quick=False, progress=None):
                   "Identical 10 000 K spheres passed sideways at β = 0.9: the centre one's "
                   f"outline is a circle to {b['rms']:.2f} px rms (r = {b['radius']:.1f} px)")
     return [*paths, str(sheet), str(fit_png), str(blend)], {
-        "resolution": res, "face_size": face, "seconds": seconds, "centre_sphere": pt.HERO,
+        "resolution": res, **_render_info("penrose_terrell", quick), "seconds": seconds,
+        "centre_sphere": pt.HERO,
         "circle_fit": fits}
 
 
@@ -223,13 +380,32 @@ def vr360(out_dir, *, quick=False, progress=None):
     """The tunnel seen in 360° (equirectangular) at β = 0.9: four panels and the sheet."""
     _, scene, blend, res, face = _build("vr360", "vr360", out_dir, "vr360.blend", quick,
                                         scene="tunnel")
-    paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, face=face,
+    paths, seconds = render_panels(scene, VR_PANELS, "vr360", out_dir, name="vr360",
+                                   quick=quick,
                                    progress=progress, label="360°")
     sheet = out_dir / "vr360_tunnel.png"
     contact_sheet(paths, [p[1] for p in VR_PANELS], sheet,
                   "360° from the middle of the tunnel, moving toward its end (centre) at β = 0.9")
-    return [*paths, str(sheet), str(blend)], {"resolution": res, "face_size": face,
+    return [*paths, str(sheet), str(blend)], {"resolution": res, **_render_info("vr360", quick),
                                               "seconds": seconds}
+
+
+def colour_shift(out_dir, *, quick=False, progress=None):
+    """The colour-shift panel: RGB-coloured objects at :data:`COLOUR_SPEEDS` under both RGB
+    models (:data:`COLOUR_PANELS`), and the sheet ``colour_shift.png`` (2 columns: the models)."""
+    _, scene, blend, res, _ = _build("colour_shift", "colour_shift", out_dir,
+                                     "colour_shift.blend", quick)
+    paths, seconds = render_panels(scene, COLOUR_PANELS, "colour_shift", out_dir,
+                                   name="colour_shift", quick=quick, progress=progress,
+                                   label="colour shift")
+    sheet = out_dir / "colour_shift.png"
+    layout = grid_sheet(paths, colour_rows(), COLOUR_MODELS, sheet, COLOUR_TITLE)
+    return [*paths, str(sheet), str(blend)], {
+        "resolution": res, **_render_info("colour_shift", quick), "seconds": seconds,
+        "layout": layout,
+        "panels": [{"key": k, "caption": c, "velocity": list(kw["velocity"]),
+                    "exposure": round(kw["exposure"], 4), "rgb_model": kw["rgb_model"]}
+                   for k, c, kw in COLOUR_PANELS]}
 
 
 def fly_frames(scene, quick):
@@ -253,7 +429,7 @@ def flythrough(out_dir, *, quick=False, progress=None):
         old.unlink()
     rows, paths = [], []
     with tempfile.TemporaryDirectory(prefix="starbow-fly-") as cache:
-        settings = pipeline.FrameSettings(face_size=face, cache_dir=cache)
+        settings = pipeline.FrameSettings(**frame_settings("flythrough", quick, cache))
         for f in frames:
             path = str(folder / f"frame_{f:04d}.png")
             r = pipeline.render_frame(scene, f, path, settings, progress=progress)
@@ -287,7 +463,7 @@ def flythrough(out_dir, *, quick=False, progress=None):
     if progress:
         progress.step_done(f"fly-through: {len(frames)} frames, {np.mean(secs):.2f} s per frame "
                            f"→ {gif}")
-    return written, {"resolution": res, "face_size": face, "frames": rows,
+    return written, {"resolution": res, **_render_info("flythrough", quick), "frames": rows,
                      "seconds_per_frame_mean": round(float(np.mean(secs)), 3)}
 
 
@@ -373,8 +549,9 @@ def _save_figure(fig, output):
     os.replace(tmp, output)
 
 
-def contact_sheet(paths, captions, output, title):
-    """Lay out images in a 2-column grid with captions (matplotlib), written atomically."""
+def contact_sheet(paths, captions, output, title, *, cols=2):
+    """Lay out images in a ``cols``-column grid, row by row, with captions (matplotlib),
+    written atomically."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -383,7 +560,6 @@ def contact_sheet(paths, captions, output, title):
 
     imgs = [mpimg.imread(p) for p in paths]
     h, w = imgs[0].shape[:2]
-    cols = 2
     rows = math.ceil(len(imgs) / cols)
     title = textwrap.fill(title, width=max(30, int(cols * w / 8)))  # ~8 px per character
     lines = title.count("\n") + 1
@@ -399,6 +575,55 @@ def contact_sheet(paths, captions, output, title):
     _save_figure(fig, output)
 
 
+def grid_sheet(paths, row_labels, col_labels, output, title):
+    """Lay out images in a grid, row by row, labelled by row (left) and column (top)
+    (matplotlib), written atomically.
+
+    Returns
+    -------
+    dict
+        The layout: ``rows`` and ``columns`` (the labels) and ``cells``, each row's file names.
+
+    Raises
+    ------
+    StarbowError
+        The number of images is not rows × columns.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.image as mpimg
+    import matplotlib.pyplot as plt
+
+    rows, cols = len(row_labels), len(col_labels)
+    if len(paths) != rows * cols:
+        raise StarbowError(f"a {rows} × {cols} sheet needs {rows * cols} images, "
+                           f"got {len(paths)}")
+    imgs = [mpimg.imread(p) for p in paths]
+    h, w = imgs[0].shape[:2]
+    label_in = 1.5  # inches for the row labels
+    title = textwrap.fill(title, width=max(30, int((cols * w / 100 + label_in) * 12)))
+    lines = title.count("\n") + 1
+    fig, axes = plt.subplots(rows, cols, squeeze=False, dpi=100, layout="constrained",
+                             figsize=(cols * w / 100 + label_in,
+                                      rows * (h / 100 + 0.06) + 0.35 + 0.2 * lines))
+    for i, ax in enumerate(axes.flat):
+        ax.imshow(imgs[i])
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for spine in ax.spines.values():
+            spine.set_visible(False)
+    for ax, label in zip(axes[0], col_labels):
+        ax.set_title(label, fontsize=10)
+    for ax, label in zip(axes[:, 0], row_labels):
+        ax.set_ylabel(label, fontsize=9, rotation=0, ha="right", va="center")
+    fig.suptitle(title, fontsize=10)
+    _save_figure(fig, output)
+    names = [os.path.basename(p) for p in paths]
+    return {"rows": list(row_labels), "columns": list(col_labels),
+            "cells": [names[r * cols:(r + 1) * cols] for r in range(rows)]}
+
+
 # --------------------------------------------------------------------------------------------
 # The job
 # --------------------------------------------------------------------------------------------
@@ -408,10 +633,12 @@ def main(out_dir="out", *, quick=False):
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     n_fly = len(range(1, 74)[::FLY_QUICK_STEP]) if quick else 73
-    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(VR_PANELS) + n_fly + 1)
+    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(VR_PANELS)
+                        + len(COLOUR_PANELS) + n_fly + 1)
     written, report = [], {"quick": quick}
     for name, job in (("fig3", _fig3), ("penrose_terrell", penrose_terrell),
-                      ("vr360", vr360), ("flythrough", flythrough)):
+                      ("vr360", vr360), ("colour_shift", colour_shift),
+                      ("flythrough", flythrough)):
         t = time.perf_counter()
         paths, info = job(out, quick=quick, progress=prog)
         info["seconds_total"] = round(time.perf_counter() - t, 1)
@@ -429,7 +656,8 @@ def main(out_dir="out", *, quick=False):
         f"starbow: demo done in {report['seconds_total']:.0f} s "
         f"(Fig. 3 {report['fig3']['seconds_total']:.0f} s, Penrose–Terrell "
         f"{report['penrose_terrell']['seconds_total']:.0f} s, 360° "
-        f"{report['vr360']['seconds_total']:.0f} s, fly-through "
+        f"{report['vr360']['seconds_total']:.0f} s, colour shift "
+        f"{report['colour_shift']['seconds_total']:.0f} s, fly-through "
         f"{report['flythrough']['seconds_total']:.0f} s); the centre sphere's outline is a "
         f"circle of r = {fit['radius']:.1f} px to {fit['rms']:.2f} px rms, {fit['max']:.2f} px "
         f"max; wrote\n")
