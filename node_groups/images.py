@@ -151,10 +151,10 @@ def rgb_table_atlas(table, columns=None):
     >>> from starbow.addon.core import rgb_model
     >>> t = rgb_model.load_table("Linear Rec.709")
     >>> a = rgb_table_atlas(t)
-    >>> a.shape
-    (363, 396, 4)
-    >>> s, m, i, j = t.n_chroma + 2, 70, 4, 9
-    >>> bool(np.array_equal(a[(m // 12) * s + 1 + j, (m % 12) * s + 1 + i, :3],
+    >>> a.shape  # 65 D nodes of 43 x 43: 9 x 8 tiles of 45 x 45 texels
+    (360, 405, 4)
+    >>> s, m, i, j = t.n_chroma + 2, 50, 4, 9
+    >>> bool(np.array_equal(a[(m // 9) * s + 1 + j, (m % 9) * s + 1 + i, :3],
     ...                     t.delta[m, i, j]))
     True
     """

@@ -428,9 +428,9 @@ def rgb_panel():
              description="D axis: t = tanh(ln D / warp)"),
         sock("INPUT", "RGB t max", "NodeSocketFloat", default=0.99732485, min_value=1e-6,
              description="D axis: t of the last node"),
-        sock("INPUT", "RGB D Nodes", "NodeSocketInt", default=129, min_value=3,
+        sock("INPUT", "RGB D Nodes", "NodeSocketInt", default=65, min_value=3,
              description="Nodes on the D axis (odd: the centre one is D = 1)"),
-        sock("INPUT", "RGB Chroma Nodes", "NodeSocketInt", default=31, min_value=2,
+        sock("INPUT", "RGB Chroma Nodes", "NodeSocketInt", default=43, min_value=2,
              description="Chromaticity nodes per axis (k_r, k_g)"),
     ], closed=True)
 

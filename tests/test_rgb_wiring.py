@@ -199,7 +199,8 @@ def test_atlas_docstring_example_runs():
 
 def test_rgb_inputs(table, planck):
     v = lens.rgb_inputs(table, "tint")
-    assert v["RGB Model"] == "Tint" and v["RGB D Nodes"] == 129 and v["RGB Chroma Nodes"] == 31
+    assert v["RGB Model"] == "Tint" and v["RGB D Nodes"] == table.n_d == table.delta.shape[0]
+    assert v["RGB Chroma Nodes"] == table.n_chroma == table.delta.shape[1]
     np.testing.assert_allclose(v["RGB Rest White"], table.rest_white)
     assert lens.rgb_inputs(table)["RGB Model"] == "Spectral"  # the default model
     with pytest.raises(ValueError, match="rgb model"):
@@ -432,7 +433,8 @@ QUADRANT_COLOURS = [(0.5, 0.1, 0.05), (0.1, 0.5, 0.2), (0.08, 0.15, 0.5), (0.5, 
 E2E_BETA = (0.0, 0.32, 0.0)
 #: Stated tolerances of the product against colour-science's recovery + exact shift, ΔE2000
 #: relative to a white reflector at the same D, 0.72 ≤ D ≤ 1.39.  Measured (colour-science
-#: 0.4.7, cubemap and direct alike): median 0.16, worst 6.9 (red at D = 1.37; the table's own
+#: 0.4.7, cubemap and direct alike, 43 x 43 x 65 table): median 0.37, worst 5.1 (31 x 31 x 129:
+#: 0.16 and 6.9, red at D = 1.37; the table's own
 #: interpolation error between fits near the gamut edge, tests/test_rgb_model.py, not the
 #: wiring: the node output equals rgb_model.apply to 1e-4).  The tint model: median 22.
 E2E_MEDIAN, E2E_MAX = 1.0, 10.0
