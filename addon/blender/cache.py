@@ -252,6 +252,8 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         "device": scene.cycles.device if engine == "CYCLES" else "",
         "method": method,
         "temperatures": list(plan.temperatures),
+        # Driven Blackbody temperatures add the Varying passes (capture.py, varying.py).
+        "varying": sorted(plan.varying_materials),
         "default_temperature": plan.default_temperature,
         "starbow": STARBOW_VERSION,
         "format": FORMAT_VERSION,

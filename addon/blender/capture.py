@@ -41,6 +41,10 @@ colour is computed as the default temperature's.  An Eevee map therefore has a c
 emitting material's temperature, the World's, and the default; a temperature only lights have
 gets none (a warning names those lights).
 
+**Driven Blackbody temperatures** (:mod:`.varying`): the varying emitters' light seen directly
+gets its own channel with each pixel's temperature (``RadianceMap.varying``), from one extra
+render per view in Cycles; their bounced light becomes one basis channel.
+
 Everything the capture changes is restored in a ``finally`` block (camera, frame, resolution,
 render and image settings, passes, light groups, AOVs, lightgroup assignments, temporary nodes,
 temporary per-basis parts and switched-off emission);
@@ -66,11 +70,11 @@ import bpy
 import mathutils
 import numpy as np
 
-from ..core import exr, sphere
+from ..core import colorspaces, exr, sphere
 from ..core.radiance_map import RadianceMap
 from ..core.settings import SUPPORTED_ENGINES as ENGINES
-from . import scene_analysis, scene_state
-from .scene_analysis import DEFAULT_TEMPERATURE, basis_name
+from . import compat, scene_analysis, scene_state, varying
+from .scene_analysis import DEFAULT_TEMPERATURE, VARYING, basis_name
 
 __all__ = [
     "capture_radiance_map",
@@ -166,7 +170,8 @@ def setup_lightgroups(changes, scene, vl, plan, temps, default, warnings):
     renders)``, ``renders`` the :class:`BasisRenders` of :func:`separate_emitters`."""
     existing = {lg.name for lg in vl.lightgroups}
     groups = {}
-    for t in list(temps) + ([default] if default not in temps else []):
+    for t in (list(temps) + ([default] if default not in temps else [])
+              + ([VARYING] if plan.has_varying else [])):
         name = _PREFIX + basis_name(t)
         if name not in existing:
             lg = vl.lightgroups.add(name=name)
@@ -605,11 +610,12 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
             stack = session.render_view(PANORAMA_ROTATION, "equirect")
             if progress is not None:
                 progress(1.0, "capture 1/1 panorama")
-        combined, basis, residual = session.split(stack)
+        combined, basis, residual = session.split(stack, keep_varying=True)
     finally:
         session.close()
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
+                       varying=session.varying_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=n, frame=frame, engine=engine, method=method,
                        residual=residual,
@@ -641,6 +647,8 @@ class CaptureSession:
         self.cam_ob = self.cam_data = None
         self.aov_of = {}
         self.basis_renders = None
+        self.varying = None  # VaryingCapture when some Blackbody temperature is driven
+        self.varying_result = None  # (direct colour, Y·lnT) after split(keep_varying=True)
         try:
             old_frame, old_sub = scene.frame_current, scene.frame_subframe
             changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
@@ -650,11 +658,11 @@ class CaptureSession:
             warnings += list(plan.warnings)
             default = self.default = plan.default_temperature
             if engine == "CYCLES":
-                temps = list(plan.temperatures) or [default]
+                temps = list(plan.constant_temperatures) or [default]
             else:
                 # Eevee separates first-hit emission per material and the World's background;
                 # the remainder (bounced light, all light from lights) is the default basis.
-                temps = set(plan.material_temperatures.values()) | {default}
+                temps = (set(plan.material_temperatures.values()) | {default}) - {VARYING}
                 if plan.world_temperature is not None:
                     temps.add(plan.world_temperature)
                 temps = sorted(temps)
@@ -691,9 +699,16 @@ class CaptureSession:
                 lg_pass, self.basis_renders = setup_lightgroups(changes, scene, vl, plan,
                                                                 temps, default, warnings)
                 self.names = ["Combined"] + [lg_pass[t] for t in temps]
+                if plan.has_varying:
+                    self.varying = varying.VaryingCapture(changes, vl, plan, engine, warnings)
+                    self.varying.group_pass = lg_pass[VARYING]
+                    self.names.append(lg_pass[VARYING])  # its bounced light
             else:
                 self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
                 self.names = ["Combined", "Emission", "Environment"] + list(self.aov_of.values())
+                if plan.has_varying:
+                    self.varying = varying.VaryingCapture(changes, vl, plan, engine, warnings)
+                    self.names += self.varying.aov_names
         except BaseException:
             self.close()
             raise
@@ -737,24 +752,106 @@ class CaptureSession:
                 renders.add(img, part, r, self.temps)
         if count > 1:
             renders.apply(None)
+        if self.varying is not None and self.engine == "CYCLES":
+            img = self._render_varying_direct(path, img)
         return img
 
-    def split(self, stack):
-        """``(combined, basis, residual)`` of a pass stack (rendered or resampled)."""
+    def _render_varying_direct(self, path, img):
+        """The extra render of a view with driven Blackbody temperatures (:mod:`.varying`):
+        appends the varying emitters' light seen directly and its ``Y·lnT`` to ``img`` and
+        adds that light to ``Combined``."""
+        var = self.varying
+        var.apply("direct")
+        try:
+            t0 = time.perf_counter()
+            render_still(self.scene, self.vl, path)
+            t1 = time.perf_counter()
+            part = read_passes(path, self.vl, [var.group_pass] + var.aov_names)
+            self.timings["render"] += t1 - t0
+            self.timings["varying_render"] = self.timings.get("varying_render", 0.0) + t1 - t0
+            self.timings["read"] += time.perf_counter() - t1
+            os.remove(path)
+        finally:
+            var.apply("bounce")
+        direct = part[..., 0:3]
+        weighted = var.weighted_log_t(direct, part[..., 3:4], part[..., 4:5], self.luminance)
+        img[..., 0:3] += direct
+        return np.concatenate([img, direct, weighted], axis=-1)
+
+    @property
+    def luminance(self):
+        """The working space's luminance weights."""
+        return colorspaces.luminance_weights(compat.working_space())
+
+    def split(self, stack, keep_varying=False):
+        """``(combined, basis, residual)`` of a pass stack (rendered or resampled).
+
+        With driven Blackbody temperatures (:mod:`.varying`) the bounced light of the varying
+        emitters joins the basis channels (:func:`.varying.place_bounce`, which may add one to
+        :attr:`temps`), and their light seen directly is :attr:`varying_result`
+        ``(colour, Y·lnT)`` when ``keep_varying``, else it joins that basis too (a warning
+        says so).  Call it once per session.
+        """
         t0 = time.perf_counter()
         combined = stack[..., 0:3]
         temps = self.temps
+        var = self.varying
+        direct = weighted = None
         if self.engine == "CYCLES":
             parts = [stack[..., 3 + 3 * k:6 + 3 * k] for k in range(len(temps))]
-            basis, residual = close_light_groups(combined, parts, temps, self.default)
+            if var is None:
+                basis, residual = close_light_groups(combined, parts, temps, self.default)
+            else:
+                o = 3 + 3 * len(temps)
+                bounce, direct = stack[..., o:o + 3], stack[..., o + 3:o + 6]
+                w = self.luminance
+                y_before = direct @ w
+                basis, residual = close_light_groups(combined, parts + [bounce, direct],
+                                                     list(temps) + [None, None], self.default)
+                direct, bounce, basis = basis[-1], basis[-2], basis[:-2]
+                ok = np.abs(y_before) > 1e-30
+                lt = np.where(ok, stack[..., o + 6] / np.where(ok, y_before, 1.0), 0.0)
+                weighted = ((direct @ w) * lt)[..., None].astype(np.float32)
         else:
             emission, environment = stack[..., 3:6], stack[..., 6:9]
             masks = {t: stack[..., 9 + k:10 + k] for k, t in enumerate(self.aov_of)}
-            basis = _split_eevee(combined, emission, environment, masks, temps, self.default,
-                                 self.plan.world_temperature)
+            split_temps = list(temps) + ([VARYING] if var is not None else [])
+            basis = _split_eevee(combined, emission, environment, masks, split_temps,
+                                 self.default, self.plan.world_temperature)
             residual = 0.0  # the default basis is the remainder by definition
+            if var is not None:
+                direct, basis = basis[-1], basis[:-1]
+                o = 9 + len(self.aov_of)
+                weighted = var.weighted_log_t(direct, stack[..., o:o + 1],
+                                              stack[..., o + 1:o + 2], self.luminance)
+                bounce = np.zeros_like(direct)
+        if var is not None:
+            basis = self._place_varying(combined, basis, bounce, direct, weighted,
+                                        keep_varying)
         self.timings["split"] = time.perf_counter() - t0
         return combined, basis, residual
+
+    def _place_varying(self, combined, basis, bounce, direct, weighted, keep_varying):
+        w = self.luminance
+        var = self.varying
+        t_eff, t_range = varying.bounce_temperature(direct, weighted, w, self.default)
+        total_y = float(np.abs(combined @ w).max()) or 1.0
+        if self.engine == "CYCLES":
+            line = var.bounce_warning(t_eff, direct, weighted, bounce, w, t_range)
+            if line:
+                self.warnings.append(line)
+        temps, basis = varying.place_bounce(self.temps, basis, bounce, t_eff, total_y, w)
+        if keep_varying:
+            self.varying_result = (direct.astype(np.float32), weighted.astype(np.float32))
+        else:
+            temps, basis = varying.place_bounce(temps, basis, direct, t_eff, total_y, w)
+            if float(np.abs(direct @ w).max()) > 1e-7 * total_y:
+                names = ", ".join(repr(n) for n in var.objects[:5])
+                self.warnings.append(f"{names}: driven Blackbody temperature; this capture "
+                                     f"(adaptive) keeps no per-pixel temperature: all of their "
+                                     f"light is shifted as {basis_name(t_eff)}")
+        self.temps = temps
+        return [b.astype(np.float32) for b in basis]
 
     def close(self):
         """Undo every change, remove the temporary camera and files."""
@@ -830,16 +927,18 @@ def capture_steps(scene, *, frame=None, face_size, margin=1, engine=None, sample
                 t0 = time.perf_counter()
                 stack = sphere.stitch_cube_to_equirect(faces, n, m)
                 timings["stitch"] = time.perf_counter() - t0
-                combined, basis, residual = session.split(stack)
+                combined, basis, residual = session.split(stack, keep_varying=True)
                 timings["split"] = session.timings["split"]
-                result = (session.temps, session.default, session.warnings, session.plan)
+                result = (session.temps, session.default, session.warnings, session.plan,
+                          session.varying_result)
         finally:
             session.close()
         if result is None:
             yield k + 1
-    temps, default, warnings, plan = result
+    temps, default, warnings, plan, varying_result = result
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=temps, basis=basis, combined=combined,
+                       varying=varying_result,
                        default_temperature=default, observer=observer, face_size=n,
                        frame=frame, engine=engine, method="cube", residual=residual,
                        info=dict(timings=timings, warnings=warnings, plan=plan,

@@ -23,9 +23,20 @@ What counts as a temperature
   ``use_temperature`` is off.
 * The **World**'s Background colour fed by a Blackbody node.
 
-Everything else that emits (plain RGB emission, textures, HDRIs, RGB lights, a Blackbody whose
-temperature is driven by anything but a constant) belongs to the default basis; a non-constant
-temperature adds a warning.
+Everything else that emits (plain RGB emission, textures, HDRIs, RGB lights) belongs to the
+default basis.
+
+Varying temperatures
+--------------------
+A Blackbody node whose *Temperature* is driven by anything but a constant (a texture, an
+attribute, a Map Range, math, a driver) is a *varying* emitter: its emission gets the
+pseudo-temperature :data:`VARYING` and the material is listed in
+:attr:`BasisPlan.varying_materials` (with its emission nodes and the Blackbody node), so that the
+capture can record each pixel's own temperature (:mod:`.capture`, :mod:`..core.vartemp`).
+That needs the Emission (or Principled BSDF) node and the Blackbody node in the material's own
+tree (not inside a node group), one Blackbody per emission, and a material that mixes no other
+temperature; otherwise the emission goes to the default basis, with a warning naming the
+material (as it always did).
 
 Mixed emitters
 --------------
@@ -53,6 +64,8 @@ import numpy as np
 
 __all__ = [
     "DEFAULT_TEMPERATURE",
+    "VARYING",
+    "VaryingEmission",
     "Emitter",
     "BasisPlan",
     "analyse_scene",
@@ -65,6 +78,11 @@ DEFAULT_TEMPERATURE = 6504.0
 
 _NON_CONSTANT = object()  # marker: a temperature that is not a constant
 
+#: Pseudo-temperature of emission whose Blackbody temperature is driven (varies per pixel).
+#: It appears in :attr:`BasisPlan.temperatures` (sorted first) and as an emitter's or a
+#: material's temperature; it is never a basis of its own (:mod:`.capture`).
+VARYING = -1.0
+
 
 def round_temperature(t):
     """Temperatures are deduplicated to 1 K: round to the nearest kelvin (as a float)."""
@@ -72,8 +90,26 @@ def round_temperature(t):
 
 
 def basis_name(t):
-    """Channel / pass name of a basis: ``'T5900'`` for 5900 K."""
+    """Channel / pass name of a basis: ``'T5900'`` for 5900 K, ``'Tvar'`` for :data:`VARYING`."""
+    if round_temperature(t) == VARYING:
+        return "Tvar"
     return f"T{int(round_temperature(t))}"
+
+
+@dataclass(frozen=True)
+class VaryingEmission:
+    """A material's emission whose Blackbody temperature is driven.
+
+    Attributes
+    ----------
+    emissions : tuple of (str, str)
+        ``(node name, strength socket identifier)`` of every emission node it feeds.
+    blackbody : str
+        The Blackbody node's name (its *Temperature* input is what the capture records).
+    """
+
+    emissions: tuple
+    blackbody: str
 
 
 @dataclass(frozen=True)
@@ -133,6 +169,9 @@ class BasisPlan:
     separable_materials : dict
         Materials with several bases whose emission nodes can be switched off basis by basis
         (:func:`_separable`): name -> ``{temperature: ((node name, strength socket), ...)}``.
+    varying_materials : dict
+        Materials whose emission has a driven Blackbody temperature (:data:`VARYING`): name ->
+        :class:`VaryingEmission`.
     """
 
     temperatures: tuple
@@ -142,6 +181,17 @@ class BasisPlan:
     warnings: tuple = ()
     material_bases: dict = field(default_factory=dict)
     separable_materials: dict = field(default_factory=dict)
+    varying_materials: dict = field(default_factory=dict)
+
+    @property
+    def has_varying(self):
+        """Whether some emission has a per-pixel (driven) Blackbody temperature."""
+        return VARYING in self.temperatures
+
+    @property
+    def constant_temperatures(self):
+        """:attr:`temperatures` without :data:`VARYING`: the real basis temperatures."""
+        return tuple(t for t in self.temperatures if t != VARYING)
 
     @property
     def uses_default(self):
@@ -183,6 +233,14 @@ class _Walker:
         #: One entry per emitting shader node reached: ``(node, strength socket name or None,
         #: group stack, temperatures)`` (what :func:`_separable` needs to switch one basis off).
         self.emission_nodes = []
+        #: Blackbody nodes with a driven temperature: ``(node, group stack)``.
+        self.varying = []
+        #: Emission nodes fed by exactly one driven Blackbody, both in the material's own tree:
+        #: ``(emission node, strength socket identifier, Blackbody node)``.
+        self.varying_emissions = []
+        #: Emission reached through a driven Blackbody that the capture cannot follow.
+        self.varying_unsupported = False
+        self._varying_fed = []
 
     @staticmethod
     def _link_into(socket):
@@ -267,7 +325,10 @@ class _Walker:
         seen.add(key)
         if node.bl_idname == "ShaderNodeBlackbody":
             t = self.constant(node.inputs["Temperature"], stack)
-            return [t if isinstance(t, (int, float)) else _NON_CONSTANT]
+            if isinstance(t, (int, float)):
+                return [t]
+            self.varying.append((node, stack))
+            return [_NON_CONSTANT]
         out = []
         for inp in node.inputs:
             src = self.source(inp, stack)
@@ -293,15 +354,15 @@ class _Walker:
             return [None]
         if node.bl_idname == "ShaderNodeRGB":
             return [] if max(tuple(out.default_value)[:3]) <= 0.0 else [None]
+        before = len(self.varying)
         temps = self.blackbody_temperatures(node, inner)
         if not temps:
             return [None]  # a texture, attribute, ...: an RGB emitter
+        self._varying_fed = self.varying[before:]
         result = []
         for t in temps:
             if t is _NON_CONSTANT:
-                self.warnings.append(f"{self.where}: a Blackbody temperature is not a constant "
-                                     f"({what}); that emission goes to the default basis")
-                result.append(None)
+                result.append(VARYING)
             else:
                 result.append(round_temperature(t))
         return result
@@ -360,9 +421,28 @@ class _Walker:
         s = 1.0 if strength is None else self.strength(strength, stack)
         if s == 0.0:
             return []
+        self._varying_fed = []
         temps = self.colour_terms(colour, stack, f"node {node.name!r}")
         if not temps:
             return []
+        if VARYING in temps:
+            fed = self._varying_fed
+            if (len(temps) == 1 and len(fed) == 1 and not stack and not fed[0][1]
+                    and strength is not None
+                    and node.bl_idname in ("ShaderNodeEmission", "ShaderNodeBsdfPrincipled")):
+                self.varying_emissions.append((node, strength.identifier, fed[0][0]))
+            else:
+                why = ("it sits in a node group" if stack or any(st for _, st in fed) else
+                       "several Blackbody nodes feed one emission" if len(temps) > 1 else
+                       "it is not an Emission or Principled BSDF surface"
+                       if node.bl_idname not in ("ShaderNodeEmission",
+                                                 "ShaderNodeBsdfPrincipled") else
+                       "the node has no strength input")
+                self.warnings.append(f"{self.where}: a Blackbody temperature is not a "
+                                     f"constant (node {node.name!r}) and {why}, which Starbow "
+                                     f"cannot follow; that emission goes to the default basis")
+                self.varying_unsupported = True
+                temps = [None if t == VARYING else t for t in temps]
         self.emission_nodes.append((node, None if strength is None else strength.identifier,
                                     stack, tuple(temps)))
         return [(t, weight * abs(s) / len(temps)) for t in temps]
@@ -379,7 +459,7 @@ def _separable(walker, default):
     """
     bases = {}
     for node, socket, stack, temps in walker.emission_nodes:
-        if socket is None or stack or len(set(temps)) != 1:
+        if socket is None or stack or len(set(temps)) != 1 or VARYING in temps:
             return None
         t = temps[0] if temps[0] is not None else default
         bases.setdefault(t, [])
@@ -413,6 +493,16 @@ def _tree_terms(tree, where, engine_target, walker_out=None):
         if sock is not None:
             terms += walker.shader_terms(sock, ())
     return terms, walker.warnings
+
+
+def _no_varying(terms, warnings, where):
+    """Lights and the World keep no per-pixel temperature: driven ones go to the default."""
+    if any(t == VARYING for t, _ in terms):
+        warnings.append(f"{where}: a Blackbody temperature is not a constant; Starbow follows "
+                        "driven temperatures per pixel only in materials, so that emission goes "
+                        "to the default basis")
+        return [(None if t == VARYING else t, w) for t, w in terms]
+    return terms
 
 
 def _dominant(terms):
@@ -524,6 +614,7 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
     material_cache = {}
 
     separable = {}
+    varying = {}
 
     def material_terms(mat):
         if mat.name not in material_cache:
@@ -531,6 +622,25 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
             walkers = []
             terms, warn = _tree_terms(tree, f"material {mat.name!r}", target, walkers)
             warnings.extend(warn)
+            if any(k == VARYING for k, _ in terms) and len({k for k, _ in terms}) > 1:
+                # A driven Blackbody mixed with other emission in one material: the capture
+                # switches only the driven emission between its renders, so it cannot keep it
+                # apart from the rest of the material.
+                warnings.append(f"material {mat.name!r} mixes a driven Blackbody temperature "
+                                f"with other emission: Starbow cannot follow it per pixel; its "
+                                f"emission goes to the default basis {basis_name(default)}")
+                terms = [(None if k == VARYING else k, w) for k, w in terms]
+            elif any(k == VARYING for k, _ in terms) and len(
+                    {bb.name for _, _, bb in walkers[0].varying_emissions}) > 1:
+                warnings.append(f"material {mat.name!r} has several Blackbody nodes with driven "
+                                f"temperatures: Starbow records one temperature per pixel and "
+                                f"material; its emission goes to the default basis "
+                                f"{basis_name(default)}")
+                terms = [(None if k == VARYING else k, w) for k, w in terms]
+            elif any(k == VARYING for k, _ in terms):
+                varying[mat.name] = VaryingEmission(
+                    tuple((n.name, ident) for n, ident, _ in walkers[0].varying_emissions),
+                    walkers[0].varying_emissions[0][2].name)
             t, weights = _dominant(terms)
             bases = {}
             for k, w in weights.items():
@@ -596,6 +706,7 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
                     and light.node_tree):
                 terms, warn = _tree_terms(light.node_tree, f"light {name!r}", target)
                 warnings.extend(warn)
+                terms = _no_varying(terms, warnings, f"light {name!r}")
                 nt, weights = _dominant(terms)
                 if not weights:
                     continue  # its node tree emits nothing
@@ -633,6 +744,7 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
         if world.node_tree is not None and _quiet_getattr(world, "use_nodes", True):
             terms, warn = _tree_terms(world.node_tree, f"world {world.name!r}", target)
             warnings.extend(warn)
+            terms = _no_varying(terms, warnings, f"world {world.name!r}")
         else:
             terms = [(None, 1.0)] if max(world.color) > 0.0 else []
         t, weights = _dominant(terms)
@@ -653,4 +765,4 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
     # Deduplicate warnings, keeping their order.
     warnings = list(dict.fromkeys(warnings))
     return BasisPlan(tuple(temps), default, tuple(emitters), material_temperatures,
-                     tuple(warnings), material_bases, separable)
+                     tuple(warnings), material_bases, separable, varying)

@@ -16,7 +16,10 @@ Channels use Blender's multilayer naming ``<layer>.<pass>.<channel>`` with the l
 
 * ``Starbow.Combined.R/G/B``: the normal image;
 * ``Starbow.T<kelvin>.R/G/B``: one per basis, e.g. ``Starbow.T5900.R`` (temperatures are whole
-  kelvin).
+  kelvin);
+* optional, for emitters whose Blackbody temperature is driven (:mod:`.vartemp`):
+  ``Starbow.Varying.R/G/B``, their light seen directly, and ``Starbow.VaryingLogT.V``,
+  ``Y(c) ln T`` of it (T in K).  ``combined = Σ_j c_j + varying``.
 
 Header attributes (all written, all checked by :meth:`RadianceMap.load`):
 
@@ -34,6 +37,8 @@ Header attributes (all written, all checked by :meth:`RadianceMap.load`):
                                                  of the engine's passes before closing
 ``starbow/warnings``                stringvector what the capture could not separate
                                                  (optional; ``info['warnings']``)
+``starbow/varying``                 int          1 when the Varying passes are present
+                                                 (optional)
 ==================================  ===========  =============================================
 
 ``starbow/extra/*`` attributes (e.g. the cache key) pass through to ``info['attributes']``.
@@ -103,6 +108,10 @@ class RadianceMap:
     info : dict
         Not stored in the file, except ``'warnings'`` (a list of str): timings, the basis plan,
         cache details.
+    varying : tuple of numpy.ndarray, optional
+        ``(colour, weighted)``: the ``(H, W, 3)`` light of emitters with a driven Blackbody
+        temperature seen directly, and ``(H, W, 1)`` ``Y(colour) · ln T`` (:mod:`.vartemp`).
+        Part of the sum: ``combined = Σ_j c_j + colour``.
     """
 
     temperatures: tuple
@@ -117,6 +126,7 @@ class RadianceMap:
     residual: float = 0.0
     version: str = STARBOW_VERSION
     info: dict = field(default_factory=dict)
+    varying: tuple = None
 
     def __post_init__(self):
         temps = tuple(float(round(float(t))) for t in self.temperatures)
@@ -135,6 +145,13 @@ class RadianceMap:
         for t, b in zip(temps, self.basis):
             if b.shape != shape:
                 raise ValueError(f"basis {basis_channel(t)} has shape {b.shape}, expected {shape}")
+        if self.varying is not None:
+            colour, weighted = self.varying
+            colour = np.ascontiguousarray(colour, dtype=np.float32)
+            weighted = np.ascontiguousarray(weighted, dtype=np.float32).reshape(shape[:2] + (1,))
+            if colour.shape != shape:
+                raise ValueError(f"varying colour has shape {colour.shape}, expected {shape}")
+            self.varying = (colour, weighted)
         self.default_temperature = float(round(float(self.default_temperature)))
         self.observer = tuple(float(x) for x in self.observer)
         if len(self.observer) != 3:
@@ -165,9 +182,12 @@ class RadianceMap:
             raise KeyError(f"no basis at {t:g} K (have {self.names()})") from None
 
     def basis_sum(self):
+        """Σ_j c_j, plus the varying light where there is some: equal to ``combined``."""
         out = np.zeros_like(self.combined)
         for b in self.basis:
             out += b
+        if self.varying is not None:
+            out += self.varying[0]
         return out
 
     # ----------------------------------------------------------------------------------------
@@ -185,6 +205,8 @@ class RadianceMap:
             "starbow/method": str(self.method),
             "starbow/residual": float(self.residual),
         }
+        if self.varying is not None:
+            out["starbow/varying"] = 1
         warnings = [str(w) for w in self.info.get("warnings", ())]
         if warnings:
             out["starbow/warnings"] = exr.Attribute("stringvector", warnings)
@@ -199,6 +221,9 @@ class RadianceMap:
         passes = {f"{LAYER}.Combined": self.combined}
         for name, b in zip(self.names(), self.basis):
             passes[f"{LAYER}.{name}"] = b
+        if self.varying is not None:
+            passes[f"{LAYER}.Varying"] = self.varying[0]
+            passes[f"{LAYER}.VaryingLogT"] = self.varying[1]
         attrs = self.attributes()
         for k, v in (attributes or {}).items():
             if k in attrs:
@@ -243,6 +268,9 @@ class RadianceMap:
         try:
             combined = passes[f"{LAYER}.Combined"]
             basis = [passes[f"{LAYER}.{basis_channel(t)}"] for t in temps]
+            varying = None
+            if attrs.get("starbow/varying"):
+                varying = (passes[f"{LAYER}.Varying"][..., :3], passes[f"{LAYER}.VaryingLogT"])
         except KeyError as exc:
             raise ValueError(f"{path}: Starbow radiance map without the pass {exc.args[0]!r}") \
                 from None
@@ -254,7 +282,7 @@ class RadianceMap:
                        frame=attrs["starbow/frame"], engine=attrs["starbow/engine"],
                        method=attrs.get("starbow/method", "cube"),
                        residual=attrs.get("starbow/residual", 0.0),
-                       version=attrs.get("starbow/version", "unknown"),
+                       version=attrs.get("starbow/version", "unknown"), varying=varying,
                        info={"path": path, "attributes": extra,
                              "warnings": list(attrs.get("starbow/warnings", []))})
         except ValueError as exc:

@@ -1,0 +1,250 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""Capturing emission whose Blackbody temperature is driven: per-pixel temperature and colour.
+
+:mod:`.scene_analysis` lists the materials whose Blackbody *Temperature* is driven by anything
+(texture, attribute, Map Range, math, driver) as :attr:`.BasisPlan.varying_materials`; their
+objects get the pseudo-temperature :data:`.scene_analysis.VARYING`.  For the capture
+(:class:`.capture.CaptureSession`) every such material gets temporary nodes, all removed again
+by the session's :class:`.scene_state.Changes`:
+
+* two value AOVs written at the first camera hit: ``starbow_lnT`` = ln T (the Blackbody's own
+  Temperature input, through a Math node) and ``starbow_vmask`` = 1, so that
+  ``ln T = starbow_lnT / starbow_vmask`` is the coverage-weighted ln T of the material in the
+  pixel, antialiased edges included;
+* **Cycles**: every emission node it feeds gets its strength multiplied by
+  ``a · IsCameraRay + b``.  The objects of the varying materials share one light group
+  (``starbow_Tvar``).  The ordinary renders of a view run with ``(a, b) = (−1, 1)``: the group
+  holds exactly the light of the varying emitters that reached the camera via other surfaces
+  (*bounced*; light sampling evaluates emission with no camera flag, measured); one extra render
+  per view with ``(a, b) = (1, 0)`` gives the group's light seen directly (*direct*, with every
+  weight Cycles applies: mix factors, alpha, coat).  Light is linear in the emission, so the
+  ordinary image is the first render's Combined plus the extra render's group: the channels
+  still add up.  Cost: one more render per view (``benchmarks/bench_vartemp_capture.py``).
+* **Eevee** (no light groups): the Emission pass is split by the emission masks as for every
+  material (:mod:`.capture`); the varying materials' share is the direct light; what they light
+  up (bounced) lands in the default basis, as all of Eevee's bounced light.
+
+The direct light is stored with ``A = Y(c) ln T`` (:mod:`..core.vartemp`), the bounced light
+becomes a basis channel at the luminance-weighted geometric mean temperature of the directly
+seen varying light (:func:`bounce_temperature`), an existing basis when one is within 2 %; the
+warning names the objects and the error that remains (:func:`..core.vartemp.nearest_basis_error`
+on the map's own temperatures).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..core import vartemp
+from .scene_analysis import VARYING, basis_name
+from . import scene_state
+
+__all__ = ["VaryingCapture", "bounce_temperature", "LNT_AOV", "MASK_AOV", "MERGE_TOLERANCE"]
+
+LNT_AOV = "starbow_lnT"
+MASK_AOV = "starbow_vmask"
+_PREFIX = "starbow_"
+#: The bounced light joins an existing basis whose temperature is within this ratio (ln).
+MERGE_TOLERANCE = 0.02
+#: Bounced light below this share of the varying emitters' light in the map needs no warning.
+WARN_SHARE = 1e-3
+
+
+def _source(tree, socket):
+    """The output socket linked into ``socket``, or None."""
+    for lk in socket.links:
+        if lk.is_valid and not lk.is_muted:
+            return lk.from_socket
+    return None
+
+
+class VaryingCapture:
+    """The temporary set-up of the varying materials for one capture session.
+
+    Parameters
+    ----------
+    changes : scene_state.Changes
+    vl : bpy.types.ViewLayer
+    plan : BasisPlan
+    engine : str
+    warnings : list
+        Lines are appended here (linked materials that cannot be changed).
+    """
+
+    def __init__(self, changes, vl, plan, engine, warnings):
+        import bpy
+
+        self.engine = engine
+        self.selectors = []  # Math nodes a·IsCameraRay + b
+        self.lnt_aov = self.mask_aov = None
+        self.materials = []
+        self.objects = sorted(e.name for e in plan.emitters
+                              if e.temperature == VARYING and e.kind == "OBJECT")
+        existing = {a.name for a in vl.aovs}
+        names = []
+        for wanted in (LNT_AOV, MASK_AOV):
+            name = scene_state.unique_name(existing, wanted)
+            existing.add(name)
+            aov = vl.aovs.add()
+            aov.name, aov.type = name, "VALUE"
+            name = aov.name
+            changes.push(lambda vl=vl, name=name: vl.aovs.remove(
+                next(a for a in vl.aovs if a.name == name)))
+            names.append(name)
+        self.lnt_aov, self.mask_aov = names
+        skipped = []
+        for mat_name, info in plan.varying_materials.items():
+            mat = bpy.data.materials.get(mat_name)
+            if mat is None or mat.node_tree is None:
+                continue
+            if mat.library is not None:
+                skipped.append(mat_name)
+                continue
+            self._prepare(changes, mat.node_tree, info)
+            self.materials.append(mat_name)
+        if skipped:
+            warnings.append(f"linked materials with a driven Blackbody temperature cannot be "
+                            f"prepared: {', '.join(skipped[:5])}; their light seen directly "
+                            "is shifted as their bounced light")
+        self.apply("bounce")
+
+    def _new(self, changes, tree, idname, name):
+        node = tree.nodes.new(idname)
+        node.name = node.label = _PREFIX + name
+        changes.push(lambda tree=tree, node=node: tree.nodes.remove(node))
+        return node
+
+    def _prepare(self, changes, tree, info):
+        bb = tree.nodes[info.blackbody]
+        temp_in = bb.inputs["Temperature"]
+        log = self._new(changes, tree, "ShaderNodeMath", "lnT")
+        log.operation = "LOGARITHM"
+        log.inputs[1].default_value = math.e
+        src = _source(tree, temp_in)
+        if src is not None:
+            tree.links.new(src, log.inputs[0])
+        else:
+            log.inputs[0].default_value = temp_in.default_value
+        out_t = self._new(changes, tree, "ShaderNodeOutputAOV", "lnT_aov")
+        out_t.aov_name = self.lnt_aov
+        tree.links.new(log.outputs[0], out_t.inputs["Value"])
+        out_m = self._new(changes, tree, "ShaderNodeOutputAOV", "vmask_aov")
+        out_m.aov_name = self.mask_aov
+        out_m.inputs["Value"].default_value = 1.0
+        if self.engine != "CYCLES":
+            return
+        path = self._new(changes, tree, "ShaderNodeLightPath", "light_path")
+        sel = self._new(changes, tree, "ShaderNodeMath", "camera_select")
+        sel.operation = "MULTIPLY_ADD"
+        tree.links.new(path.outputs["Is Camera Ray"], sel.inputs[0])
+        self.selectors.append(sel)
+        for node_name, ident in info.emissions:
+            sock = next(s for s in tree.nodes[node_name].inputs if s.identifier == ident)
+            mul = self._new(changes, tree, "ShaderNodeMath", "strength_" + node_name[:40])
+            mul.operation = "MULTIPLY"
+            src = _source(tree, sock)
+            old = sock.default_value
+            if src is not None:
+                tree.links.new(src, mul.inputs[0])
+            else:
+                mul.inputs[0].default_value = old
+            tree.links.new(sel.outputs[0], mul.inputs[1])
+            tree.links.new(mul.outputs[0], sock)
+
+            def restore(tree=tree, sock=sock, src=src, old=old):
+                for lk in list(sock.links):
+                    tree.links.remove(lk)
+                sock.default_value = old
+                if src is not None:
+                    tree.links.new(src, sock)
+            changes.push(restore)
+
+    @property
+    def aov_names(self):
+        return [self.lnt_aov, self.mask_aov]
+
+    def apply(self, mode):
+        """``'bounce'``: the varying emission only for rays other than camera rays; ``'direct'``:
+        only for camera rays (Cycles; Eevee has nothing to switch)."""
+        a, b = {"bounce": (-1.0, 1.0), "direct": (1.0, 0.0)}[mode]
+        for sel in self.selectors:
+            sel.inputs[1].default_value = a
+            sel.inputs[2].default_value = b
+
+    @staticmethod
+    def weighted_log_t(colour, lnt, mask, luminance):
+        """``A = Y(c) · lnT/mask`` (0 where the mask is 0), shape ``colour.shape[:-1] + (1,)``."""
+        m = mask[..., 0]
+        ok = m > 1e-6
+        lt = np.where(ok, lnt[..., 0] / np.where(ok, m, 1.0), 0.0)
+        return (colour @ luminance * lt)[..., None].astype(np.float32)
+
+    def bounce_warning(self, t_eff, direct, weighted, bounce, luminance, t_range):
+        """The warning for the bounced light shifted as ``t_eff``, or None when negligible."""
+        yb = float(np.abs(bounce @ luminance).sum())
+        yd = float(np.abs(direct @ luminance).sum())
+        share = yb / (yb + yd) if yb + yd > 0 else 0.0
+        if share < WARN_SHARE:
+            return None
+        errs = []
+        ok = (direct @ luminance) > 0
+        if ok.any() and t_range is not None:
+            y = (direct @ luminance)[ok]
+            lt = weighted[..., 0][ok] / y
+            hist, edges = np.histogram(lt, bins=24, weights=y)
+            centres = np.exp(0.5 * (edges[1:] + edges[:-1]))
+            keep = hist > 0
+            for beta in (0.3, 0.9):
+                g = 1 / math.sqrt(1 - beta * beta)
+                d = g * (1 - beta * np.linspace(-1, 1, 41))
+                duv, dy = vartemp.nearest_basis_error(centres[keep], hist[keep], t_eff, d)
+                errs.append(f"Δu'v' ≤ {duv.max():.3f}, luminance ≤ {np.abs(dy).max():.0%} at "
+                            f"β = {beta}")
+        names = ", ".join(repr(n) for n in self.objects[:5]) or "the varying emitters"
+        rng = (f" ({t_range[0]:.0f}–{t_range[1]:.0f} K seen)" if t_range is not None else "")
+        return (f"{names}: driven Blackbody temperature{rng}; the light seen directly is "
+                f"shifted by each pixel's own temperature, the light they send via other "
+                f"surfaces ({share:.0%} of theirs in this map) as one basis "
+                f"{basis_name(t_eff)}" + (f" ({'; '.join(errs)} on this map's temperatures)"
+                                          if errs else ""))
+
+
+def bounce_temperature(direct, weighted, luminance, default):
+    """The luminance-weighted geometric mean temperature of the directly seen varying light.
+
+    ``exp(Σ A / Σ Y(c))``, clamped to [T_MIN, T_MAX] and rounded to 1 K; ``default`` when no
+    varying light is seen directly.  Also returns the (min, max) temperature seen (or None).
+    """
+    from ..core import lut
+
+    y = direct @ luminance
+    ok = y > 0
+    if not ok.any() or float(y[ok].sum()) <= 0:
+        return float(default), None
+    lt = weighted[..., 0][ok] / y[ok]
+    mean = float((weighted[..., 0][ok]).sum() / y[ok].sum())
+    t = float(round(min(max(math.exp(mean), lut.T_MIN), lut.T_MAX)))
+    w = y[ok] / y[ok].sum()
+    order = np.argsort(lt)
+    cdf = np.cumsum(w[order])
+    lo = float(np.exp(lt[order][np.searchsorted(cdf, 0.005)]))
+    hi = float(np.exp(lt[order][min(np.searchsorted(cdf, 0.995), lt.size - 1)]))
+    return t, (lo, hi)
+
+
+def place_bounce(temps, parts, bounce, t_eff, total_y, luminance):
+    """Add the bounced light to the basis within :data:`MERGE_TOLERANCE` of ``t_eff`` (or a new
+    one; or, when it is negligible, to the nearest existing one).  Returns ``(temps, parts)``."""
+    temps, parts = list(temps), list(parts)
+    yb = float(np.abs(bounce @ luminance).max()) if bounce.size else 0.0
+    if temps:
+        k = int(np.argmin([abs(math.log(t / t_eff)) for t in temps]))
+        if abs(math.log(temps[k] / t_eff)) <= MERGE_TOLERANCE or yb <= 1e-7 * total_y:
+            parts[k] = parts[k] + bounce
+            return temps, parts
+    k = int(np.searchsorted(temps, t_eff))
+    temps.insert(k, float(t_eff))
+    parts.insert(k, bounce.astype(np.float32))
+    return temps, parts
