@@ -35,6 +35,9 @@ the LUT lookup and the spectral step.  Precision: float32, as the lens.
 
 from __future__ import annotations
 
+import math
+
+from ..addon.core import lut as lut_mod
 from .lens import basis_socket_names, lens_inputs
 from .subgroups import (
     build_aberration_group,
@@ -44,6 +47,8 @@ from .subgroups import (
     look_and_camera_sockets,
     lut_panel,
     spectral_step,
+    varying_panel,
+    varying_temperature_term,
 )
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
@@ -76,7 +81,8 @@ def _doppler_spec(map_names):
     ]
 
 
-def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True):
+def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True,
+                        varying=False):
     """Build (or rebuild in place) the compositor node group "Starbow Doppler".
 
     Parameters
@@ -91,6 +97,9 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     cross_terms : bool or sequence of bool
         Whether basis j adds the LUT's cross term ``(w·c_j) Q_j(D)``
         (``lut.flagged.any(axis=1)``; the others are all zero and skipped).
+    varying : bool
+        Add the *Varying Temperature* panel (:func:`.subgroups.varying_panel`), images of
+        the output's size like the basis channels.
 
     Returns
     -------
@@ -124,7 +133,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     pos_tree = build_lut_position_group()
     row_tree = build_lut_row_group()
 
-    spec = _doppler_spec(names)
+    spec = _doppler_spec(names) + ([varying_panel()] if varying else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -152,9 +161,17 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.end_frame()
 
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
+    def varying_term():
+        giv = g.group_input("Group Input Varying Maps", 5, 0.6)
+        return varying_temperature_term(
+            g, pos_tree, row_tree, giv["Varying"], giv["Varying Log T"], pos.outputs["Log D"],
+            7, -4.0, (math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)),
+            lut_mod.CHANNEL_FLOOR)
+
     img = spectral_step(g, n_basis, cross, row_tree, pos,
                         lambda j, gim, r0: gim[names[j]],
-                        lambda j: f"{names[j]}: c_j ⊙ R_j(D)")
+                        lambda j: f"{names[j]}: c_j ⊙ R_j(D)",
+                        extra=varying_term if varying else None)
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)

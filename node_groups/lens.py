@@ -76,6 +76,7 @@ import bpy  # noqa: F401  (first: in the bpy module, mathutils exists once bpy i
 import mathutils
 import numpy as np
 
+from ..addon.core import lut as lut_mod
 from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from .subgroups import (
@@ -87,6 +88,8 @@ from .subgroups import (
     look_and_camera_sockets,
     lut_panel,
     spectral_step,
+    varying_panel,
+    varying_temperature_term,
 )
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
@@ -228,7 +231,8 @@ def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
     return uv
 
 
-def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True):
+def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True,
+                     varying=False):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
     Parameters
@@ -244,6 +248,10 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         Whether basis j adds the LUT's cross term ``(w·c_j) Q_j(D)`` (:mod:`.lut`; only bases
         with flagged channels have a non-zero one: ``lut.flagged.any(axis=1)``).  Skipping
         the all-zero ones saves two LUT samples per pixel and basis.
+    varying : bool
+        Add the *Varying Temperature* panel (:func:`.subgroups.varying_panel`): the map of
+        light with a driven Blackbody temperature, shifted by each pixel's own temperature
+        (:func:`.subgroups.varying_temperature_term`).
 
     Returns
     -------
@@ -295,7 +303,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     pos_tree = build_lut_position_group()
     row_tree = build_lut_row_group()
 
-    spec = _lens_spec(map_names)
+    spec = _lens_spec(map_names) + ([varying_panel()] if varying else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -329,8 +337,19 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         return g.map_uv(f"Sample {j}", gim[mname], uv, gim["Interpolation"], "Repeat",
                         "Extend", 5, r0, label=f"{mname} (Repeat × Extend)")
 
+    def varying_term():
+        giv = g.group_input("Group Input Varying Maps", 5, 0.6)
+        c = g.map_uv("Sample Varying", giv["Varying"], uv, giv["Interpolation"], "Repeat",
+                     "Extend", 6, 0.6, label="Varying (Repeat × Extend)")
+        a = g.map_uv("Sample Varying Log T", giv["Varying Log T"], uv, giv["Interpolation"],
+                     "Repeat", "Extend", 6, 1.0, label="Varying Log T (Repeat × Extend)")
+        return varying_temperature_term(
+            g, pos_tree, row_tree, c, a, pos.outputs["Log D"], 7, -4.0,
+            (math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)), lut_mod.CHANNEL_FLOOR)
+
     img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
-                        lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)")
+                        lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",
+                        extra=varying_term if varying else None)
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)

@@ -41,6 +41,9 @@ __all__ = [
     "look_and_camera_sockets",
     "lut_panel",
     "spectral_step",
+    "varying_panel",
+    "varying_temperature_term",
+    "VARYING_INPUTS",
 ]
 
 CAMERA_RAY_GROUP_NAME = "Starbow Camera Ray"
@@ -389,7 +392,7 @@ def lut_panel():
     )
 
 
-def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
+def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, extra=None):
     """Build the per-pixel spectral step shared by the lens and the direct method's group.
 
     Per basis j: ``c_j ⊙ R_j(D)``, plus ``(w·c_j) Q_j(D)`` where ``cross[j]`` (the LUT's rows
@@ -414,6 +417,9 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
         outputs of a Group Input node placed for basis j, ``row``: its grid row).
     caption : callable
         ``caption(j)`` → the label of basis j's frame.
+    extra : callable, optional
+        ``extra()`` → ``(c, term)``: one more colour and its shifted term, added to the sums
+        after the bases (:func:`varying_temperature_term`).
 
     Returns
     -------
@@ -455,6 +461,13 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
             sum_lut = g.vmath(f"Sum LUT {j}", "ADD", sum_lut, term, col=9, row=r0 + 0.6,
                               label="Σ term j")
 
+    if extra is not None:
+        c, term = extra()
+        sum_geom = g.vmath("Sum Geometry Extra", "ADD", sum_geom, c, col=9, row=1.4,
+                           label="Σ c_j + c_var")
+        sum_lut = g.vmath("Sum LUT Extra", "ADD", sum_lut, term, col=9, row=2.0,
+                          label="Σ term j + term_var")
+
     rout = 2.6
     g.frame("Frame Effects", "Effects and exposure", 10, rout)
     d5 = g.math("D To The Fifth", "EXPONENT",
@@ -476,3 +489,138 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption):
                   label="× 2^Exposure")
     g.end_frame()
     return img
+
+
+# ---------------------------------------------------------------------------------------------
+# Driven Blackbody temperatures (the varying-temperature term)
+# ---------------------------------------------------------------------------------------------
+#: Inputs of the *Varying Temperature* panel (:func:`varying_panel`).
+VARYING_INPUTS = ("Varying", "Varying Log T", "Planck Table", "Planck log T min",
+                  "Planck log T max")
+
+
+def varying_panel():
+    """The *Varying Temperature* panel: the light of emitters with a driven Blackbody
+    temperature and the 1-D Planck table (:mod:`starbow.addon.core.vartemp`).
+
+    Returns
+    -------
+    tuple
+        An interface spec panel: ``Varying`` (colour c), ``Varying Log T`` (``Y(c) ln T`` in
+        its first channel), ``Planck Table`` (the image of :meth:`PlanckTable.to_image_rows`),
+        ``Planck log T min`` / ``max`` (``table.log_t_min``, ``table.log_t_max``).
+    """
+    return panel("Varying Temperature", [
+        sock("INPUT", "Varying", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+             description="Light of emitters whose Blackbody temperature is driven, seen "
+                         "directly (scene-linear, Non-Color)"),
+        sock("INPUT", "Varying Log T", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+             description="Y(c)·ln T of that light in the first channel (T in K)"),
+        sock("INPUT", "Planck Table", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
+             description="Float image of PlanckTable.to_image_rows(): rows x̂, flag, ln Y"),
+        sock("INPUT", "Planck log T min", "NodeSocketFloat", default=1.9,
+             description="ln T' at the centre of the table's first texel"),
+        sock("INPUT", "Planck log T max", "NodeSocketFloat", default=15.6,
+             description="ln T' at the centre of the table's last texel"),
+    ], closed=True)
+
+
+def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col, row,
+                             log_t_range, channel_floor):
+    """Per pixel, :meth:`PlanckTable.apply` (``effects='all'``) of the varying light.
+
+    ``ln T = A / max(Y(c), 1e-30)`` clamped to ``log_t_range`` (the rest temperatures),
+    ``T' = exp(ln T − ln D)``; both are looked up in the table (the "Starbow LUT Position"
+    group with the table's ln T' range as its Log D range, then "Starbow LUT Row" rows 0 x̂,
+    1 flag m, 2 ℓ), and
+
+    ``c' = e^{ℓ(T') − ℓ(T)} [(1 − m) ⊙ c ⊙ x̂(T') / max(x̂(T), ε/2) + m ⊙ (c + Y(c)(x̂(T') − x̂(T)))]``.
+
+    Parameters
+    ----------
+    g : Graph
+        The group being built; it needs the inputs of :func:`varying_panel` and
+        ``LUT Luminance``.
+    pos_tree, row_tree : bpy.types.CompositorNodeTree
+        "Starbow LUT Position" and "Starbow LUT Row".
+    colour, weighted : bpy.types.NodeSocket
+        c and the sampled ``Y(c) ln T`` (first channel).
+    log_d : bpy.types.NodeSocket
+        ln D clamped to the LUT's range (the LUT Position group's ``Log D``).
+    col, row : float
+        Where the frame goes.
+    log_t_range : tuple of float
+        (ln T_MIN, ln T_MAX).
+    channel_floor : float
+        ε of :data:`.lut.CHANNEL_FLOOR`.
+
+    Returns
+    -------
+    tuple of bpy.types.NodeSocket
+        ``(c, c')``.
+    """
+    g.frame("Frame Varying", "Varying temperature: c ⊙ R(T, D), T per pixel", col, row)
+    gi = g.group_input("Group Input Varying", col, row)
+    y = g.vmath("Varying Luminance", "DOT_PRODUCT", colour, gi["LUT Luminance"], col=col + 1,
+                row=row, label="Y(c)", out=1)
+    a, _, _ = g.separate("Varying A", weighted, col + 1, row + 0.5, label="A = Y(c) ln T")
+    lt = g.math("Varying Log T", "DIVIDE", a, g.math("Varying Y Floor", "MAXIMUM", y, 1e-30,
+                                                      col=col + 2, row=row + 0.3),
+                col=col + 3, row=row + 0.3, label="ln T = A / Y(c)")
+    lt = g.math("Varying Log T Max", "MINIMUM", g.math(
+        "Varying Log T Min", "MAXIMUM", lt, float(log_t_range[0]), col=col + 4, row=row + 0.3),
+        float(log_t_range[1]), col=col + 5, row=row + 0.3, label="clamp to T_MIN..T_MAX")
+    t_rest = g.math("Varying T", "EXPONENT", lt, col=col + 6, row=row, label="T")
+    t_obs = g.math("Varying T Observed", "EXPONENT",
+                   g.math("Varying Log T Observed", "SUBTRACT", lt, log_d, col=col + 6,
+                          row=row + 0.6, label="ln T − ln D"),
+                   col=col + 7, row=row + 0.6, label="T' = T / D")
+
+    def position(name, t, r):
+        n = g.group(name, pos_tree, col + 8, r, label=name)
+        g.set(n.inputs["LUT"], gi["Planck Table"])
+        g.set(n.inputs["Doppler Factor"], t)
+        g.set(n.inputs["Log D Min"], gi["Planck log T min"])
+        g.set(n.inputs["Log D Max"], gi["Planck log T max"])
+        return n.outputs["U"]
+
+    def table_row(name, u, k, r):
+        n = g.group(name, row_tree, col + 9, r, label=f"{name} (table row {k})")
+        g.set(n.inputs["LUT"], gi["Planck Table"])
+        n.inputs["Row"].default_value = k
+        g.set(n.inputs["U"], u)
+        return n.outputs["Value"]
+
+    u0 = position("Varying Position T", t_rest, row)
+    u1 = position("Varying Position T Observed", t_obs, row + 1.2)
+    x0 = table_row("x(T)", u0, 0, row)
+    m0 = table_row("m(T)", u0, 1, row + 0.4)
+    l0, _, _ = g.separate("l(T) XYZ", table_row("l(T)", u0, 2, row + 0.8), col + 10, row + 0.8)
+    x1 = table_row("x(T')", u1, 0, row + 1.2)
+    l1, _, _ = g.separate("l(T') XYZ", table_row("l(T')", u1, 2, row + 1.6), col + 10,
+                          row + 1.6)
+    rho = g.math("Varying Rho", "EXPONENT", g.math("Varying Log Rho", "SUBTRACT", l1, l0,
+                                                   col=col + 11, row=row + 1.2),
+                 col=col + 12, row=row + 1.2, label="ρ = Y(T')/Y(T)")
+    half = 0.5 * float(channel_floor)
+    safe = g.vmath("Varying Safe x(T)", "MAXIMUM", x0, (half, half, half), col=col + 11,
+                   row=row, label="max(x̂(T), ε/2)")
+    unflagged = g.vmath("Varying Unflagged", "MULTIPLY",
+                        g.vmath("Varying Ratio", "DIVIDE",
+                                g.vmath("Varying c x(T')", "MULTIPLY", colour, x1,
+                                        col=col + 11, row=row + 0.4),
+                                safe, col=col + 12, row=row + 0.2, label="c ⊙ x̂(T')/x̂(T)"),
+                        g.vmath("Varying One Minus m", "SUBTRACT", (1.0, 1.0, 1.0), m0,
+                                col=col + 12, row=row + 0.6, label="1 − m"),
+                        col=col + 13, row=row + 0.3)
+    flagged = g.vmath("Varying Flagged", "MULTIPLY", m0, g.vmath(
+        "Varying Cross", "ADD", colour, g.vmath(
+            "Varying Y dx", "SCALE", g.vmath("Varying dx", "SUBTRACT", x1, x0, col=col + 11,
+                                             row=row + 0.8, label="x̂(T') − x̂(T)"),
+            scale=y, col=col + 12, row=row + 0.9), col=col + 13, row=row + 0.9),
+        col=col + 14, row=row + 0.7, label="m ⊙ (c + Y(c) Δx̂)")
+    term = g.vmath("Varying Term", "SCALE", g.vmath("Varying Sum", "ADD", unflagged, flagged,
+                                                    col=col + 15, row=row + 0.4),
+                   scale=rho, col=col + 16, row=row + 0.4, label="term_var = ρ [...]")
+    g.end_frame()
+    return colour, term

@@ -17,7 +17,9 @@ import tempfile
 import time
 
 import bpy
+import numpy as np
 
+from ..core import vartemp
 from ..core.errors import StarbowError
 from ..core.settings import temp_prefix
 from ...node_groups import images as node_images
@@ -27,7 +29,7 @@ from . import camera_bridge, compat
 from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
-__all__ = ["Compositor", "lens_compositor", "write_composite"]
+__all__ = ["Compositor", "lens_compositor", "feed_varying", "write_composite"]
 
 
 
@@ -139,18 +141,37 @@ class Compositor:
         self._groups_before = None
 
 
+def feed_varying(comp, varying, prefix):
+    """Feed the *Varying Temperature* panel: ``varying = (colour, Y·lnT)`` images and the
+    Planck table of the file's working space (:mod:`..core.vartemp`)."""
+    table = vartemp.build_planck_table(compat.working_space())
+    colour, weighted = varying
+    comp.feed_array("Varying", f"{prefix} Varying", colour)
+    comp.feed_array("Varying Log T", f"{prefix} Varying Log T",
+                    np.repeat(np.asarray(weighted)[..., :1], 3, axis=-1))
+    # to_image_rows() is in Blender's row order (bottom first); feed_array flips top-first.
+    comp.feed_array("Planck Table", f"{prefix} Planck Table", table.to_image_rows()[::-1])
+    set_inputs(comp.node, {"Planck log T min": table.log_t_min,
+                           "Planck log T max": table.log_t_max})
+
+
 def lens_compositor(scene, rmap, lut, *, name="Starbow Frame"):
     """A temporary compositor running the Starbow Lens on ``rmap``'s basis maps.
 
-    The inputs that do not change within a frame are set (maps, canvas, LUT image); the look
-    (camera, β, effects) is set per frame with :func:`..node_groups.lens.set_lens_inputs`.
+    The inputs that do not change within a frame are set (maps, canvas, LUT image, the
+    varying-temperature map and table); the look (camera, β, effects) is set per frame with
+    :func:`..node_groups.lens.set_lens_inputs`.
     """
     names = rmap.names()
+    varying = getattr(rmap, "varying", None)
     comp = Compositor(name, lambda: lens.build_lens_group(
-        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1))))
+        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
+        varying=varying is not None))
     try:
         for n, m in zip(names, rmap.basis):
             comp.feed_array(n, f"Starbow Map {n}", m)
+        if varying is not None:
+            feed_varying(comp, varying, "Starbow Map")
         w, h = camera_bridge.render_size(scene)
         comp.feed("Canvas", comp.own(node_images.new_canvas_image(w, h, "Starbow Canvas")))
         comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow LUT", pack=False)))

@@ -60,7 +60,7 @@ from ..core import optics
 from ..core.errors import StarbowError
 from ..core.settings import FrameResult
 from . import capture, compat, scene_analysis, scene_state
-from .compositor import Compositor
+from .compositor import Compositor, feed_varying
 from . import frame
 from .frame import black_frame_warning, capture_defaults, resolve_engine
 from .quiet import captured_output, quiet_blender
@@ -362,7 +362,8 @@ def render_passes(ctx, settings, progress=None):
             raise StarbowError(f"the direct render failed: {e}") from None
         except (ValueError, OSError) as e:
             raise StarbowError(f"cannot read the direct render's passes: {e}") from None
-        combined, basis, residual = session.split(stack)
+        combined, basis, residual = session.split(stack, keep_varying=True)
+        temps = session.temps  # the varying emitters' bounced light may add a basis
     finally:
         try:
             session.close()
@@ -370,17 +371,22 @@ def render_passes(ctx, settings, progress=None):
             raise StarbowError(str(e)) from None
     timings = {k: timings.get(k, 0.0) for k in ("setup", "compile", "render", "read", "split")}
     return dict(temperatures=temps, basis=basis, combined=combined.astype(np.float32),
-                residual=residual, warnings=list(session.warnings), timings=timings)
+                residual=residual, warnings=list(session.warnings), timings=timings,
+                varying=session.varying_result)
 
 
-def doppler_compositor(scene, temperatures, basis, lut):
-    """A temporary compositor running "Starbow Doppler" on the rendered channels ``basis``."""
+def doppler_compositor(scene, temperatures, basis, lut, varying=None):
+    """A temporary compositor running "Starbow Doppler" on the rendered channels ``basis``
+    (and ``varying = (colour, Y·lnT)``, light with a driven Blackbody temperature)."""
     names = [scene_analysis.basis_name(t) for t in temperatures]
     comp = Compositor("Starbow Direct Frame", lambda: doppler.build_doppler_group(
-        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1))))
+        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
+        varying=varying is not None))
     try:
         for name, c in zip(names, basis):
             comp.feed_array(name, f"Starbow Direct {name}", c)
+        if varying is not None:
+            feed_varying(comp, varying, "Starbow Direct")
         comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow Direct LUT",
                                                             pack=False)))
     except BaseException:
@@ -415,7 +421,8 @@ def render(ctx, output, settings, progress=None):
     t1 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
-    comp = doppler_compositor(ctx.scene, passes["temperatures"], passes["basis"], lut)
+    comp = doppler_compositor(ctx.scene, passes["temperatures"], passes["basis"], lut,
+                              passes.get("varying"))
     try:
         try:
             times = comp.render(ctx.scene, doppler.doppler_inputs(

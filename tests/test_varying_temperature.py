@@ -1,0 +1,226 @@
+"""A Blackbody whose temperature is driven (here by a Map Range of the surface position) is
+Doppler-shifted by its own temperature at every pixel (addon/blender/varying.py,
+addon/core/vartemp.py).
+
+Scene (tiny: 32 × 32 pixels, a 90° camera at the origin looking along +x): one UV sphere of
+radius 20 around the camera, Emission(Blackbody(T)) with
+``T = MapRange(normalize(position).z, −1…1 → 2500…10000 K)``: every direction has its own
+temperature, ``T(d) = 6250 + 3750 d_z``.
+
+References are independent of Starbow's code: the temperature of a pixel comes from the scene's
+definition and the pixel's rest-frame direction (aberration written out in
+tests/test_spectral_separation.py), the observed colour is Planck(T/D) integrated against
+colour-science's CIE 1931 CMFs, scaled by the rest luminance measured on an ordinary render.
+Eevee runs in a subprocess (this file as a script).
+"""
+
+import ctypes.util
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+colour = pytest.importorskip("colour")
+OpenEXR = pytest.importorskip("OpenEXR")
+
+import conftest  # noqa: E402,F401
+import test_spectral_separation as sep  # noqa: E402  (the shared independent references)
+from starbow.addon.blender import capture, pipeline, scene_analysis  # noqa: E402
+from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
+
+T_LO, T_HI = 2500.0, 10000.0
+VELOCITIES = {
+    "0.3 ahead": (0.3, 0.0, 0.0),
+    "0.3 side": (0.0, 0.3, 0.0),
+    "0.3 oblique": (0.2, -0.15, 0.15),
+    "0.9 ahead": (0.9, 0.0, 0.0),
+    "0.9 back": (-0.9, 0.0, 0.0),
+    "0.9 oblique": (0.6, 0.0, 0.6),
+    "0.9 up": (0.0, 0.0, 0.9),
+}
+
+
+def scene_temperature(d):
+    """T of the sphere seen along the rest-frame direction ``d`` (the scene's Map Range)."""
+    return T_LO + (T_HI - T_LO) * (np.clip(d[..., 2], -1, 1) + 1) / 2
+
+
+def lava_material():
+    m = bpy.data.materials.new("lava")
+    nt = m.node_tree
+    for n in list(nt.nodes):
+        nt.nodes.remove(n)
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    em = nt.nodes.new("ShaderNodeEmission")
+    bb = nt.nodes.new("ShaderNodeBlackbody")
+    geo = nt.nodes.new("ShaderNodeNewGeometry")
+    nrm = nt.nodes.new("ShaderNodeVectorMath")
+    nrm.operation = "NORMALIZE"
+    sxyz = nt.nodes.new("ShaderNodeSeparateXYZ")
+    mr = nt.nodes.new("ShaderNodeMapRange")
+    for k, v in (("From Min", -1.0), ("From Max", 1.0), ("To Min", T_LO), ("To Max", T_HI)):
+        mr.inputs[k].default_value = v
+    nt.links.new(geo.outputs["Position"], nrm.inputs[0])
+    nt.links.new(nrm.outputs[0], sxyz.inputs[0])
+    nt.links.new(sxyz.outputs["Z"], mr.inputs["Value"])
+    nt.links.new(mr.outputs["Result"], bb.inputs["Temperature"])
+    nt.links.new(bb.outputs[0], em.inputs["Color"])
+    nt.links.new(em.outputs[0], out.inputs["Surface"])
+    return m
+
+
+def lava_scene(engine="CYCLES"):
+    sc, cam = sep._scene(engine)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=20, segments=32, ring_count=16)
+    ob = bpy.context.object
+    ob.name = "lava"
+    ob.data.materials.append(lava_material())
+    return sc, cam
+
+
+def lava_checks(img, d_obs, beta, y_rest, what):
+    d_rest, dop = sep.rest_direction_and_d(d_obs, beta)
+    t = scene_temperature(d_rest)
+    xyz = sep.planck_xyz(t / dop) * (y_rest / sep.planck_xyz(t)[..., 1])[..., None]
+    return sep.check_pixels(img, np.ones(dop.shape, bool), xyz, what)
+
+
+def scene_fingerprint():
+    vl = bpy.context.view_layer
+    nt = bpy.data.materials["lava"].node_tree
+    return (sorted(o.name for o in bpy.data.objects), sorted(n.name for n in nt.nodes),
+            len(nt.links), [a.name for a in vl.aovs], [g.name for g in vl.lightgroups],
+            bpy.data.objects["lava"].lightgroup)
+
+
+@pytest.fixture(scope="module")
+def lava(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lava")
+    sc, cam = lava_scene()
+    sc.frame_set(1)
+    ref = sep.ordinary_render(sc, tmp / "ordinary.exr")
+    y = sep.rgb_to_xyz(ref)[..., 1]
+    return dict(scene=sc, tmp=tmp, ref=ref, d=sep.camera_directions(cam),
+                y_rest=float(np.median(y)), y_spread=float(np.ptp(y) / np.median(y)),
+                before=scene_fingerprint())
+
+
+def test_the_analysis_finds_the_driven_temperature(lava):
+    plan = scene_analysis.analyse_scene(lava["scene"])
+    assert plan.varying_materials["lava"].blackbody == "Blackbody"
+    assert plan.object_temperature("lava") == scene_analysis.VARYING
+    assert not plan.warnings
+
+
+def test_blenders_blackbody_has_constant_luminance(lava):
+    """The reference's rest luminance is one number: Blender normalises Blackbody's colour."""
+    assert lava["y_spread"] < 0.02
+
+
+@pytest.mark.parametrize("method", ["cubemap", "direct"])
+def test_at_rest_the_channels_add_up_and_the_scene_is_restored(lava, method):
+    img, result = sep.render(lava["scene"], lava["tmp"], "rest", (0, 0, 0), method)
+    assert sep.psnr(img, lava["ref"]) > (40.0 if method == "direct" else 34.0)
+    assert not result.warnings
+    lava_checks(img, lava["d"], (0, 0, 0), lava["y_rest"], f"{method} rest")
+    assert scene_fingerprint() == lava["before"]
+
+
+@pytest.mark.parametrize("method", ["cubemap", "direct"])
+@pytest.mark.parametrize("name", list(VELOCITIES))
+def test_every_pixel_is_planck_at_its_own_t_over_d(lava, name, method):
+    beta = VELOCITIES[name]
+    img, _ = sep.render(lava["scene"], lava["tmp"], name.replace(" ", "_"), beta, method)
+    lava_checks(img, lava["d"], beta, lava["y_rest"], f"{method} {name}")
+
+
+def test_the_map_keeps_the_varying_passes(lava, tmp_path):
+    rmap = capture.capture_radiance_map(lava["scene"], face_size=16, samples=1)
+    assert rmap.varying is not None
+    # Nothing bounces in this scene: no basis is added for the varying emitter.
+    assert rmap.temperatures == (6504.0,)
+    np.testing.assert_allclose(rmap.basis_sum(), rmap.combined, atol=1e-5)
+    rmap.save(tmp_path / "m.exr")
+    back = RadianceMap.load(tmp_path / "m.exr")
+    np.testing.assert_array_equal(back.varying[0], rmap.varying[0])
+    np.testing.assert_array_equal(back.varying[1], rmap.varying[1])
+    # The stored temperature is the scene's (map rows = latitudes; 16 px faces).
+    colour_, weighted = rmap.varying
+    y = colour_ @ np.array([0.2126390, 0.7151687, 0.0721923])
+    lat = (0.5 - (np.arange(rmap.height) + 0.5) / rmap.height) * math.pi
+    t_map = np.exp(np.median(weighted[..., 0] / y, axis=1))
+    t_ref = T_LO + (T_HI - T_LO) * (np.sin(lat) + 1) / 2
+    assert np.abs(t_map / t_ref - 1).max() < 0.02
+
+
+def test_bounced_light_joins_one_basis_with_a_warning_naming_the_error(tmp_path):
+    """A grey wall in front of the camera, lit by the lava sphere: its light is bounced."""
+    sc, cam = lava_scene()
+    bpy.ops.mesh.primitive_plane_add(size=12, location=(3, 0, 0), rotation=(0, math.pi / 2, 0))
+    wall = bpy.context.object
+    mat = bpy.data.materials.new("grey")
+    diffuse = mat.node_tree.nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (0.5, 0.5, 0.5, 1.0)
+    mat.node_tree.links.new(diffuse.outputs[0],
+                            mat.node_tree.nodes["Material Output"].inputs["Surface"])
+    wall.data.materials.append(mat)
+    sc.frame_set(1)
+    rmap = capture.capture_radiance_map(sc, face_size=16, samples=4)
+    lines = [w for w in rmap.info["warnings"] if "'lava'" in w]
+    assert len(lines) == 1 and "Δu'v'" in lines[0] and "other surfaces" in lines[0], lines
+    # The bounced light's basis is the luminance-weighted mean temperature seen directly.
+    assert len(rmap.temperatures) == 2 and 4500 < rmap.temperatures[0] < 6300
+    np.testing.assert_allclose(rmap.basis_sum(), rmap.combined, rtol=1e-5, atol=1e-5)
+    ref = sep.ordinary_render(sc, tmp_path / "o.exr")
+    img, result = sep.render(sc, tmp_path, "rest", (0, 0, 0), "direct")
+    assert sep.psnr(img, ref) > 30.0
+
+
+# --------------------------------------------------------------------------------------------
+# Eevee (cubemap method, first hit), in a subprocess
+# --------------------------------------------------------------------------------------------
+
+def _eevee_job(out_dir):
+    from pathlib import Path
+    out_dir = Path(out_dir)
+    sc, cam = lava_scene("BLENDER_EEVEE")
+    sc.frame_set(1)
+    ref = sep.ordinary_render(sc, out_dir / "ordinary.exr")
+    d = sep.camera_directions(cam)
+    y_rest = float(np.median(sep.rgb_to_xyz(ref)[..., 1]))
+    img, result = sep.render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
+    report = {"psnr": sep.psnr(img, ref), "warnings": result.warnings, "failures": []}
+    for name in ("0.3 side", "0.9 ahead", "0.9 oblique"):
+        img, _ = sep.render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
+        try:
+            report[name] = lava_checks(img, d, VELOCITIES[name], y_rest, f"eevee {name}")
+        except AssertionError as exc:
+            report["failures"].append(str(exc))
+    (out_dir / "out.json").write_text(json.dumps(report))
+
+
+@pytest.mark.eevee
+def test_eevee_every_pixel_is_planck_at_its_own_t_over_d(tmp_path):
+    if ctypes.util.find_library("EGL") is None:
+        pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
+                    "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
+    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "eevee", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
+        pytest.fail(f"Eevee subprocess exited with {proc.returncode}:\n"
+                    f"{(proc.stdout + proc.stderr)[-2000:]}")
+    report = json.loads((tmp_path / "out.json").read_text())
+    assert report["psnr"] > 34.0, report
+    assert not report["failures"], report["failures"]
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "eevee":
+        _eevee_job(sys.argv[2])
+    else:
+        sys.exit("usage: test_varying_temperature.py eevee OUT_DIR")
