@@ -224,3 +224,64 @@ if __name__ == "__main__":
         _eevee_job(sys.argv[2])
     else:
         sys.exit("usage: test_varying_temperature.py eevee OUT_DIR")
+
+
+# --------------------------------------------------------------------------------------------
+# The node groups against the numpy reference (remap.relativistic_image, PlanckTable.apply)
+# --------------------------------------------------------------------------------------------
+
+def _synthetic_varying(width=128, height=64):
+    """Light of a varying blackbody over the sphere, 1200…30000 K (Rec.709 blue is flagged
+    below 2130 K), tinted, with black patches (no varying light: T is then unread)."""
+    from starbow.addon.core import colorspaces, sphere
+    d = sphere.equirect_directions(width, height)
+    t = np.exp(np.log(1200) + (np.log(30000) - np.log(1200)) * (d[..., 2] + 1) / 2
+               + 0.1 * np.sin(3 * d[..., 0]))
+    rgb = colorspaces.planck_rgb(t)
+    rgb = rgb / (rgb @ colorspaces.luminance_weights("Linear Rec.709"))[..., None]
+    rgb = rgb * np.array([1.0, 0.9, 0.8]) * (d[..., 0] > -0.7)[..., None]
+    w = colorspaces.luminance_weights("Linear Rec.709")
+    return rgb.astype(np.float32), ((rgb @ w) * np.log(t))[..., None].astype(np.float32)
+
+
+@pytest.mark.parametrize("beta", [(0.0, 0.0, 0.0), (0.3, 0.0, 0.2), (0.0, -0.9, 0.1),
+                                  (0.0, 0.0, 0.99)])
+def test_the_lens_group_is_the_numpy_reference(tmp_path, beta):
+    import test_lens_nodes as tln
+    from starbow.addon.core import lut as lut_mod
+    from starbow.addon.core import remap, vartemp
+    from starbow.addon.core.camera import CameraModel
+    from starbow.node_groups import images, lens
+
+    camera = CameraModel(96, 48, projection="EQUIRECT", rotation=tln.euler_matrix(1.3, 0.2, 0.7))
+    maps = tln.make_maps(1)
+    lut = lut_mod.build_lut([5900.0], size=257)
+    table = vartemp.build_planck_table()
+    colour_, weighted = _synthetic_varying()
+    group = lens.build_lens_group(1, varying=True)
+    comp = tln.Compositor(camera.width, camera.height)
+    try:
+        node = comp.node("CompositorNodeGroup")
+        node.node_tree = group
+        comp.link(comp.image(images.new_float_image("m0", maps[0])), node.inputs["Basis 0"])
+        comp.link(comp.image(images.new_canvas_image(camera.width, camera.height, "c")),
+                  node.inputs["Canvas"])
+        comp.link(comp.image(images.new_lut_image(lut, "l", pack=False)), node.inputs["LUT"])
+        comp.link(comp.image(images.new_float_image("v", colour_)), node.inputs["Varying"])
+        comp.link(comp.image(images.new_float_image("a", weighted)),
+                  node.inputs["Varying Log T"])
+        comp.link(comp.image(images.new_float_image("p", table.to_image_rows()[::-1])),
+                  node.inputs["Planck Table"])
+        lens.set_lens_inputs(node, {**lens.lens_inputs(camera, beta, lut),
+                                    "Planck log T min": table.log_t_min,
+                                    "Planck log T max": table.log_t_max})
+        got = comp.render(tmp_path / "lens.exr", node.outputs["Image"])
+    finally:
+        comp.close()
+        bpy.data.node_groups.remove(group)
+    ref = remap.relativistic_image(maps, camera, beta, lut, varying=(colour_, weighted),
+                                   table=table)
+    no_var = remap.relativistic_image(maps, camera, beta, lut)
+    assert np.abs(ref - no_var).max() > 0.1 * np.abs(ref).max()  # the varying light counts
+    err = tln.rel_error(got[..., :3], ref)
+    assert err < 5e-4, f"max relative error {err:.3g}"

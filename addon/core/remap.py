@@ -38,7 +38,8 @@ def observer_rays(camera, beta):
     return d_obs, optics.obs_to_rest(d_obs, b), optics.doppler_factor(d_obs, b)
 
 
-def relativistic_image(basis_maps, camera, beta, lut=None, effects="all", exposure=0.0):
+def relativistic_image(basis_maps, camera, beta, lut=None, effects="all", exposure=0.0,
+                       varying=None, table=None):
     """Render the moving observer's view from equirectangular basis maps.
 
     Parameters
@@ -53,6 +54,12 @@ def relativistic_image(basis_maps, camera, beta, lut=None, effects="all", exposu
     effects : {'geometry', 'doppler', 'all'}
     exposure : float
         Stops.
+    varying : tuple of numpy.ndarray, optional
+        ``(colour, weighted)`` maps of light with a driven Blackbody temperature
+        (:attr:`.radiance_map.RadianceMap.varying`): sampled like the bases and shifted by
+        each pixel's own temperature (:meth:`.vartemp.PlanckTable.apply`, ln T =
+        weighted / Y(colour) after the bilinear sampling); needs ``table``.
+    table : PlanckTable, optional
 
     Returns
     -------
@@ -69,4 +76,11 @@ def relativistic_image(basis_maps, camera, beta, lut=None, effects="all", exposu
         out = samples.sum(axis=0)
     else:
         out = lut.apply(samples, dop, effects)
+    if varying is not None:
+        if table is None:
+            raise ValueError("varying-temperature maps need a PlanckTable")
+        c = sphere.sample_equirect(np.asarray(varying[0])[..., :3], d_rest)
+        a = sphere.sample_equirect(np.repeat(np.asarray(varying[1])[..., :1], 3, axis=-1),
+                                   d_rest)[..., 0]
+        out = out + table.apply(c, a, dop, effects)
     return (out * 2.0 ** exposure).astype(np.float32)
