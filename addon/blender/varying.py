@@ -12,11 +12,12 @@ by the session's :class:`.scene_state.Changes`:
   ``ln T = starbow_lnT / starbow_vmask`` is the coverage-weighted ln T of the material in the
   pixel, antialiased edges included;
 * **Cycles**: every emission node it feeds gets its strength multiplied by
-  ``a · IsCameraRay + b``.  The objects of the varying materials share one light group
-  (``starbow_Tvar``).  The ordinary renders of a view run with ``(a, b) = (−1, 1)``: the group
+  ``s · IsCameraRay + (1 − s)(1 − IsCameraRay)``, ``s`` an object property (:data:`SWITCH`)
+  of every object using the material.  The objects of the varying materials share one light
+  group (``starbow_Tvar``).  The ordinary renders of a view run with ``s = 0``: the group
   holds exactly the light of the varying emitters that reached the camera via other surfaces
   (*bounced*; light sampling evaluates emission with no camera flag, measured); one extra render
-  per view with ``(a, b) = (1, 0)`` gives the group's light seen directly (*direct*, with every
+  per view with ``s = 1`` gives the group's light seen directly (*direct*, with every
   weight Cycles applies: mix factors, alpha, coat).  Light is linear in the emission, so the
   ordinary image is the first render's Combined plus the extra render's group: the channels
   still add up.  Cost: one more render per view (``benchmarks/bench_vartemp_capture.py``).
@@ -41,9 +42,12 @@ from ..core import vartemp
 from .scene_analysis import VARYING, basis_name
 from . import scene_state
 
-__all__ = ["VaryingCapture", "bounce_temperature", "LNT_AOV", "MASK_AOV", "MERGE_TOLERANCE"]
+__all__ = ["VaryingCapture", "bounce_temperature", "place_bounce", "LNT_AOV", "MASK_AOV",
+           "SWITCH", "MERGE_TOLERANCE"]
 
 LNT_AOV = "starbow_lnT"
+#: Object property read by the varying materials' switch (0: bounced light, 1: direct).
+SWITCH = "starbow_direct"
 MASK_AOV = "starbow_vmask"
 _PREFIX = "starbow_"
 #: The bounced light joins an existing basis whose temperature is within this ratio (ln).
@@ -77,7 +81,7 @@ class VaryingCapture:
         import bpy
 
         self.engine = engine
-        self.selectors = []  # Math nodes a·IsCameraRay + b
+        self.switched = []  # objects carrying the SWITCH property
         self.lnt_aov = self.mask_aov = None
         self.materials = []
         self.objects = sorted(e.name for e in plan.emitters
@@ -108,7 +112,27 @@ class VaryingCapture:
             warnings.append(f"linked materials with a driven Blackbody temperature cannot be "
                             f"prepared: {', '.join(skipped[:5])}; their light seen directly "
                             "is shifted as their bounced light")
+        if engine == "CYCLES":
+            mats = set(self.materials)
+            for ob in bpy.data.objects:
+                if ob.library is None and any(sl.material is not None
+                                              and sl.material.name in mats
+                                              for sl in ob.material_slots):
+                    self._tag(changes, ob)
         self.apply("bounce")
+
+    def _tag(self, changes, ob):
+        had = SWITCH in ob.keys()
+        old = ob.get(SWITCH)
+
+        def restore(ob=ob):
+            if had:
+                ob[SWITCH] = old
+            elif SWITCH in ob.keys():
+                del ob[SWITCH]
+        changes.push(restore)
+        ob[SWITCH] = 0.0
+        self.switched.append(ob)
 
     def _new(self, changes, tree, idname, name):
         node = tree.nodes.new(idname)
@@ -135,11 +159,26 @@ class VaryingCapture:
         out_m.inputs["Value"].default_value = 1.0
         if self.engine != "CYCLES":
             return
+        # sel = s·IsCameraRay + (1 − s)(1 − IsCameraRay), s = the object's property SWITCH
+        # (0: bounce, 1: direct): an object property, so that switching between the renders
+        # of a view changes no node of the material.
         path = self._new(changes, tree, "ShaderNodeLightPath", "light_path")
+        attr = self._new(changes, tree, "ShaderNodeAttribute", "switch")
+        attr.attribute_type = "OBJECT"
+        attr.attribute_name = SWITCH
+        slope = self._new(changes, tree, "ShaderNodeMath", "switch_slope")
+        slope.operation = "MULTIPLY_ADD"  # 2 s − 1
+        tree.links.new(attr.outputs["Fac"], slope.inputs[0])
+        slope.inputs[1].default_value, slope.inputs[2].default_value = 2.0, -1.0
+        offset = self._new(changes, tree, "ShaderNodeMath", "switch_offset")
+        offset.operation = "SUBTRACT"  # 1 − s
+        offset.inputs[0].default_value = 1.0
+        tree.links.new(attr.outputs["Fac"], offset.inputs[1])
         sel = self._new(changes, tree, "ShaderNodeMath", "camera_select")
         sel.operation = "MULTIPLY_ADD"
         tree.links.new(path.outputs["Is Camera Ray"], sel.inputs[0])
-        self.selectors.append(sel)
+        tree.links.new(slope.outputs[0], sel.inputs[1])
+        tree.links.new(offset.outputs[0], sel.inputs[2])
         for node_name, ident in info.emissions:
             sock = next(s for s in tree.nodes[node_name].inputs if s.identifier == ident)
             mul = self._new(changes, tree, "ShaderNodeMath", "strength_" + node_name[:40])
@@ -168,10 +207,10 @@ class VaryingCapture:
     def apply(self, mode):
         """``'bounce'``: the varying emission only for rays other than camera rays; ``'direct'``:
         only for camera rays (Cycles; Eevee has nothing to switch)."""
-        a, b = {"bounce": (-1.0, 1.0), "direct": (1.0, 0.0)}[mode]
-        for sel in self.selectors:
-            sel.inputs[1].default_value = a
-            sel.inputs[2].default_value = b
+        value = {"bounce": 0.0, "direct": 1.0}[mode]
+        for ob in self.switched:
+            ob[SWITCH] = value
+            ob.update_tag()
 
     @staticmethod
     def weighted_log_t(colour, lnt, mask, luminance):
@@ -199,7 +238,8 @@ class VaryingCapture:
             for beta in (0.3, 0.9):
                 g = 1 / math.sqrt(1 - beta * beta)
                 d = g * (1 - beta * np.linspace(-1, 1, 41))
-                duv, dy = vartemp.nearest_basis_error(centres[keep], hist[keep], t_eff, d)
+                duv, dy = vartemp.nearest_basis_error(centres[keep], hist[keep], t_eff, d,
+                                                      lut_size=257)
                 errs.append(f"Δu'v' ≤ {duv.max():.3f}, luminance ≤ {np.abs(dy).max():.0%} at "
                             f"β = {beta}")
         names = ", ".join(repr(n) for n in self.objects[:5]) or "the varying emitters"

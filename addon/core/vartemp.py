@@ -296,13 +296,17 @@ def build_planck_table(working_space: str = colorspaces.DEFAULT_WORKING_SPACE,
 
 
 def nearest_basis_error(temperatures, weights, basis_temperature, d,
-                        working_space: str = colorspaces.DEFAULT_WORKING_SPACE):
+                        working_space: str = colorspaces.DEFAULT_WORKING_SPACE,
+                        lut_size: int = lut.DEFAULT_SIZE):
     """Error of shifting a mixture of blackbodies as one basis temperature.
 
     The light is :math:`\\sum_i w_i\\, \\mathrm{Planck}(T_i)` (weights by luminance:
     :math:`w_i` is the share of the rest luminance at :math:`T_i`); the exact observed light is
     :math:`\\sum_i w_i\\, \\mathrm{Planck}(T_i/D) / Y(T_i)`, the approximation treats the
     whole mixture as the basis :math:`T_b` (:meth:`.lut.DopplerLUT.apply`: c ⊙ X_b(D)/X_b(1)).
+
+    ``lut_size``: the basis LUT's size (a smaller one is quicker and adds its own
+    interpolation error, :mod:`.lut`).
 
     Returns
     -------
@@ -323,7 +327,7 @@ def nearest_basis_error(temperatures, weights, basis_temperature, d,
     rest = spectra.planck_xyz(t)
     light = (wt[:, None] * rest / rest[:, 1:2]).sum(axis=0)  # XYZ of the mixture, Y = 1
     exact = np.einsum("i,dic->dc", wt / rest[:, 1], spectra.planck_xyz(t[None, :] / dd[:, None]))
-    basis = lut.build_lut([basis_temperature], working_space)
+    basis = lut.build_lut([basis_temperature], working_space, size=lut_size)
     m = colorspaces.xyz_to_rgb_matrix(working_space)
     c = light @ m.T
     approx_rgb = basis.apply(np.broadcast_to(c, (1, dd.size, 3)), dd)
