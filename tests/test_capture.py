@@ -215,12 +215,25 @@ def test_analysis_follows_groups_reroutes_and_warns_about_what_it_cannot_split()
     nt.links.new(grp.outputs[0], out.inputs["Surface"])
     plane("grouped", 0).data.materials.append(m)
 
-    # 2. A temperature driven by a texture: not a constant -> default basis + warning.
+    # 2. A temperature driven by a texture: followed per pixel (VARYING, no warning); the
+    #    same mixed with a constant Blackbody in one Emission: default basis + warning.
     m = emissive_material("driven", 3000.0)
     nt = m.node_tree
     tex = nt.nodes.new("ShaderNodeTexNoise")
     nt.links.new(tex.outputs["Fac"], nt.nodes["Blackbody"].inputs["Temperature"])
     plane("driven", 3).data.materials.append(m)
+    m = emissive_material("driven_mix", 3000.0)
+    nt = m.node_tree
+    tex = nt.nodes.new("ShaderNodeTexNoise")
+    nt.links.new(tex.outputs["Fac"], nt.nodes["Blackbody"].inputs["Temperature"])
+    bb2 = nt.nodes.new("ShaderNodeBlackbody")
+    bb2.inputs[0].default_value = 4200.0
+    mix = nt.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    nt.links.new(nt.nodes["Blackbody"].outputs[0], mix.inputs["A"])
+    nt.links.new(bb2.outputs[0], mix.inputs["B"])
+    nt.links.new(mix.outputs["Result"], nt.nodes["Emission"].inputs["Color"])
+    plane("driven_mix", 18).data.materials.append(m)
 
     # 3. Principled BSDF emission at 1500 K (tinted through a Multiply).
     m = bpy.data.materials.new("principled")
@@ -276,7 +289,10 @@ def test_analysis_follows_groups_reroutes_and_warns_about_what_it_cannot_split()
 
     plan = scene_analysis.analyse_scene(sc, engine="CYCLES")
     assert plan.object_temperature("grouped") == 4200.0
-    assert plan.object_temperature("driven") == scene_analysis.DEFAULT_TEMPERATURE
+    assert plan.object_temperature("driven") == scene_analysis.VARYING
+    assert plan.varying_materials["driven"].blackbody == "Blackbody"
+    assert plan.object_temperature("driven_mix") == 4200.0  # dominant (tie: a real one)
+    assert "driven_mix" not in plan.varying_materials
     assert plan.object_temperature("principled") == 1500.0
     assert plan.object_temperature("mixed") == 2500.0
     assert plan.object_temperature("two_slots") == 3300.0
@@ -285,13 +301,15 @@ def test_analysis_follows_groups_reroutes_and_warns_about_what_it_cannot_split()
     assert plan.world_temperature == 12000.0
     assert plan.material_temperatures["slot_b"] == 7700.0  # the per-material rule (Eevee)
     # Cycles separates the mixed material's two bases and the two slots: no warning for them.
-    assert plan.temperatures == (1500.0, 2500.0, 3300.0, 4200.0, 6504.0, 7700.0, 8000.0,
-                                 12000.0)
+    assert plan.temperatures == (scene_analysis.VARYING, 1500.0, 2500.0, 3300.0, 4200.0,
+                                 6504.0, 7700.0, 8000.0, 12000.0)
     assert set(plan.separable_materials["mixed"]) == {2500.0, 8000.0}
     assert plan.material_bases["mixed"] == pytest.approx({2500.0: 0.8, 8000.0: 0.2})
     text = "\n".join(plan.warnings)
-    assert "material 'driven'" in text and "not a constant" in text
-    assert len(plan.warnings) == 1
+    assert "material 'driven_mix'" in text and "not a constant" in text
+    assert "several Blackbody nodes" in text and "material 'driven'" not in text
+    assert "material 'driven_mix' mixes temperatures" in text
+    assert len(plan.warnings) == 2
     # Eevee separates per material only: the mixed material keeps a warning with its error.
     eevee = scene_analysis.analyse_scene(sc, engine="BLENDER_EEVEE")
     text = "\n".join(eevee.warnings)

@@ -78,7 +78,7 @@ class VaryingCapture:
     """
 
     def __init__(self, changes, vl, plan, engine, warnings):
-        import bpy
+        import bpy  # lazy: the module's pure helpers (bounce_temperature, ...) need no bpy
 
         self.engine = engine
         self.switched = []  # objects carrying the SWITCH property
@@ -257,7 +257,7 @@ def bounce_temperature(direct, weighted, luminance, default):
     ``exp(Σ A / Σ Y(c))``, clamped to [T_MIN, T_MAX] and rounded to 1 K; ``default`` when no
     varying light is seen directly.  Also returns the (min, max) temperature seen (or None).
     """
-    from ..core import lut
+    from ..core import lut  # lazy: only where a map has varying light
 
     y = direct @ luminance
     ok = y > 0
