@@ -173,12 +173,55 @@ def test_bounced_light_joins_one_basis_with_a_warning_naming_the_error(tmp_path)
     rmap = capture.capture_radiance_map(sc, face_size=16, samples=4)
     lines = [w for w in rmap.info["warnings"] if "'lava'" in w]
     assert len(lines) == 1 and "Δu'v'" in lines[0] and "other surfaces" in lines[0], lines
-    # The bounced light's basis is the luminance-weighted mean temperature seen directly.
-    assert len(rmap.temperatures) == 2 and 4500 < rmap.temperatures[0] < 6300
+    # The bounced light's basis is the luminance-weighted mean temperature seen directly, and
+    # the default basis, empty here, is dropped: one basis channel.
+    assert len(rmap.temperatures) == 1 and 4500 < rmap.temperatures[0] < 6300
     np.testing.assert_allclose(rmap.basis_sum(), rmap.combined, rtol=1e-5, atol=1e-5)
     ref = sep.ordinary_render(sc, tmp_path / "o.exr")
     img, result = sep.render(sc, tmp_path, "rest", (0, 0, 0), "direct")
     assert sep.psnr(img, ref) > 30.0
+
+
+# --------------------------------------------------------------------------------------------
+# The Set Up Relativistic Compositor operator (F12 from the baked map), in a subprocess
+# --------------------------------------------------------------------------------------------
+
+SETUP = """
+import starbow
+sys.path.insert(0, sys.argv[2])
+import test_varying_temperature as vt
+from starbow.addon.blender import pipeline
+out = sys.argv[1]
+starbow.register()
+sc, cam = vt.lava_scene()
+bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "lava.blend"))
+sc = bpy.context.scene
+cam = sc.camera
+exr_output(sc)
+s = cam.starbow
+s.face_size, s.samples = 16, 2
+s.velocity = (0.0, 0.6, 0.3)
+r = {"setup": sorted(bpy.ops.starbow.setup_compositor())}
+tree = sc.compositing_node_group
+node = tree.nodes["Starbow Lens"]
+r["linked"] = [node.inputs[k].is_linked for k in ("Varying", "Varying Log T", "Planck Table")]
+r["table_packed"] = tree.nodes["Starbow Planck Table"].image.packed_file is not None
+a = f12(sc, os.path.join(out, "f12.exr"))
+pipeline.render_frame(sc, 1, os.path.join(out, "pipeline.exr"),
+                      pipeline.FrameSettings(face_size=16, samples=2))
+p = read_rgb(os.path.join(out, "pipeline.exr"))
+r["f12_vs_pipeline"] = float(np.abs(a - p).max() / p.max())
+r["remove"] = sorted(bpy.ops.starbow.remove_compositor())
+report(**r)
+"""
+
+
+def test_the_set_up_compositor_shifts_each_pixel_by_its_own_temperature(tmp_path):
+    import test_ui
+    r, _ = test_ui.run_script(tmp_path, "setup", SETUP, tmp_path, os.path.dirname(__file__))
+    assert r["setup"] == ["FINISHED"] and r["remove"] == ["FINISHED"]
+    assert r["linked"] == [True, True, True] and r["table_packed"]
+    assert r["f12_vs_pipeline"] < 1e-4, r
 
 
 # --------------------------------------------------------------------------------------------

@@ -850,6 +850,11 @@ class CaptureSession:
                 self.warnings.append(f"{names}: driven Blackbody temperature; this capture "
                                      f"(adaptive) keeps no per-pixel temperature: all of their "
                                      f"light is shifted as {basis_name(t_eff)}")
+        # No more bases than the scene needs: a basis that only existed for want of any other
+        # (the default, when every emitter is a varying one) goes when it holds nothing.
+        keep = [k for k, b in enumerate(basis) if np.any(b)] or [0]
+        if len(keep) < len(basis):
+            temps, basis = [temps[k] for k in keep], [basis[k] for k in keep]
         self.temps = temps
         return [b.astype(np.float32) for b in basis]
 

@@ -51,9 +51,11 @@ from bpy_extras import anim_utils
 
 from ...node_groups import images as node_images
 from ...node_groups import lens
+from ...node_groups.toolkit import set_inputs
 from ..blender import cache, camera_bridge, compat
 from ..blender.compositor import Compositor
 from ..blender.frame import build_lut
+from ..core import vartemp
 from ..core import velocity as vel
 from ..core.errors import StarbowError
 from .common import Progress, bake_current_frame, busy, describe_map, one_line, run_reporting
@@ -392,6 +394,22 @@ def _fresh_name(collection, base):
     return f"{base} {k}"
 
 
+def _feed_varying(comp, src, map_path, scene):
+    """The map's Varying passes and a packed Planck table (driven Blackbody temperatures)."""
+    for name, socket in (("Varying", "Varying"), ("VaryingLogT", "Varying Log T")):
+        out = src.outputs.get(name)
+        if out is None:
+            raise StarbowError(f"the map file {map_path} has no pass {name!r}")
+        comp.tree.links.new(out, comp.node.inputs[socket])
+    table = vartemp.build_planck_table(compat.working_space())
+    img = comp.own(node_images.new_float_image(f"Starbow Planck Table ({scene.name})",
+                                               table.to_image_rows()[::-1], pack=True))
+    img[PART_TAG] = scene.name
+    comp.feed("Planck Table", img, "Image", label="Starbow Planck Table")
+    set_inputs(comp.node, {"Planck log T min": table.log_t_min,
+                           "Planck log T max": table.log_t_max})
+
+
 def build_compositor(scene, cam, rmap, map_path):
     """Make the "Starbow Compositor" tree of ``scene`` from a baked map; returns the tree.
 
@@ -411,7 +429,8 @@ def build_compositor(scene, cam, rmap, map_path):
     # set-up must stay intact until the new one is complete.
     comp = Compositor(_fresh_name(bpy.data.node_groups, TREE_NAME), lambda: lens.build_lens_group(
         len(names), name=_fresh_name(bpy.data.node_groups, LENS_GROUP), basis_names=names,
-        cross_terms=list(lut.flagged.any(axis=1))), node_name=LENS_NODE)
+        cross_terms=list(lut.flagged.any(axis=1)), varying=rmap.varying is not None),
+        node_name=LENS_NODE)
     try:
         tree, group = comp.tree, comp.group
         tree[TAG] = scene.name
@@ -444,6 +463,8 @@ def build_compositor(scene, cam, rmap, map_path):
                 tree.links.new(out, comp.node.inputs[name])
         comp.feed("Canvas", canvas, "Image", label="Starbow Canvas")
         comp.feed("LUT", lut_img, "Image", label="Starbow LUT")
+        if rmap.varying is not None:
+            _feed_varying(comp, src, map_path, scene)
         lens.set_lens_inputs(comp.node, values)
         add_drivers(comp.node, cam, s.velocity_mode, model, scene)
     except Exception:
