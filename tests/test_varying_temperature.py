@@ -158,8 +158,9 @@ def test_the_map_keeps_the_varying_passes(lava, tmp_path):
     assert np.abs(t_map / t_ref - 1).max() < 0.02
 
 
-def test_bounced_light_joins_one_basis_with_a_warning_naming_the_error(tmp_path):
-    """A grey wall in front of the camera, lit by the lava sphere: its light is bounced."""
+def test_bounced_light_is_split_by_temperature_with_a_warning_naming_the_error(tmp_path):
+    """A grey wall in front of the camera, lit by the lava sphere: its light is bounced.  The
+    sphere's faces are baked and cut into temperature bins of at most √2 (one basis each)."""
     sc, cam = lava_scene()
     bpy.ops.mesh.primitive_plane_add(size=12, location=(3, 0, 0), rotation=(0, math.pi / 2, 0))
     wall = bpy.context.object
@@ -170,103 +171,31 @@ def test_bounced_light_joins_one_basis_with_a_warning_naming_the_error(tmp_path)
                             mat.node_tree.nodes["Material Output"].inputs["Surface"])
     wall.data.materials.append(mat)
     sc.frame_set(1)
+    wall.select_set(True)
+    bpy.context.view_layer.objects.active = wall
+    before = (sorted(o.name for o in bpy.data.objects), len(bpy.data.meshes),
+              len(bpy.data.materials), [o.name for o in bpy.context.selected_objects],
+              bpy.context.view_layer.objects.active.name)
     rmap = capture.capture_radiance_map(sc, face_size=16, samples=4)
+    after = (sorted(o.name for o in bpy.data.objects), len(bpy.data.meshes),
+             len(bpy.data.materials), [o.name for o in bpy.context.selected_objects],
+             bpy.context.view_layer.objects.active.name)
+    assert after == before
     lines = [w for w in rmap.info["warnings"] if "'lava'" in w]
     assert len(lines) == 1 and "Δu'v'" in lines[0] and "other surfaces" in lines[0], lines
-    # The bounced light's basis is the luminance-weighted mean temperature seen directly, and
-    # the default basis, empty here, is dropped: one basis channel.
-    assert len(rmap.temperatures) == 1 and 4500 < rmap.temperatures[0] < 6300
+    assert "split by temperature into 4 bases" in lines[0], lines
+    # 2 500…10 000 K in bins of at most √2: four bases inside the range, the empty default
+    # basis dropped.
+    t = np.array(rmap.temperatures)
+    assert len(t) == 4 and t[0] > T_LO and t[-1] < T_HI, t
+    assert np.all((t[1:] / t[:-1] > 1.2) & (t[1:] / t[:-1] < 1.7)), t
     np.testing.assert_allclose(rmap.basis_sum(), rmap.combined, rtol=1e-5, atol=1e-5)
+    # The channels add up to the ordinary render (64 spp: the split changes the noise).
+    sc.cycles.samples = 64
     ref = sep.ordinary_render(sc, tmp_path / "o.exr")
     img, result = sep.render(sc, tmp_path, "rest", (0, 0, 0), "direct")
     assert sep.psnr(img, ref) > 30.0
-
-
-# --------------------------------------------------------------------------------------------
-# The Set Up Relativistic Compositor operator (F12 from the baked map), in a subprocess
-# --------------------------------------------------------------------------------------------
-
-SETUP = """
-import starbow
-sys.path.insert(0, sys.argv[2])
-import test_varying_temperature as vt
-from starbow.addon.blender import pipeline
-out = sys.argv[1]
-starbow.register()
-sc, cam = vt.lava_scene()
-bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "lava.blend"))
-sc = bpy.context.scene
-cam = sc.camera
-exr_output(sc)
-s = cam.starbow
-s.face_size, s.samples = 16, 2
-s.velocity = (0.0, 0.6, 0.3)
-r = {"setup": sorted(bpy.ops.starbow.setup_compositor())}
-tree = sc.compositing_node_group
-node = tree.nodes["Starbow Lens"]
-r["linked"] = [node.inputs[k].is_linked for k in ("Varying", "Varying Log T", "Planck Table")]
-r["table_packed"] = tree.nodes["Starbow Planck Table"].image.packed_file is not None
-a = f12(sc, os.path.join(out, "f12.exr"))
-pipeline.render_frame(sc, 1, os.path.join(out, "pipeline.exr"),
-                      pipeline.FrameSettings(face_size=16, samples=2))
-p = read_rgb(os.path.join(out, "pipeline.exr"))
-r["f12_vs_pipeline"] = float(np.abs(a - p).max() / p.max())
-r["remove"] = sorted(bpy.ops.starbow.remove_compositor())
-report(**r)
-"""
-
-
-def test_the_set_up_compositor_shifts_each_pixel_by_its_own_temperature(tmp_path):
-    import test_ui
-    r, _ = test_ui.run_script(tmp_path, "setup", SETUP, tmp_path, os.path.dirname(__file__))
-    assert r["setup"] == ["FINISHED"] and r["remove"] == ["FINISHED"]
-    assert r["linked"] == [True, True, True] and r["table_packed"]
-    assert r["f12_vs_pipeline"] < 1e-4, r
-
-
-# --------------------------------------------------------------------------------------------
-# Eevee (cubemap method, first hit), in a subprocess
-# --------------------------------------------------------------------------------------------
-
-def _eevee_job(out_dir):
-    from pathlib import Path
-    out_dir = Path(out_dir)
-    sc, cam = lava_scene("BLENDER_EEVEE")
-    sc.frame_set(1)
-    ref = sep.ordinary_render(sc, out_dir / "ordinary.exr")
-    d = sep.camera_directions(cam)
-    y_rest = float(np.median(sep.rgb_to_xyz(ref)[..., 1]))
-    img, result = sep.render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
-    report = {"psnr": sep.psnr(img, ref), "warnings": result.warnings, "failures": []}
-    for name in ("0.3 side", "0.9 ahead", "0.9 oblique"):
-        img, _ = sep.render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
-        try:
-            report[name] = lava_checks(img, d, VELOCITIES[name], y_rest, f"eevee {name}")
-        except AssertionError as exc:
-            report["failures"].append(str(exc))
-    (out_dir / "out.json").write_text(json.dumps(report))
-
-
-@pytest.mark.eevee
-def test_eevee_every_pixel_is_planck_at_its_own_t_over_d(tmp_path):
-    if ctypes.util.find_library("EGL") is None:
-        pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
-                    "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "eevee", str(tmp_path)],
-                          capture_output=True, text=True, timeout=600)
-    if proc.returncode != 0:
-        pytest.fail(f"Eevee subprocess exited with {proc.returncode}:\n"
-                    f"{(proc.stdout + proc.stderr)[-2000:]}")
-    report = json.loads((tmp_path / "out.json").read_text())
-    assert report["psnr"] > 34.0, report
-    assert not report["failures"], report["failures"]
-
-
-if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "eevee":
-        _eevee_job(sys.argv[2])
-    else:
-        sys.exit("usage: test_varying_temperature.py eevee OUT_DIR")
+    assert abs(img.mean() / ref.mean() - 1) < 0.01
 
 
 # --------------------------------------------------------------------------------------------

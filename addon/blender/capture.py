@@ -212,8 +212,9 @@ def _wrong_share(shares, t):
     return 1.0 - shares.get(t, 0.0)
 
 
-def _split_mesh(mesh, keep):
-    """A copy of ``mesh`` with only the faces whose material index is in ``keep``.
+def _split_mesh(mesh, keep, faces=None):
+    """A copy of ``mesh`` with only the faces whose material index is in ``keep`` (and, when
+    ``faces`` is given, a boolean per face, only those where it is True).
 
     The corner normals of the whole mesh are kept as custom normals, so smooth shading along
     the cut is the uncut object's.
@@ -227,7 +228,9 @@ def _split_mesh(mesh, keep):
     bm = bmesh.new()
     try:
         bm.from_mesh(part)
-        bmesh.ops.delete(bm, geom=[f for f in bm.faces if f.material_index not in keep],
+        bm.faces.ensure_lookup_table()
+        bmesh.ops.delete(bm, geom=[f for f in bm.faces if f.material_index not in keep
+                                   or (faces is not None and not faces[f.index])],
                          context="FACES")
         bm.to_mesh(part)
     finally:
@@ -343,6 +346,80 @@ def separate_emitters(changes, scene, vl, plan, groups, warnings):
             bpy.data.meshes.remove(mesh)
         changes.set(ob, "hide_render", True)
     return BasisRenders(changes, vl, usable, multi, groups)
+
+
+def separate_varying(changes, scene, vl, plan, groups, warnings):
+    """Cycles: split the varying emitters' faces into temperature bins, one light group each.
+
+    The light of a driven Blackbody that bounced off other surfaces has no per-pixel
+    temperature; cut into bins of at most :data:`.varying.BIN_LOG_WIDTH` in ln T (at most
+    :data:`.varying.MAX_BINS`), each bin's light becomes a basis of its own temperature
+    (:meth:`CaptureSession.split`).  Each face's ln T is baked by Cycles
+    (:func:`.varying.bake_log_temperature`); every object in the varying light group that can
+    be cut (a mesh, curve, text or metaball, not instanced, not linked) is replaced by one
+    temporary part per bin, as :func:`separate_emitters` does per material.  What cannot be cut
+    stays in the varying group (one basis for its bounced light).
+
+    Returns
+    -------
+    list of (str, float, float)
+        ``(light group name, ln T low, ln T high)`` per bin; empty when one bin suffices.
+    """
+    depsgraph = vl.depsgraph
+    depsgraph.update()
+    blackbodies = {m: v.blackbody for m, v in plan.varying_materials.items()}
+    group = groups[VARYING]
+    instanced = {e.name for e in plan.emitters if e.instanced}
+    obs = [ob for ob in scene.objects
+           if ob.lightgroup == group and not ob.hide_render and ob.type in _CONVERTIBLE
+           and ob.library is None and ob.is_editable and ob.name not in instanced]
+    if not obs or not blackbodies:
+        return []
+    old_samples = scene.cycles.samples
+    scene.cycles.samples = 1  # emission is evaluated at the bake points: one sample is exact
+    try:
+        baked = [(ob, varying.bake_log_temperature(scene, vl, ob.evaluated_get(depsgraph),
+                                                   blackbodies)) for ob in obs]
+    finally:
+        scene.cycles.samples = old_samples
+    failed = [ob.name for ob, lt in baked if lt is None]
+    if failed:
+        warnings.append(f"the temperature of {', '.join(failed[:3])} could not be baked: its "
+                        "bounced light is shifted as one basis")
+    baked = [(ob, lt) for ob, lt in baked if lt is not None]
+    edges = varying.bin_edges(np.concatenate([lt for _, lt in baked]) if baked else [])
+    if edges is None or len(edges) <= 2:
+        return []
+    n_bins = len(edges) - 1
+    existing = {lg.name for lg in vl.lightgroups}
+    bins = []
+    for k in range(n_bins):
+        name = scene_state.unique_name(existing, f"{_PREFIX}Tvar{k}")
+        existing.add(name)
+        lg = vl.lightgroups.add(name=name)
+        changes.push(lambda name=lg.name: vl.lightgroups.remove(vl.lightgroups[name]))
+        bins.append((lg.name, float(edges[k]), float(edges[k + 1])))
+    for ob, lt in baked:
+        ob_eval = ob.evaluated_get(depsgraph)
+        which = np.clip(np.searchsorted(edges, np.nan_to_num(lt, nan=edges[0]), "right") - 1,
+                        0, n_bins - 1)
+        mesh = bpy.data.meshes.new_from_object(ob_eval, preserve_all_data_layers=True,
+                                               depsgraph=depsgraph)
+        try:
+            keep = set(range(max(1, len(mesh.materials))))
+            for k in range(n_bins):
+                mask = which == k
+                if not mask.any():
+                    continue
+                part_mesh = _split_mesh(mesh, keep, mask)
+                changes.push(lambda m=part_mesh: bpy.data.meshes.remove(m))
+                part = _add_part(changes, scene, ob, ob_eval, part_mesh,
+                                 f"{_PREFIX}{ob.name}_T{k}")
+                part.lightgroup = bins[k][0]
+        finally:
+            bpy.data.meshes.remove(mesh)
+        changes.set(ob, "hide_render", True)
+    return bins
 
 
 class BasisRenders:
@@ -700,9 +777,14 @@ class CaptureSession:
                                                                 temps, default, warnings)
                 self.names = ["Combined"] + [lg_pass[t] for t in temps]
                 if plan.has_varying:
+                    groups = {t: name[len("Combined_"):] for t, name in lg_pass.items()}
+                    bins = separate_varying(changes, scene, vl, plan, groups, warnings)
                     self.varying = varying.VaryingCapture(changes, vl, plan, engine, warnings)
-                    self.varying.group_pass = lg_pass[VARYING]
-                    self.names.append(lg_pass[VARYING])  # its bounced light
+                    self.varying.bins = bins
+                    # Their bounced light: the unbinned group, then one group per bin.
+                    self.varying.group_passes = [lg_pass[VARYING]] + [
+                        f"Combined_{name}" for name, _, _ in bins]
+                    self.names += self.varying.group_passes
             else:
                 self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
                 self.names = ["Combined", "Emission", "Environment"] + list(self.aov_of.values())
@@ -766,15 +848,17 @@ class CaptureSession:
             t0 = time.perf_counter()
             render_still(self.scene, self.vl, path)
             t1 = time.perf_counter()
-            part = read_passes(path, self.vl, [var.group_pass] + var.aov_names)
+            part = read_passes(path, self.vl, var.group_passes + var.aov_names)
             self.timings["render"] += t1 - t0
             self.timings["varying_render"] = self.timings.get("varying_render", 0.0) + t1 - t0
             self.timings["read"] += time.perf_counter() - t1
             os.remove(path)
         finally:
             var.apply("bounce")
-        direct = part[..., 0:3]
-        weighted = var.weighted_log_t(direct, part[..., 3:4], part[..., 4:5], self.luminance)
+        n = len(var.group_passes)
+        direct = sum(part[..., 3 * k:3 * k + 3] for k in range(n))
+        weighted = var.weighted_log_t(direct, part[..., 3 * n:3 * n + 1],
+                                      part[..., 3 * n + 1:3 * n + 2], self.luminance)
         img[..., 0:3] += direct
         return np.concatenate([img, direct, weighted], axis=-1)
 
@@ -803,14 +887,17 @@ class CaptureSession:
                 basis, residual = close_light_groups(combined, parts, temps, self.default)
             else:
                 o = 3 + 3 * len(temps)
-                bounce, direct = stack[..., o:o + 3], stack[..., o + 3:o + 6]
+                n = len(var.group_passes)
+                bounce = [stack[..., o + 3 * k:o + 3 * k + 3] for k in range(n)]
+                direct = stack[..., o + 3 * n:o + 3 * n + 3]
                 w = self.luminance
                 y_before = direct @ w
-                basis, residual = close_light_groups(combined, parts + [bounce, direct],
-                                                     list(temps) + [None, None], self.default)
-                direct, bounce, basis = basis[-1], basis[-2], basis[:-2]
+                basis, residual = close_light_groups(combined, parts + bounce + [direct],
+                                                     list(temps) + [None] * (n + 1),
+                                                     self.default)
+                direct, bounce, basis = basis[-1], basis[len(temps):-1], basis[:len(temps)]
                 ok = np.abs(y_before) > 1e-30
-                lt = np.where(ok, stack[..., o + 6] / np.where(ok, y_before, 1.0), 0.0)
+                lt = np.where(ok, stack[..., o + 3 * n + 3] / np.where(ok, y_before, 1.0), 0.0)
                 weighted = ((direct @ w) * lt)[..., None].astype(np.float32)
         else:
             emission, environment = stack[..., 3:6], stack[..., 6:9]
@@ -824,7 +911,7 @@ class CaptureSession:
                 o = 9 + len(self.aov_of)
                 weighted = var.weighted_log_t(direct, stack[..., o:o + 1],
                                               stack[..., o + 1:o + 2], self.luminance)
-                bounce = np.zeros_like(direct)
+                bounce = []
         if var is not None:
             basis = self._place_varying(combined, basis, bounce, direct, weighted,
                                         keep_varying)
@@ -832,15 +919,23 @@ class CaptureSession:
         return combined, basis, residual
 
     def _place_varying(self, combined, basis, bounce, direct, weighted, keep_varying):
+        """Bounced light (the unbinned group, then the bins) to bases; the direct light kept
+        (``keep_varying``) or added to the overall mean temperature's basis."""
         w = self.luminance
         var = self.varying
         t_eff, t_range = varying.bounce_temperature(direct, weighted, w, self.default)
         total_y = float(np.abs(combined @ w).max()) or 1.0
+        ranges = [None] + [(lo, hi) for _, lo, hi in getattr(var, "bins", [])]
+        placed = []
+        temps = self.temps
+        for light, rng in zip(bounce, ranges):
+            t_b = t_eff if rng is None else varying.bin_temperature(direct, weighted, w, *rng)
+            placed.append((t_b, rng, light))
+            temps, basis = varying.place_bounce(temps, basis, light, t_b, total_y, w)
         if self.engine == "CYCLES":
-            line = var.bounce_warning(t_eff, direct, weighted, bounce, w, t_range)
+            line = var.bounce_warning(placed, direct, weighted, w, t_range)
             if line:
                 self.warnings.append(line)
-        temps, basis = varying.place_bounce(self.temps, basis, bounce, t_eff, total_y, w)
         if keep_varying:
             self.varying_result = (direct.astype(np.float32), weighted.astype(np.float32))
         else:

@@ -220,35 +220,183 @@ class VaryingCapture:
         lt = np.where(ok, lnt[..., 0] / np.where(ok, m, 1.0), 0.0)
         return (colour @ luminance * lt)[..., None].astype(np.float32)
 
-    def bounce_warning(self, t_eff, direct, weighted, bounce, luminance, t_range):
-        """The warning for the bounced light shifted as ``t_eff``, or None when negligible."""
-        yb = float(np.abs(bounce @ luminance).sum())
+    def bounce_warning(self, placed, direct, weighted, luminance, t_range):
+        """The warning for the bounced light, or None when it is negligible.
+
+        ``placed``: ``(basis temperature, (ln T low, high) or None, light)`` per group of
+        bounced light.  The error is estimated per group with
+        :func:`..core.vartemp.nearest_basis_error` for the temperatures seen directly in its
+        range (a stand-in for those of its bounced light), at β = 0.3 and 0.9 over every
+        direction; the worst group is reported.
+        """
+        yb = sum(float(np.abs(light @ luminance).sum()) for _, _, light in placed)
         yd = float(np.abs(direct @ luminance).sum())
         share = yb / (yb + yd) if yb + yd > 0 else 0.0
         if share < WARN_SHARE:
             return None
-        errs = []
-        ok = (direct @ luminance) > 0
-        if ok.any() and t_range is not None:
-            y = (direct @ luminance)[ok]
-            lt = weighted[..., 0][ok] / y
-            hist, edges = np.histogram(lt, bins=24, weights=y)
+        y = direct @ luminance
+        ok = y > 0
+        lt = weighted[..., 0][ok] / y[ok] if ok.any() else np.zeros(0)
+        yw = y[ok]
+        worst = {0.3: (0.0, 0.0), 0.9: (0.0, 0.0)}
+        for t_b, rng, light in placed:
+            if float(np.abs(light @ luminance).sum()) < WARN_SHARE * (yb + yd):
+                continue
+            sel = np.ones(lt.shape, bool) if rng is None else (lt >= rng[0] - 1e-6) & (
+                lt <= rng[1] + 1e-6)
+            if not sel.any():
+                continue
+            hist, edges = np.histogram(lt[sel], bins=16, weights=yw[sel])
             centres = np.exp(0.5 * (edges[1:] + edges[:-1]))
             keep = hist > 0
-            for beta in (0.3, 0.9):
+            for beta in worst:
                 g = 1 / math.sqrt(1 - beta * beta)
                 d = g * (1 - beta * np.linspace(-1, 1, 41))
-                duv, dy = vartemp.nearest_basis_error(centres[keep], hist[keep], t_eff, d,
+                duv, dy = vartemp.nearest_basis_error(centres[keep], hist[keep], t_b, d,
                                                       lut_size=257)
-                errs.append(f"Δu'v' ≤ {duv.max():.3f}, luminance ≤ {np.abs(dy).max():.0%} at "
-                            f"β = {beta}")
+                worst[beta] = (max(worst[beta][0], float(duv.max())),
+                               max(worst[beta][1], float(np.abs(dy).max())))
+        errs = [f"Δu'v' ≤ {u:.3f}, luminance ≤ {e:.0%} at β = {b}" for b, (u, e) in
+                worst.items() if u > 0]
         names = ", ".join(repr(n) for n in self.objects[:5]) or "the varying emitters"
         rng = (f" ({t_range[0]:.0f}–{t_range[1]:.0f} K seen)" if t_range is not None else "")
+        bases = sorted({t for t, _, light in placed if np.any(light)})
+        how = (f"as one basis {basis_name(bases[0])}" if len(bases) == 1 else
+               f"split by temperature into {len(bases)} bases "
+               f"({', '.join(basis_name(t) for t in bases)})")
         return (f"{names}: driven Blackbody temperature{rng}; the light seen directly is "
                 f"shifted by each pixel's own temperature, the light they send via other "
-                f"surfaces ({share:.0%} of theirs in this map) as one basis "
-                f"{basis_name(t_eff)}" + (f" ({'; '.join(errs)} on this map's temperatures)"
-                                          if errs else ""))
+                f"surfaces ({share:.0%} of theirs in this map) {how}"
+                + (f" ({'; '.join(errs)} on this map's temperatures)" if errs else ""))
+
+
+def bin_temperature(direct, weighted, luminance, lo, hi):
+    """The basis temperature of a bin [lo, hi] of ln T: the luminance-weighted geometric mean of
+    the directly seen varying light in it, else the bin's geometric centre (rounded to 1 K)."""
+    y = direct @ luminance
+    ok = y > 0
+    lt = np.where(ok, weighted[..., 0] / np.where(ok, y, 1.0), np.nan)
+    sel = ok & (lt >= lo - 1e-6) & (lt <= hi + 1e-6)
+    mean = float((lt[sel] * y[sel]).sum() / y[sel].sum()) if sel.any() else 0.5 * (lo + hi)
+    from ..core import lut  # lazy: only where a map has varying light
+    return float(round(min(max(math.exp(mean), lut.T_MIN), lut.T_MAX)))
+
+
+#: Largest temperature ratio of one bin of bounced light (ln √2: Δu'v' ≲ 0.002 at β = 0.3 for
+#: light spread evenly in ln T over a bin, ``benchmarks/bench_vartemp.py``).
+BIN_LOG_WIDTH = 0.5 * math.log(2.0)
+#: At most this many bins (each is one more basis channel).
+MAX_BINS = 6
+
+
+def bin_edges(log_t, width=BIN_LOG_WIDTH, max_bins=MAX_BINS):
+    """Edges in ln T of the bins that split ``log_t`` (face temperatures) into ranges of at
+    most ``width`` (at most ``max_bins`` bins, then wider); ``None`` when ``log_t`` is empty."""
+    lt = np.asarray(log_t, dtype=np.float64)
+    lt = lt[np.isfinite(lt)]
+    if lt.size == 0:
+        return None
+    lo, hi = float(lt.min()), float(lt.max())
+    k = min(max_bins, max(1, math.ceil((hi - lo) / width - 1e-9)))
+    return np.linspace(lo, hi, k + 1)
+
+
+def bake_log_temperature(scene, vl, ob_eval, blackbodies):
+    """ln T of every face of ``ob_eval`` (its evaluated mesh), baked by Cycles.
+
+    ``blackbodies``: material name → Blackbody node name (:class:`.VaryingEmission`).  A
+    temporary copy of the mesh gets temporary copies of those materials whose surface is an
+    Emission of ln(Temperature), baked (``EMIT``) into a corner colour attribute, averaged per
+    face; faces of other materials get NaN.  Everything temporary is removed again.
+
+    Returns
+    -------
+    numpy.ndarray or None
+        ``(n_faces,)`` float64, or None when the bake fails.
+    """
+    import bpy  # lazy: the module's pure helpers need no bpy
+
+    depsgraph = vl.depsgraph
+    mesh = bpy.data.meshes.new_from_object(ob_eval, preserve_all_data_layers=True,
+                                           depsgraph=depsgraph)
+    temp_ob = None
+    copies = []
+    selected = [o for o in vl.objects if o.select_get(view_layer=vl)]
+    active = vl.objects.active
+    try:
+        attr = mesh.color_attributes.new(_PREFIX + "lnT", "FLOAT_COLOR", "CORNER")
+        mesh.color_attributes.active_color = attr
+        mats = list(mesh.materials)
+        var_slots = []
+        for i, mat in enumerate(mats):
+            if mat is None or mat.name not in blackbodies:
+                continue
+            copy = mat.copy()
+            copies.append(copy)
+            nt = copy.node_tree
+            sock = nt.nodes[blackbodies[mat.name]].inputs["Temperature"]
+            log = nt.nodes.new("ShaderNodeMath")
+            log.operation = "LOGARITHM"
+            log.inputs[1].default_value = math.e
+            src = _source(nt, sock)
+            if src is not None:
+                nt.links.new(src, log.inputs[0])
+            else:
+                log.inputs[0].default_value = sock.default_value
+            em = nt.nodes.new("ShaderNodeEmission")
+            nt.links.new(log.outputs[0], em.inputs["Color"])
+            em.inputs["Strength"].default_value = 1.0
+            out = nt.nodes.new("ShaderNodeOutputMaterial")
+            out.target = "ALL"
+            nt.links.new(em.outputs[0], out.inputs["Surface"])
+            for n in nt.nodes:
+                if n.bl_idname == "ShaderNodeOutputMaterial":
+                    n.is_active_output = n == out
+            mesh.materials[i] = copy
+            var_slots.append(i)
+        if not var_slots:
+            return None
+        temp_ob = bpy.data.objects.new(_PREFIX + "bake", mesh)
+        temp_ob.matrix_world = ob_eval.matrix_world.copy()
+        scene.collection.objects.link(temp_ob)
+        for o in selected:
+            o.select_set(False, view_layer=vl)
+        temp_ob.select_set(True, view_layer=vl)
+        vl.objects.active = temp_ob
+        old_target = scene.render.bake.target
+        scene.render.bake.target = "VERTEX_COLORS"
+        try:
+            with bpy.context.temp_override(scene=scene, view_layer=vl, active_object=temp_ob,
+                                           object=temp_ob, selected_objects=[temp_ob],
+                                           selected_editable_objects=[temp_ob]):
+                result = bpy.ops.object.bake(type="EMIT", target="VERTEX_COLORS")
+        finally:
+            scene.render.bake.target = old_target
+        if "FINISHED" not in result:
+            return None
+        n_faces = len(mesh.polygons)
+        colours = np.empty(4 * len(mesh.loops), np.float32)
+        attr.data.foreach_get("color", colours)
+        start = np.empty(n_faces, np.int32)
+        total = np.empty(n_faces, np.int32)
+        index = np.empty(n_faces, np.int32)
+        mesh.polygons.foreach_get("loop_start", start)
+        mesh.polygons.foreach_get("loop_total", total)
+        mesh.polygons.foreach_get("material_index", index)
+        lt = np.add.reduceat(colours.reshape(-1, 4)[:, 0].astype(np.float64), start) / total
+        return np.where(np.isin(index, var_slots), lt, np.nan)
+    except (RuntimeError, ValueError, TypeError):
+        return None
+    finally:
+        if temp_ob is not None:
+            bpy.data.objects.remove(temp_ob)
+        for o in selected:
+            if o.name in vl.objects:
+                o.select_set(True, view_layer=vl)
+        vl.objects.active = active
+        bpy.data.meshes.remove(mesh)
+        for c in copies:
+            bpy.data.materials.remove(c)
 
 
 def bounce_temperature(direct, weighted, luminance, default):
