@@ -43,7 +43,8 @@ gets none (a warning names those lights).
 
 **Driven Blackbody temperatures** (:mod:`.varying`): the varying emitters' light seen directly
 gets its own channel with each pixel's temperature (``RadianceMap.varying``), from one extra
-render per view in Cycles; their bounced light becomes one basis channel.
+render per view in Cycles; their bounced light is split by temperature into a few basis
+channels (:func:`separate_varying`).
 
 Everything the capture changes is restored in a ``finally`` block (camera, frame, resolution,
 render and image settings, passes, light groups, AOVs, lightgroup assignments, temporary nodes,

@@ -25,11 +25,15 @@ by the session's :class:`.scene_state.Changes`:
   material (:mod:`.capture`); the varying materials' share is the direct light; what they light
   up (bounced) lands in the default basis, as all of Eevee's bounced light.
 
-The direct light is stored with ``A = Y(c) ln T`` (:mod:`..core.vartemp`), the bounced light
-becomes a basis channel at the luminance-weighted geometric mean temperature of the directly
-seen varying light (:func:`bounce_temperature`), an existing basis when one is within 2 %; the
-warning names the objects and the error that remains (:func:`..core.vartemp.nearest_basis_error`
-on the map's own temperatures).
+The direct light is stored with ``A = Y(c) ln T`` (:mod:`..core.vartemp`).  For the bounced
+light (Cycles), :func:`.capture.separate_varying` bakes every varying emitter's ln T per face
+(:func:`bake_log_temperature`) and cuts its faces into temperature bins of at most
+:data:`BIN_LOG_WIDTH` (:func:`bin_edges`), one light group each; each bin's bounced light
+becomes a basis at the luminance-weighted geometric mean temperature of the directly seen
+varying light in its range (:func:`bin_temperature`; an existing basis when one is within 2 %),
+and what could not be cut (instanced, linked, other geometry types) a basis at the mean of all
+of it (:func:`bounce_temperature`).  The warning names the objects and the error that remains
+(:func:`..core.vartemp.nearest_basis_error` on the map's own temperatures, worst bin).
 """
 
 from __future__ import annotations
