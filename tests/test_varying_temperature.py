@@ -158,6 +158,33 @@ def test_the_map_keeps_the_varying_passes(lava, tmp_path):
     assert np.abs(t_map / t_ref - 1).max() < 0.02
 
 
+def test_antialiased_edges_keep_the_emitters_own_temperature():
+    """A black sphere in front of the lava: pixels along its outline are partly lava.  Their
+    stored temperature is the lava's there, not diluted by the black part."""
+    from starbow.addon.core import sphere as sph
+    sc, cam = lava_scene()
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=4, location=(8, 0, 0))
+    black = bpy.data.materials.new("black")
+    black.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0, 0, 0, 1)
+    bpy.context.object.data.materials.append(black)
+    sc.frame_set(1)
+    rmap = capture.capture_radiance_map(sc, face_size=16, samples=4)
+    colour_, weighted = rmap.varying
+    y = colour_ @ np.array([0.2126390, 0.7151687, 0.0721923])
+    d = sph.equirect_directions(rmap.width, rmap.height)
+    lit = y > 0.02 * y.max()
+    edge = lit & (y < 0.9 * np.median(y[lit]))  # partly covered pixels
+    assert edge.sum() >= 8
+    t_map = np.exp(weighted[..., 0] / np.where(lit, y, 1.0))
+    err = np.abs(t_map - scene_temperature(d))
+    # A partly covered pixel's lava light comes from off its centre, by up to the footprint of
+    # a face pixel resampled bilinearly (about two map pixels): that much temperature span
+    # (the Map Range's 3 750 K per unit z, π/H radians a map pixel).
+    span = 2 * 0.5 * (T_HI - T_LO) * math.pi / rmap.height
+    assert err[lit].max() < span, (err[lit].max(), span)
+    assert np.median(err[edge] / scene_temperature(d[edge])) < 0.02
+
+
 def test_bounced_light_is_split_by_temperature_with_a_warning_naming_the_error(tmp_path):
     """A grey wall in front of the camera, lit by the lava sphere: its light is bounced.  The
     sphere's faces are baked and cut into temperature bins of at most √2 (one basis each)."""
