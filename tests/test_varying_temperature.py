@@ -284,3 +284,129 @@ def test_the_lens_group_is_the_numpy_reference(tmp_path, beta):
     assert np.abs(ref - no_var).max() > 0.1 * np.abs(ref).max()  # the varying light counts
     err = tln.rel_error(got[..., :3], ref)
     assert err < 5e-4, f"max relative error {err:.3g}"
+
+
+@pytest.mark.parametrize("beta", [(0.0, 0.0, 0.0), (0.0, -0.9, 0.1), (0.6, 0.0, 0.6)])
+def test_the_doppler_group_is_the_numpy_reference(tmp_path, beta):
+    """The direct method's group: images at the output's pixels, D from each pixel's ray."""
+    import test_lens_nodes as tln
+    from starbow.addon.core import lut as lut_mod
+    from starbow.addon.core import optics, vartemp
+    from starbow.addon.core.camera import CameraModel
+    from starbow.node_groups import doppler, images
+
+    camera = CameraModel(96, 48, projection="EQUIRECT", rotation=tln.euler_matrix(0.4, 0.1, 1.1))
+    maps = tln.make_maps(1, 96, 48)
+    lut = lut_mod.build_lut([5900.0], size=257)
+    table = vartemp.build_planck_table()
+    colour_, weighted = _synthetic_varying(96, 48)  # already at the output's pixels
+    group = doppler.build_doppler_group(1, varying=True)
+    comp = tln.Compositor(camera.width, camera.height)
+    try:
+        node = comp.node("CompositorNodeGroup")
+        node.node_tree = group
+        comp.link(comp.image(images.new_float_image("m0", maps[0])), node.inputs["Basis 0"])
+        comp.link(comp.image(images.new_lut_image(lut, "l", pack=False)), node.inputs["LUT"])
+        comp.link(comp.image(images.new_float_image("v", colour_)), node.inputs["Varying"])
+        comp.link(comp.image(images.new_float_image("a", weighted)),
+                  node.inputs["Varying Log T"])
+        comp.link(comp.image(images.new_float_image("p", table.to_image_rows()[::-1])),
+                  node.inputs["Planck Table"])
+        doppler.set_doppler_inputs(node, {**doppler.doppler_inputs(camera, beta, lut),
+                                          "Planck log T min": table.log_t_min,
+                                          "Planck log T max": table.log_t_max})
+        got = comp.render(tmp_path / "doppler.exr", node.outputs["Image"])
+    finally:
+        comp.close()
+        bpy.data.node_groups.remove(group)
+    dop = optics.doppler_factor(camera.world_directions(), beta)
+    ref = lut.apply(maps[0][None], dop) + table.apply(colour_, weighted[..., 0], dop)
+    err = tln.rel_error(got[..., :3], ref)
+    assert err < 5e-4, f"max relative error {err:.3g}"
+
+
+# --------------------------------------------------------------------------------------------
+# The Set Up Relativistic Compositor operator (F12 from the baked map), in a subprocess
+# --------------------------------------------------------------------------------------------
+
+SETUP = """
+import starbow
+sys.path.insert(0, sys.argv[2])
+import test_varying_temperature as vt
+from starbow.addon.blender import pipeline
+out = sys.argv[1]
+starbow.register()
+sc, cam = vt.lava_scene()
+bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "lava.blend"))
+sc = bpy.context.scene
+cam = sc.camera
+exr_output(sc)
+s = cam.starbow
+s.face_size, s.samples = 16, 2
+s.velocity = (0.0, 0.6, 0.3)
+r = {"setup": sorted(bpy.ops.starbow.setup_compositor())}
+tree = sc.compositing_node_group
+node = tree.nodes["Starbow Lens"]
+r["linked"] = [node.inputs[k].is_linked for k in ("Varying", "Varying Log T", "Planck Table")]
+r["table_packed"] = tree.nodes["Starbow Planck Table"].image.packed_file is not None
+a = f12(sc, os.path.join(out, "f12.exr"))
+pipeline.render_frame(sc, 1, os.path.join(out, "pipeline.exr"),
+                      pipeline.FrameSettings(face_size=16, samples=2))
+p = read_rgb(os.path.join(out, "pipeline.exr"))
+r["f12_vs_pipeline"] = float(np.abs(a - p).max() / p.max())
+r["remove"] = sorted(bpy.ops.starbow.remove_compositor())
+report(**r)
+"""
+
+
+def test_the_set_up_compositor_shifts_each_pixel_by_its_own_temperature(tmp_path):
+    import test_ui
+    r, _ = test_ui.run_script(tmp_path, "setup", SETUP, tmp_path, os.path.dirname(__file__))
+    assert r["setup"] == ["FINISHED"] and r["remove"] == ["FINISHED"]
+    assert r["linked"] == [True, True, True] and r["table_packed"]
+    assert r["f12_vs_pipeline"] < 1e-4, r
+
+
+# --------------------------------------------------------------------------------------------
+# Eevee (cubemap method, first hit), in a subprocess
+# --------------------------------------------------------------------------------------------
+
+def _eevee_job(out_dir):
+    from pathlib import Path
+    out_dir = Path(out_dir)
+    sc, cam = lava_scene("BLENDER_EEVEE")
+    sc.frame_set(1)
+    ref = sep.ordinary_render(sc, out_dir / "ordinary.exr")
+    d = sep.camera_directions(cam)
+    y_rest = float(np.median(sep.rgb_to_xyz(ref)[..., 1]))
+    img, result = sep.render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
+    report = {"psnr": sep.psnr(img, ref), "warnings": result.warnings, "failures": []}
+    for name in ("0.3 side", "0.9 ahead", "0.9 oblique"):
+        img, _ = sep.render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
+        try:
+            report[name] = lava_checks(img, d, VELOCITIES[name], y_rest, f"eevee {name}")
+        except AssertionError as exc:
+            report["failures"].append(str(exc))
+    (out_dir / "out.json").write_text(json.dumps(report))
+
+
+@pytest.mark.eevee
+def test_eevee_every_pixel_is_planck_at_its_own_t_over_d(tmp_path):
+    if ctypes.util.find_library("EGL") is None:
+        pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
+                    "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
+    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "eevee", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    if proc.returncode != 0:
+        pytest.fail(f"Eevee subprocess exited with {proc.returncode}:\n"
+                    f"{(proc.stdout + proc.stderr)[-2000:]}")
+    report = json.loads((tmp_path / "out.json").read_text())
+    assert report["psnr"] > 34.0, report
+    assert not report["failures"], report["failures"]
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 3 and sys.argv[1] == "eevee":
+        _eevee_job(sys.argv[2])
+    else:
+        sys.exit("usage: test_varying_temperature.py eevee OUT_DIR")
