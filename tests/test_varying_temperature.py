@@ -139,6 +139,16 @@ def test_every_pixel_is_planck_at_its_own_t_over_d(lava, name, method):
     lava_checks(img, lava["d"], beta, lava["y_rest"], f"{method} {name}")
 
 
+@pytest.mark.parametrize("name", ["0.3 side", "0.9 ahead", "0.9 oblique"])
+def test_the_adaptive_capture_keeps_each_pixels_temperature(lava, name):
+    beta = VELOCITIES[name]
+    path = lava["tmp"] / f"adaptive_{name.replace(' ', '_')}.exr"
+    result = pipeline.render_frame(lava["scene"], 1, str(path), pipeline.FrameSettings(
+        method="cubemap", capture="adaptive", velocity=beta, cache_dir=str(lava["tmp"] / "ac")))
+    assert not result.warnings
+    lava_checks(sep.read_rgb(path), lava["d"], beta, lava["y_rest"], f"adaptive {name}")
+
+
 def test_the_map_keeps_the_varying_passes(lava, tmp_path):
     rmap = capture.capture_radiance_map(lava["scene"], face_size=16, samples=1)
     assert rmap.varying is not None

@@ -152,11 +152,12 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
         stack = plan.assemble(images)
         del images
         timings["stitch"] = time.perf_counter() - t0
-        combined, basis, residual = session.split(stack)
+        combined, basis, residual = session.split(stack, keep_varying=True)
     finally:
         session.close()
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
+                       varying=session.varying_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=max(1, plan.map.height // 2), frame=frame, engine=engine,
                        method="adaptive", residual=residual,

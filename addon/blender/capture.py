@@ -944,8 +944,8 @@ class CaptureSession:
             if float(np.abs(direct @ w).max()) > 1e-7 * total_y:
                 names = ", ".join(repr(n) for n in var.objects[:5])
                 self.warnings.append(f"{names}: driven Blackbody temperature; this capture "
-                                     f"(adaptive) keeps no per-pixel temperature: all of their "
-                                     f"light is shifted as {basis_name(t_eff)}")
+                                     f"keeps no per-pixel temperature: all of their light is "
+                                     f"shifted as {basis_name(t_eff)}")
         # No more bases than the scene needs: a basis that only existed for want of any other
         # (the default, when every emitter is a varying one) goes when it holds nothing.
         keep = [k for k, b in enumerate(basis) if np.any(b)] or [0]
