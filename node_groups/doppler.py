@@ -36,6 +36,9 @@ the LUT lookup and the spectral step.  Precision: float32, as the lens.
 
 from __future__ import annotations
 
+import math
+
+from ..addon.core import lut as lut_mod
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
 from .subgroups import (
@@ -48,6 +51,8 @@ from .subgroups import (
     rgb_panel,
     RGB_INPUTS,
     spectral_step,
+    varying_panel,
+    varying_temperature_term,
 )
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
@@ -82,7 +87,7 @@ def _doppler_spec(map_names, rgb=False):
 
 
 def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True,
-                        rgb_basis=None):
+                        rgb_basis=None, varying=False):
     """Build (or rebuild in place) the compositor node group "Starbow Doppler".
 
     Parameters
@@ -100,6 +105,9 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     rgb_basis : int, optional
         Index of the default basis: adds the *RGB Content* panel and the spectral model of its
         content, as :func:`.lens.build_lens_group`.
+    varying : bool
+        Add the *Varying Temperature* panel (:func:`.subgroups.varying_panel`), images of
+        the output's size like the basis channels.
 
     Returns
     -------
@@ -133,7 +141,8 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     pos_tree = build_lut_position_group()
     row_tree = build_lut_row_group()
 
-    spec = _doppler_spec(names, rgb=rgb_basis is not None)
+    spec = _doppler_spec(names, rgb=rgb_basis is not None) + (
+        [varying_panel()] if varying else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -161,10 +170,18 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.end_frame()
 
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
+    def varying_term():
+        giv = g.group_input("Group Input Varying Maps", 5, 0.6)
+        return varying_temperature_term(
+            g, pos_tree, row_tree, giv["Varying"], giv["Varying Log T"], pos.outputs["Log D"],
+            7, -4.0, (math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)),
+            lut_mod.CHANNEL_FLOOR)
+
     img = spectral_step(g, n_basis, cross, row_tree, pos,
                         lambda j, gim, r0: gim[names[j]],
                         lambda j: f"{names[j]}: c_j ⊙ R_j(D)",
-                        rgb_basis=rgb_basis, doppler=dop)
+                        rgb_basis=rgb_basis, doppler=dop,
+                        extra=varying_term if varying else None)
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)

@@ -77,6 +77,7 @@ import bpy  # noqa: F401  (first: in the bpy module, mathutils exists once bpy i
 import mathutils
 import numpy as np
 
+from ..addon.core import lut as lut_mod
 from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
@@ -91,6 +92,8 @@ from .subgroups import (
     rgb_panel,
     RGB_INPUTS,
     spectral_step,
+    varying_panel,
+    varying_temperature_term,
 )
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
@@ -238,7 +241,7 @@ def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
 
 
 def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True,
-                     rgb_basis=None):
+                     rgb_basis=None, varying=False):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
     Parameters
@@ -259,6 +262,10 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         Model* panel and the spectral model of that basis's content
         (:func:`.subgroups.rgb_spectral_term`, :mod:`starbow.addon.core.rgb_model`).  Without
         it every basis is a Planck basis (the tint model, as before).
+    varying : bool
+        Add the *Varying Temperature* panel (:func:`.subgroups.varying_panel`): the map of
+        light with a driven Blackbody temperature, shifted by each pixel's own temperature
+        (:func:`.subgroups.varying_temperature_term`).
 
     Returns
     -------
@@ -313,7 +320,8 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     pos_tree = build_lut_position_group()
     row_tree = build_lut_row_group()
 
-    spec = _lens_spec(map_names, rgb=rgb_basis is not None)
+    spec = _lens_spec(map_names, rgb=rgb_basis is not None) + (
+        [varying_panel()] if varying else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -347,9 +355,20 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         return g.map_uv(f"Sample {j}", gim[mname], uv, gim["Interpolation"], "Repeat",
                         "Extend", 5, r0, label=f"{mname} (Repeat × Extend)")
 
+    def varying_term():
+        giv = g.group_input("Group Input Varying Maps", 5, 0.6)
+        c = g.map_uv("Sample Varying", giv["Varying"], uv, giv["Interpolation"], "Repeat",
+                     "Extend", 6, 0.6, label="Varying (Repeat × Extend)")
+        a = g.map_uv("Sample Varying Log T", giv["Varying Log T"], uv, giv["Interpolation"],
+                     "Repeat", "Extend", 6, 1.0, label="Varying Log T (Repeat × Extend)")
+        return varying_temperature_term(
+            g, pos_tree, row_tree, c, a, pos.outputs["Log D"], 7, -4.0,
+            (math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)), lut_mod.CHANNEL_FLOOR)
+
     img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
                         lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",
-                        rgb_basis=rgb_basis, doppler=dop)
+                        rgb_basis=rgb_basis, doppler=dop,
+                        extra=varying_term if varying else None)
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
