@@ -588,6 +588,28 @@ def test_cache_key_of_a_saved_unmodified_file_is_its_content_hash(tmp_path, monk
     assert state == "file:" + hashlib.sha256(blend.read_bytes()).hexdigest()
 
 
+FINGERPRINT = """
+import starbow
+from starbow.addon.blender import cache
+starbow.register()
+s = bpy.context.scene.camera.starbow
+f0 = cache.scene_state_fingerprint()
+s.exposure, s.effects, s.rgb_model, s.velocity = 1.5, "doppler", "tint", (0.0, 0.3, 0.0)
+looked = cache.scene_state_fingerprint()
+s.default_temperature = 5000.0
+report(same=looked == f0, changed=cache.scene_state_fingerprint() != f0)
+"""
+
+
+def test_cache_fingerprint_ignores_how_the_map_is_looked_at(tmp_path):
+    """A new β, exposure, effect or RGB model reuses the map (cache.LOOK_SETTINGS); what the
+    map holds (the default temperature of RGB content) does not."""
+    from test_ui import run_script
+
+    r, _ = run_script(tmp_path, "fingerprint", FINGERPRINT)
+    assert r == {"same": True, "changed": True}
+
+
 class _BpyWithVersion:
     """``bpy`` as the cache module sees it, but another Blender's version string."""
 

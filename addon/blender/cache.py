@@ -99,7 +99,8 @@ def scene_state_fingerprint():
 #: Camera settings that change how a map is looked at, not what it holds: a new β, exposure or
 #: effect must reuse the cached map, so they are reset while the state is fingerprinted.
 LOOK_SETTINGS = ("velocity_mode", "velocity", "speed", "light_speed", "motion_velocity",
-                 "effects", "exposure", "method", "capture", "interpolation", "show_overlay")
+                 "effects", "exposure", "method", "capture", "interpolation", "show_overlay",
+                 "rgb_model")
 
 
 def _neutralise_look_settings():
