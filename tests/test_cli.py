@@ -213,6 +213,8 @@ def test_adaptive_is_the_default_and_agrees_with_full_and_direct(scenes, tmp_pat
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "d.exr", *v,
                 "--samples", "128", "--method", "direct")
     assert p.returncode == 0, p.stderr
+    for out in (p.stdout, p.stderr):  # Blender's own chatter stays hidden (quiet.py)
+        assert "Saved:" not in out and "Fra:" not in out, out
     a, f, d = (_rgb(tmp_path / n) for n in ("a.exr", "f.exr", "d.exr"))
 
     def rel(x, y):

@@ -357,7 +357,8 @@ def render_passes(ctx, settings, progress=None):
             progress(0.05, f"frame {ctx.frame}: direct render ({w}×{h}, {len(temps)} "
                            f"basis channel{'s' if len(temps) != 1 else ''})")
         try:
-            stack = session.render_view(camera.rotation, "direct")
+            with quiet_blender():
+                stack = session.render_view(camera.rotation, "direct")
         except RuntimeError as e:
             raise StarbowError(f"the direct render failed: {e}") from None
         except (ValueError, OSError) as e:
