@@ -4,7 +4,9 @@ For sample reflectance RGBs off the table's nodes (interior, near a gamut edge, 
 max component 0.5, the tables' brightness), the reference is colour-science's
 ``find_coefficients_Jakob2019`` fitted at that very colour under Planck(6504 K) (its cold
 start), its sigmoid-polynomial spectrum shifted exactly, L_obs = rho(lambda/D) B(lambda, T0/D),
-and integrated at 1 nm against the CIE 1931 CMFs. The table's answer is ``rgb_model.apply`` (the
+with rho extended as a constant beyond its 360-830 nm fit range (rho(clip(lambda/D, 360, 830)),
+colour-science's default ``'Constant'`` extrapolator, as the tables do), and integrated at 1 nm
+against the CIE 1931 CMFs. The table's answer is ``rgb_model.apply`` (the
 interpolated Delta). Error: CIE ΔE2000 relative to a white reflector at the same D (Y = 1, its
 xy the Lab white), over 25 D from 0.3 to 3 and over the 9 of them in 0.7-1.4. Reference fits are
 cached (``--cache``), so tables (e.g. cold-start vs continuation fits, ``tools/gen_rgb_tables.py
@@ -72,18 +74,18 @@ def _rest_white(space):
 
 
 def reference_rgb(coef, space, d_values=D):
-    """colour-science's spectrum for ``coef``, shifted exactly; (rgb per D, white XYZ per D)."""
+    """colour-science's spectrum for ``coef``, shifted exactly, constant beyond 360-830 nm;
+    (rgb per D, white XYZ per D)."""
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
         colour.SpectralShape(360, 830, 1))
     wl, cmf = cmfs.wavelengths, cmfs.values
-    assert np.allclose(colour.recovery.sd_Jakob2019(coef, cmfs.shape).values,
-                       0.5 + (u := np.polyval(coef, wl)) / (2 * np.sqrt(1 + u * u)))
+    sd = colour.recovery.sd_Jakob2019(coef, cmfs.shape)
+    sd.extrapolator_kwargs = {"method": "Constant", "left": None, "right": None}
     y_b = colour.colorimetry.planck_law(wl * 1e-9, T0) @ cmf[:, 1]
     m = colorspaces.xyz_to_rgb_matrix(space)
     out, white = [], []
     for d in d_values:
-        x = coef[0] * (wl / d) ** 2 + coef[1] * (wl / d) + coef[2]
-        rho = 0.5 + x / (2.0 * np.sqrt(1.0 + x * x))  # colour.recovery.sd_Jakob2019 at wl / D
+        rho = sd[wl / d]  # colour-science's spectrum at lambda / D, its Constant extrapolator
         b = colour.colorimetry.planck_law(wl * 1e-9, T0 / d)  # = D^-5 B(lambda / D, T0)
         out.append(m @ ((rho * b) @ cmf / y_b))
         white.append(b @ cmf / y_b)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import colorsys
 import functools
 import importlib.util
+import math
 import warnings
 
 import numpy as np
@@ -175,6 +176,62 @@ def test_hue_order_of_saturated_primaries(space, name, q, d_end, sign):
 HUE_CHANGE_MIN = 40.0
 
 
+# --- beyond the fit range: constant extension (issue #14) ---------------------------------
+
+
+def _reflectance_ratio(c, d, space):
+    """Output divided per channel by a white reflector's output at the same D."""
+    planck = _planck((T0,), space)
+    white = rgb_model.apply(_rest_white(space), d, planck, 0, "spectral")
+    return rgb_model.apply(c, np.broadcast_to(d, c.shape[:1]), planck, 0, "spectral") / white
+
+
+@pytest.mark.parametrize("space", SPACES)
+@pytest.mark.parametrize("d", [0.1, 0.3, 0.42, 2.35, 3.0])
+def test_outside_the_fit_range_every_colour_is_a_grey(space, d):
+    """For D < 360/830 (D > 830/360) the observed 360-830 nm read rest wavelengths beyond
+    830 nm (below 360 nm) only, where rho is its constant extension rho(830) (rho(360)): every
+    reflectance is seen as a grey under the shifted illuminant.  Measured: channel spread of
+    out / white <= 0.0035 (Rec.709), 0.031 (the wide spaces, at vertex reflectances the fit
+    misses, whose tint term the table cannot cancel); the quadratic extension of the tables
+    before the fix: 0.04 to 0.8."""
+    rng = np.random.default_rng(5)
+    q = rng.dirichlet((1.0, 1.0, 1.0), 300)
+    q = 0.5 * q / q.max(axis=1, keepdims=True)
+    ratio = _reflectance_ratio(q * _rest_white(space), d, space)
+    spread = ratio.max(axis=1) - ratio.min(axis=1)
+    assert spread.max() < (0.01 if space == REC709 else 0.05), (space, d, spread.max())
+
+
+@pytest.mark.skipif(colour is None, reason="needs colour-science")
+def test_receding_red_darkens_and_does_not_turn_blue():
+    """The gallery's red panel (Linear Rec.709), receding at beta = 0.3 (D = 1.36): the observed
+    blue reads the rest 265-360 nm, below the fit range.  The fitted quadratic rises again
+    there and rendered the panel a vivid blue (CIELAB relative to the shifted white: L* 32,
+    C* 75, h 294°); with rho held at rho(360) = 0.06 it is a dark, much less saturated
+    blue-grey (L* 31 from 52 at rest, C* 28, h 264°; colour-science's recovery of it,
+    constant-extended, at the fit brightness: C* 16; measured red reflectances of
+    colour-science's datasets, exactly shifted: L* 27, C* <= 9).
+
+    Not in the wide spaces: the same colour is fitted there at another brightness (max
+    reflectance RGB 0.5 in that space), to a reflectance high already at 360-400 nm, inside
+    the fit range, where the CMFs hardly constrain it; it stays blue (recovery: C* 68).
+    """
+    space = REC709
+    c = np.array([0.80, 0.04, 0.03])
+    d = np.array([1.0, math.sqrt(1.3 / 0.7)])
+    planck = _planck((T0,), space)
+    out = rgb_model.apply(c, d, planck, 0, "spectral")
+    white = rgb_model.apply(_rest_white(space), d, planck, 0, "spectral")
+    m = _colour_rgb_to_xyz(space)
+    lch = [colour.Lab_to_LCHab(colour.XYZ_to_Lab(o @ m.T / (w @ m.T)[1],
+                                                 colour.XYZ_to_xy(w @ m.T)))
+           for o, w in zip(out, white)]
+    assert lch[0][1] > 50 and (lch[0][2] < 60 or lch[0][2] > 340), lch  # a red at rest
+    assert lch[1][1] < 35, lch  # no vivid colour: not blue
+    assert lch[1][0] < lch[0][0] - 10, lch  # and darker
+
+
 # --- against colour-science's own recovery -------------------------------------------------
 
 D65 = np.array([0.3127, 0.3290])  # Blender/OCIO's D65
@@ -200,6 +257,8 @@ def _colour_rgb_to_xyz(space):
 def _reference(q, d, space):
     """colour-science: fit rho to reflectance RGB q under Planck(T0), shift exactly, integrate.
 
+    Beyond its 360-830 nm fit range rho is extended as a constant (colour-science's default
+    ``'Constant'`` extrapolator of its recovered spectral distribution), as the tables are.
     Returns (content c, observed RGB per D, white's observed XYZ per D), in ``space``, with the
     illuminant normalised to unit luminance at rest.
     """
@@ -220,15 +279,11 @@ def _reference(q, d, space):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         coef, _ = find_coefficients_Jakob2019(m_rgb2xyz @ c, cmfs5, ill)
-    c0, c1, c2 = coef
-    rho1 = colour.recovery.sd_Jakob2019(coef, cmfs1.shape).values
+    sd = colour.recovery.sd_Jakob2019(coef, cmfs1.shape)
+    sd.extrapolator_kwargs = {"method": "Constant", "left": None, "right": None}
     out, white = [], []
     for dd in np.atleast_1d(d):
-        lam = wl / dd
-        x = c0 * lam**2 + c1 * lam + c2
-        rho = 0.5 + x / (2 * np.sqrt(1 + x * x))
-        if dd == 1.0:
-            np.testing.assert_allclose(rho, rho1, rtol=1e-12)  # the formula is colour's
+        rho = sd[wl / dd]  # colour-science's spectrum at lambda / D, constant outside its range
         b = colour.colorimetry.planck_law(wl * 1e-9, T0 / dd)  # = D^-5 B(lambda/D, T0)
         out.append(m_xyz2rgb @ ((rho * b) @ cmf / y_b))
         white.append(b @ cmf / y_b)
@@ -252,20 +307,21 @@ SAMPLES = [(0.5, 0.11, 0.07), (0.13, 0.5, 0.21), (0.09, 0.16, 0.5), (0.5, 0.42, 
            (0.31, 0.5, 0.44), (0.5, 0.27, 0.38), (0.5, 0.005, 0.004)]
 NEAR_VERTEX = (0.5, 0.005, 0.004)
 #: Stated tolerances: ΔE2000 (relative to white at the same D) of the interpolated table against
-#: colour-science's recovery at the sample colour + exact shift, 0.3 <= D <= 3, per sample: the
-#: median, the worst over 0.7 <= D <= 1.4 and the worst over the whole range.  Measured
-#: (colour-science 0.4.7, 43 x 43 x 65 tables), off-vertex samples: median <= 0.5, band <= 1.6,
-#: worst 4.2 (Rec.709's red sample at D = 3); the near-vertex red: median 1.1 / 1.7 / 1.2,
-#: band 16.2 / 7.6 / 9.7, worst 43.9 (D = 2) / 7.6 / 9.7 (Rec.709 / Rec.2020 / ACEScg).
+#: colour-science's recovery at the sample colour + exact shift (rho constant beyond 360-830
+#: nm, as the tables), 0.3 <= D <= 3, per sample: the median, the worst over 0.7 <= D <= 1.4
+#: and the worst over the whole range.  Measured (colour-science 0.4.7, 43 x 43 x 65 tables),
+#: off-vertex samples: median <= 0.52, band <= 1.6, worst 2.2 (ACEScg's red sample at D = 1.5);
+#: the near-vertex red: median 1.1 / 1.8 / 1.0, band 13.6 / 7.9 / 9.6, worst 17.6 (D = 1.5) /
+#: 7.9 / 9.6 (Rec.709 / Rec.2020 / ACEScg).  (With the quadratic extrapolation of the tables
+#: before issue #14, against the same quadratic reference: worst 4.2 and 43.9.)
 #: The table's worst cases are interpolation error, not fit error (continuation and cold-start
-#: fits agree at these colours): near a vertex Delta changes steeply with chromaticity, and
-#: outside 0.7-1.4 the shifted window sees the sigmoid's extrapolation.  The tint model, for
-#: contrast: median >= 29, worst >= 47 at every sample.
+#: fits agree at these colours): near a vertex Delta changes steeply with chromaticity.  The
+#: tint model, for contrast: median >= 22, worst >= 44 at every sample.
 TOLERANCE_MEDIAN = 1.0
 TOLERANCE_BAND = 3.0
-TOLERANCE_MAX = 8.0
+TOLERANCE_MAX = 5.0
 #: The near-vertex sample's tolerances (median, band, whole range).
-TOLERANCE_VERTEX = (3.0, 25.0, 50.0)
+TOLERANCE_VERTEX = (3.0, 20.0, 25.0)
 
 
 @needs_recovery

@@ -493,7 +493,9 @@ def _colour_science_reference(d, quadrant):
     Independent of Starbow: colour-science's Jakob 2019 fit of the quadrant's reflectance
     q = c/u (scaled to max 0.5, the convention of tools/gen_rgb_tables.py) under its Planck
     law at T0 (5-nm fit grid, as the generator), the exact shift L_obs(λ) = ρ(λ/D) B(λ, T0/D)
-    at 1 nm, its CIE 1931 CMFs and BT.709 matrix; the illuminant at unit luminance at rest.
+    at 1 nm with ρ constant beyond its 360-830 nm range (colour-science's default 'Constant'
+    extrapolator, as the tables), its CIE 1931 CMFs and BT.709 matrix; the illuminant at unit
+    luminance at rest.
     """
     import warnings
 
@@ -518,14 +520,14 @@ def _colour_science_reference(d, quadrant):
             warnings.simplefilter("ignore")
             coef, _ = find_coefficients_Jakob2019(bt709.matrix_RGB_to_XYZ @ (q / scale * u),
                                                   cmfs5, ill)
-        fits.append((coef, scale))
+        sd = colour.recovery.sd_Jakob2019(coef, cmfs.shape)
+        sd.extrapolator_kwargs = {"method": "Constant", "left": None, "right": None}
+        fits.append((sd, scale))
     rgb = np.zeros(d.shape + (3,))
     white = np.zeros(d.shape + (3,))
     for idx in np.ndindex(d.shape):
-        (c0, c1, c2), scale = fits[quadrant[idx]]
-        lam = wl / d[idx]
-        x = c0 * lam ** 2 + c1 * lam + c2
-        rho = 0.5 + x / (2.0 * np.sqrt(1.0 + x * x))
+        sd, scale = fits[quadrant[idx]]
+        rho = sd[wl / d[idx]]  # colour-science's spectrum at λ/D, constant outside its range
         b = colour.colorimetry.planck_law(wl * 1e-9, T0 / d[idx])  # = D⁻⁵ B(λ/D, T0)
         rgb[idx] = scale * bt709.matrix_XYZ_to_RGB @ ((rho * b) @ cmf / y_b)
         white[idx] = b @ cmf / y_b

@@ -13,10 +13,17 @@ sigmoid-polynomial reflectance rho(lambda) by colour-science's
 the shifted spectrum, with the searchlight law ``L_obs(lambda) = D^-5 L(lambda / D)`` exactly as
 for the Planck bases (Planck closure: ``D^-5 B(lambda/D, T0) = B(lambda, T0/D)``), is
 
-    A(D) = RGB( rho(lambda / D) * B(lambda, T0 / D) ) / Y(X(1))
+    A(D) = RGB( rho(clip(lambda / D, 360, 830)) * B(lambda, T0 / D) ) / Y(X(1))
 
-integrated at 1 nm against the shipped CIE 1931 CMFs (360-830 nm, ``spectra.load_cmfs``).  The
-table stores the departure from the tint model, per unit S and per unit luminance ratio
+integrated at 1 nm against the shipped CIE 1931 CMFs (360-830 nm, ``spectra.load_cmfs``).
+Beyond the fit range 360-830 nm rho is extended as a constant, rho(360) below and rho(830)
+above (colour-science's default ``'Constant'`` extrapolator for spectral data), not by the
+fitted quadratic, which often turns back up there (a red rising again in the ultraviolet
+rendered a receding red panel blue).  So for D < 360/830 every colour is the grey rho(830)
+under Planck(T0/D), for D > 830/360 the grey rho(360).  ``--extension quadratic`` builds the
+tables as they were before (issue #14, for comparison; ``benchmarks/rgb_extrapolation.py``
+measures the difference: Rec.709 nodes, 0.3 <= D <= 3, ΔE2000 median 1.0, p95 23, worst 99).
+The table stores the departure from the tint model, per unit S and per unit luminance ratio
 ``rho_Y(D) = Y(T0/D) / Y(T0)``:
 
     Delta(k, D) = [ A(D) - q_rec * X(D) / Y(X(1)) ] / (S_t * rho_Y(D)),   q_rec = A(1) / u,
@@ -39,7 +46,8 @@ from that neighbour's colour to its own (in more steps if a step does not conver
 colour-science's own optimisation step (``error_function``, L-BFGS-B, ``max_error``).
 ``--cold`` fits every node from colour-science's cold start instead (the tables before #14;
 note that ``find_coefficients_Jakob2019`` ignores its ``coefficients_0`` argument, so it cannot
-be seeded from outside).  Measured (``benchmarks/rgb_table_fit.py``, 43 x 65 grid, against
+be seeded from outside).  Measured (``benchmarks/rgb_table_fit.py``, 43 x 65 grid, quadratic
+extension of the tables and references at the time, against
 colour-science's cold-start recovery at 144 off-node colours, 0.3 <= D <= 3): where the fit
 reaches its target (all of Rec.709) both give the same solutions, to within colour-science's
 tolerance, and tables of the same accuracy; at the wide spaces' vertices, whose 0.5-max
@@ -81,6 +89,8 @@ BRIGHTNESS = 0.5
 FIT_SHAPE = (360, 830, 5)  # the wavelength grid colour-science fits on (nm)
 #: colour-science's default acceptable fit error (ΔE76): JND_CIE1976 / 100.
 MAX_ERROR = 2.3 / 100
+#: How rho is extended beyond FIT_SHAPE's range (``shifted_rgb``); the first is the default.
+EXTENSIONS = ("constant", "quadratic")
 
 
 def file_stem(space: str) -> str:
@@ -111,11 +121,20 @@ def log_d_grid(n_d: int | None = None) -> np.ndarray:
     return out
 
 
-def shifted_rgb(coeffs, log_d, space: str) -> np.ndarray:
-    """A(D) for nm-unit Jakob coefficients: (n_d, 3), exact shift, 1 nm integration."""
+def shifted_rgb(coeffs, log_d, space: str, extension: str = "constant") -> np.ndarray:
+    """A(D) for nm-unit Jakob coefficients: (n_d, 3), exact shift, 1 nm integration.
+
+    ``extension``: how rho is read outside the fitted FIT_SHAPE range, ``'constant'`` (the
+    tables: rho(clip(lambda / D, 360, 830))) or ``'quadratic'`` (the fitted polynomial itself,
+    the tables before issue #14's extrapolation fix; for comparison only).
+    """
+    if extension not in EXTENSIONS:
+        raise ValueError(f"extension must be one of {EXTENSIONS}, not {extension!r}")
     wl_nm, xb, yb, zb = spectra.load_cmfs()
     d = np.exp(log_d)[:, None]
     lam = wl_nm[None, :] / d  # rest-frame wavelength seen at wl_nm
+    if extension == "constant":
+        lam = np.clip(lam, FIT_SHAPE[0], FIT_SHAPE[1])
     c0, c1, c2 = coeffs
     rho = sigmoid(c0 * lam * lam + c1 * lam + c2)
     b = spectra.planck(wl_nm[None, :] * 1e-9, T0 / d)  # = D^-5 B(lambda/D, T0)
@@ -214,9 +233,10 @@ def node_target(i: int, j: int, n: int | None = None):
     return k, q_fit, s_t
 
 
-def delta_for(coeffs, s_t: float, log_d, space: str) -> np.ndarray:
+def delta_for(coeffs, s_t: float, log_d, space: str,
+              extension: str = "constant") -> np.ndarray:
     """Delta(k, D) of the module docstring for one node, (n_d, 3) float64."""
-    a = shifted_rgb(coeffs, log_d, space)
+    a = shifted_rgb(coeffs, log_d, space, extension)
     k0 = (log_d.size - 1) // 2
     u = rest_white(space)
     q_rec = a[k0] / u
@@ -311,7 +331,8 @@ def fit_nodes(space: str, processes: int = 2, cold: bool = False):
 
 
 def generate(space: str, processes: int = 2, coeff_cache: str | None = None,
-             cold: bool = False, out: pathlib.Path = DATA) -> None:
+             cold: bool = False, out: pathlib.Path = DATA,
+             extension: str = "constant") -> None:
     import colour
     from colour.recovery.jakob2019 import dimensionalise_coefficients
 
@@ -336,7 +357,7 @@ def generate(space: str, processes: int = 2, coeff_cache: str | None = None,
     worst = 0.0
     for i, j, c, err in results:
         _, _, s_t = node_target(i, j)
-        table[:, i, j] = delta_for(c, s_t, log_d, space)
+        table[:, i, j] = delta_for(c, s_t, log_d, space, extension)
         if i + j <= n - 1:
             worst = max(worst, err)
     w = (n - 1) // 3
@@ -358,6 +379,8 @@ def generate(space: str, processes: int = 2, coeff_cache: str | None = None,
         "warp": WARP,
         "t_max": float(np.tanh(log_d[-1] / WARP)),
         "fit_shape_nm": list(FIT_SHAPE),
+        "extrapolation": ("constant: rho(clip(lambda / D, 360, 830))" if extension == "constant"
+                          else "quadratic: the fitted polynomial outside 360-830 nm"),
         "fit": ("cold start per node (colour-science's find_coefficients_Jakob2019)" if cold
                 else "continuation: outward from white, each node from its fitted neighbour"),
         "worst_fit_delta_e76_inside_gamut": worst,
@@ -376,6 +399,9 @@ def main() -> None:
     p.add_argument("--cold", action="store_true",
                    help="fit each node from a cold start (the pre-#14 tables), for comparison")
     p.add_argument("--out", type=pathlib.Path, default=DATA, help="output folder")
+    p.add_argument("--extension", choices=EXTENSIONS, default=EXTENSIONS[0],
+                   help="rho beyond 360-830 nm: constant (the tables) or the fitted quadratic "
+                        "(the tables before the fix, for comparison)")
     p.add_argument("--n-chroma", type=int, default=N_CHROMA,
                    help="chromaticity nodes per axis (n - 1 divisible by 3: white is a node)")
     p.add_argument("--n-d", type=int, default=N_D, help="D nodes (odd: D = 1 is a node)")
@@ -385,7 +411,7 @@ def main() -> None:
         p.error("--n-chroma must be 3m + 1 and --n-d odd")
     globals().update(N_CHROMA=a.n_chroma, N_D=a.n_d, WARP=a.warp)  # forked workers inherit them
     for s in a.spaces:
-        generate(s, a.processes, a.coeff_cache, a.cold, a.out)
+        generate(s, a.processes, a.coeff_cache, a.cold, a.out, a.extension)
 
 
 if __name__ == "__main__":

@@ -41,11 +41,17 @@ LUT (:class:`.lut.DopplerLUT`, including its flagged-channel rule), so ``'tint'`
 spectral model with :math:`\\Delta \\equiv 0`.  Colours outside the reflectance gamut
 (negative q) are clipped to the triangle for :math:`\\Delta` only; the tint term carries them.
 
-Extrapolation: the sigmoid is fitted on 360–830 nm.  Outside :math:`0.43 < D < 2.3` the
-visible window sees only extrapolated reflectance: :math:`\\rho(\\lambda/D) \\to S(\\pm\\infty)`
-(0 or 1, by the sign of :math:`c_0`) as :math:`D \\to 0`, and :math:`\\to S(c_2)` as
-:math:`D \\to \\infty`: blueshifted far enough, a saturated colour turns black or white under a
-bluer illuminant; redshifted, it turns into a constant grey.  Every RGB model guesses there.
+Extrapolation: the sigmoid is fitted on 360–830 nm; outside that range the reflectance is
+extended as a constant, :math:`\\rho(\\lambda) = \\rho(\\text{clip}(\\lambda, 360, 830))` (the
+standard assumption for spectral data beyond its range: colour-science's default
+``'Constant'`` extrapolator), rather than by the fitted quadratic, which often turns back up
+beyond the range (a red's reflectance rising again in the ultraviolet: a receding red panel
+turned a vivid blue).  The table is :math:`\\rho(\\text{clip}(\\lambda/D, 360, 830))\\,
+B(\\lambda, T_0/D)` integrated.  Outside :math:`0.43 < D < 2.3` (360/830 and 830/360) the
+visible window sees only the extension: blueshifted that far, every colour is the grey
+:math:`\\rho(830\\,\\text{nm})` (its near-infrared reflectance) under the hotter illuminant
+Planck(:math:`T_0/D`); redshifted, the grey :math:`\\rho(360\\,\\text{nm})` under the cooler
+one.  Nothing in RGB constrains the reflectance there; every RGB model guesses.
 
 Table and accuracy
 ------------------
