@@ -432,12 +432,13 @@ QUADRANT_COLOURS = [(0.5, 0.1, 0.05), (0.1, 0.5, 0.2), (0.08, 0.15, 0.5), (0.5, 
 #: β along the view axis: D from 0.72 (ahead) to 1.39 (behind).
 E2E_BETA = (0.0, 0.32, 0.0)
 #: Stated tolerances of the product against colour-science's recovery + exact shift, ΔE2000
-#: relative to a white reflector at the same D, 0.72 ≤ D ≤ 1.39.  Measured (colour-science
-#: 0.4.7, cubemap and direct alike, 43 x 43 x 65 table): median 0.37, worst 5.1 (31 x 31 x 129:
-#: 0.16 and 6.9, red at D = 1.37; the table's own
-#: interpolation error between fits near the gamut edge, tests/test_rgb_model.py, not the
-#: wiring: the node output equals rgb_model.apply to 1e-4).  The tint model: median 22.
-E2E_MEDIAN, E2E_MAX = 1.0, 10.0
+#: relative to a white reflector at the same D, 0.72 ≤ D ≤ 1.39, the reference's ρ constant
+#: beyond 360-830 nm as the tables'.  Measured (colour-science 0.4.7, cubemap and direct alike,
+#: 43 x 43 x 65 tables): median 0.37, worst 2.2 (with the quadratic extrapolation before
+#: issue #14's fix, against the same quadratic reference: 0.37 and 5.1; the worst is the
+#: table's own interpolation error between fits near the gamut edge, tests/test_rgb_model.py,
+#: not the wiring: the node output equals rgb_model.apply to 1e-4).  The tint model: median 22.
+E2E_MEDIAN, E2E_MAX = 1.0, 5.0
 
 
 def starbow_cli(*args, timeout=600):
