@@ -171,8 +171,9 @@ def test_hue_order_of_saturated_primaries(space, name, q, d_end, sign):
     np.testing.assert_allclose(tint, tint[0], atol=1e-6)  # the tint model keeps the hue
 
 
-#: Smallest hue change (degrees) over the ranges above, in every space.  Measured: 42.8
-#: (Rec.709's blue) to 198 (ACEScg's blue); every step >= 0.35° in the stated direction.
+#: Smallest hue change (degrees) over the ranges above, in every space.  Measured (constant
+#: extension beyond 360-830 nm): 46.9 (Rec.709's blue) to 204 (ACEScg's blue); every step
+#: >= 0.35° in the stated direction (quadratic extension before issue #14: 42.8 to 198).
 HUE_CHANGE_MIN = 40.0
 
 
