@@ -10,9 +10,17 @@ the observed colour L_obs = rho(lambda/D) B(lambda, T0/D) is integrated at 1 nm 
 colour-science's CIE 1931 CMFs under both variants and compared in CIE ΔE2000 relative to a
 white reflector at the same D (Y = 1, its xy the Lab white).  A *hue flip* is a CIELAB hue
 difference over 60° between the two variants where both have chroma C* > 10; a *spurious
-colour* is chroma C* > 20 under the quadratic where constant extension has less than half.  The gallery's red
-panel (0.80, 0.04, 0.03) receding at β = 0.3 (D = 1.36) is evaluated through both tables
-(``--old-tables``: a folder of tables generated with the quadratic extension).  Run::
+colour* is chroma C* > 20 under the quadratic where constant extension has less than half.
+The gallery's red panel (0.80, 0.04, 0.03) receding at β = 0.3 (D = 1.36) is evaluated through
+both tables (``--old-tables``: a folder of tables generated with the quadratic extension).
+
+Measured (colour-science 0.4.7, 946 nodes per space, ``docs/rgb_extrapolation.json``): ΔE2000
+median 1.0 / 0.22 / 0.16, 95th percentile 23 / 18 / 17, worst 99 / 102 / 100 (Rec.709 /
+Rec.2020 / ACEScg; 0.7 <= D <= 1.4: median <= 0.007, p95 4.6 / 3.0 / 2.8).  Identical for
+0.78 <= D <= 1.15; largest for 1.4 <= D <= 2 (Rec.709 median 3-6) and near D = 0.53.  No hue
+flips; spurious colours at 3-5 % of (node, D), mostly saturated reds, blues and magentas at
+D < 0.65 or > 1.39 (and cyans near D = 1.7-1.9).  The red panel: quadratic (0.013, 0.011,
+0.086), constant (0.008, 0.016, 0.029).  Run::
 
     PYTHONPATH=.. .venv/bin/python benchmarks/rgb_extrapolation.py --coeff-cache /tmp/cache \
         [--old-tables FOLDER] [--json docs/rgb_extrapolation.json]
@@ -29,7 +37,7 @@ import sys
 import colour
 import numpy as np
 
-from starbow.addon.core import colorspaces, lut, rgb_model
+from starbow.addon.core import lut, rgb_model
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 from rgb_table_fit import table_from  # noqa: E402
@@ -107,7 +115,8 @@ def measure(space, cache):
                          float(np.mean(spurious[:, sel])), 3)}
     per_d = {f"{d:.3g}": {"median": round(float(np.median(de[:, m])), 2),
                           "max": round(float(de[:, m].max()), 1),
-                          "flips or spurious colours": int(odd[:, m].sum())} for m, d in enumerate(D)}
+                          "flips or spurious colours": int(odd[:, m].sum())}
+             for m, d in enumerate(D)}
     out["per_D"] = per_d
     flips_by_hue = {}
     for h in HUES:
