@@ -220,13 +220,13 @@ def lit_scene():
 # Rendering through the pipeline
 # --------------------------------------------------------------------------------------------
 
-def render(sc, tmp_path, name, beta, method):
+def render(sc, tmp_path, name, beta, method, face_size=48):
     path = tmp_path / f"{name}_{method}.exr"
     kw = dict(velocity=tuple(beta), samples=None, effects="all", exposure=0.0)
     if method == "direct":
         settings = pipeline.FrameSettings(method="direct", **kw)
     else:
-        settings = pipeline.FrameSettings(method="cubemap", capture="full", face_size=48,
+        settings = pipeline.FrameSettings(method="cubemap", capture="full", face_size=face_size,
                                           cache_dir=str(tmp_path / "cache"), **kw)
     result = pipeline.render_frame(sc, 1, str(path), settings)
     return read_rgb(path), result
@@ -382,23 +382,163 @@ def _eevee_job(out_dir):
     (out_dir / "out.json").write_text(json.dumps(report))
 
 
-@pytest.mark.eevee
-def test_eevee_sky_bands_are_planck_at_t_over_d(tmp_path):
+def _run_eevee(tmp_path, job):
     if ctypes.util.find_library("EGL") is None:
         pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
                     "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "eevee", str(tmp_path)],
+    proc = subprocess.run([sys.executable, os.path.abspath(__file__), job, str(tmp_path)],
                           capture_output=True, text=True, timeout=600)
     if proc.returncode != 0:
         pytest.fail(f"Eevee subprocess exited with {proc.returncode}:\n"
                     f"{(proc.stdout + proc.stderr)[-2000:]}")
-    report = json.loads((tmp_path / "out.json").read_text())
+    return json.loads((tmp_path / "out.json").read_text())
+
+
+@pytest.mark.eevee
+def test_eevee_sky_bands_are_planck_at_t_over_d(tmp_path):
+    report = _run_eevee(tmp_path, "eevee")
     assert report["psnr"] > 40.0
     assert not report["failures"], report["failures"]
+
+
+EEVEE_MIX_T = (3500.0, 10000.0)
+PLAIN_T = 5900.0
+
+
+def eevee_mixed_scene():
+    """A sphere around the camera: above latitude −30° one material mixing 3 500 K and
+    10 000 K emission by a Mix Shader whose factor is f = (1 + z)/2 of the normalised position
+    (so f is known in every rest-frame direction), below it a plain 5 900 K emission."""
+    sc, cam = _scene("BLENDER_EEVEE", samples=2)
+    m = bpy.data.materials.new("mix_3500_10000")
+    nt = m.node_tree
+    nt.nodes.clear()
+    out = nt.nodes.new("ShaderNodeOutputMaterial")
+    mix = nt.nodes.new("ShaderNodeMixShader")
+    mix.name = "Mix"
+    geo = nt.nodes.new("ShaderNodeNewGeometry")
+    norm = nt.nodes.new("ShaderNodeVectorMath")
+    norm.operation = "NORMALIZE"
+    sep = nt.nodes.new("ShaderNodeSeparateXYZ")
+    fac = nt.nodes.new("ShaderNodeMath")
+    fac.operation = "MULTIPLY_ADD"
+    fac.inputs[1].default_value = 0.5
+    fac.inputs[2].default_value = 0.5
+    nt.links.new(geo.outputs["Position"], norm.inputs[0])
+    nt.links.new(norm.outputs["Vector"], sep.inputs[0])
+    nt.links.new(sep.outputs["Z"], fac.inputs[0])
+    nt.links.new(fac.outputs[0], mix.inputs["Fac"])
+    for k, t in enumerate(EEVEE_MIX_T):
+        em = nt.nodes.new("ShaderNodeEmission")
+        em.name = f"E{int(t)}"
+        bb = nt.nodes.new("ShaderNodeBlackbody")
+        bb.inputs[0].default_value = t
+        em.inputs["Strength"].default_value = 1.0
+        nt.links.new(bb.outputs[0], em.inputs["Color"])
+        nt.links.new(em.outputs[0], mix.inputs[1 + k])
+    nt.links.new(mix.outputs[0], out.inputs["Surface"])
+    ob = _sphere("sky")
+    ob.data.materials.append(m)
+    ob.data.materials.append(scene_kit.emission_material("plain", PLAIN_T, strength=1.0))
+    for p in ob.data.polygons:
+        lat = math.asin(max(-1.0, min(1.0, p.center.z / p.center.length)))
+        p.material_index = 1 if lat < -LAT_EDGE else 0
+    return sc, cam
+
+
+def _mix_luminance(sc, out_dir, name, value):
+    """Median rest luminance of the mixed material with its factor fixed at ``value``."""
+    nt = bpy.data.materials["mix_3500_10000"].node_tree
+    sock = nt.nodes["Mix"].inputs["Fac"]
+    src = sock.links[0].from_socket
+    nt.links.remove(sock.links[0])
+    sock.default_value = value
+    try:
+        img = ordinary_render(sc, out_dir / f"{name}.exr")
+    finally:
+        nt.links.new(src, sock)
+    lat = np.arcsin(np.clip(camera_directions(sc.camera)[..., 2], -1, 1))
+    return float(np.median(rgb_to_xyz(img)[..., 1][lat > -LAT_EDGE + np.radians(4.0)]))
+
+
+def eevee_mixed_checks(img, d_obs, beta, y_mix, y_plain, what):
+    """The mixed region against Σ_k w_k Planck(T_k/D) (w from the factor in each pixel's
+    rest-frame direction and each component's rest luminance), the plain region against
+    Planck(5 900 K/D); returns the errors."""
+    d_rest, dop = rest_direction_and_d(d_obs, beta)
+    lat = np.arcsin(np.clip(d_rest[..., 2], -1, 1))
+    margin = np.radians(4.0) + 2.5 * (FOV / RES) / dop
+    f = (1 + d_rest[..., 2]) / 2
+    done = []
+    sel = lat > -LAT_EDGE + margin
+    if sel.sum() >= 8:
+        share = ((1 - f)[..., None], f[..., None])
+        xyz = sum(share[k] * y_mix[k] / planck_xyz(t)[1] * planck_xyz(t / dop)
+                  for k, t in enumerate(EEVEE_MIX_T))
+        done.append(("mixed", int(sel.sum()), *check_pixels(img, sel, xyz, f"{what} mixed")))
+    sel = lat < -LAT_EDGE - margin
+    if sel.sum() >= 8:
+        xyz = planck_xyz(PLAIN_T / dop) * (y_plain / planck_xyz(PLAIN_T)[1])
+        done.append(("plain", int(sel.sum()), *check_pixels(img, sel, xyz, f"{what} plain")))
+    assert done, f"{what}: no region far enough from its edge"
+    return done
+
+
+EEVEE_MIX_VELOCITIES = ("0.6 ahead", "0.6 side", "0.99 ahead", "0.99 oblique")
+
+
+def _eevee_mixed_job(out_dir):
+    """Subprocess body: the mixed-material sphere with Eevee; errors into ``out.json``."""
+    from pathlib import Path
+    out_dir = Path(out_dir)
+    sc, cam = eevee_mixed_scene()
+    sc.frame_set(1)
+    ref = ordinary_render(sc, out_dir / "ordinary.exr")
+    d = camera_directions(cam)
+    lat = np.arcsin(np.clip(d[..., 2], -1, 1))
+    y_plain = float(np.median(rgb_to_xyz(ref)[..., 1][lat < -LAT_EDGE - np.radians(4.0)]))
+    # Rest luminance of each component: the factor fixed at 0 (3 500 K) and 1 (10 000 K).
+    y_mix = [_mix_luminance(sc, out_dir, "a", 0.0), _mix_luminance(sc, out_dir, "b", 1.0)]
+    nt = bpy.data.materials["mix_3500_10000"].node_tree
+    before = (len(nt.nodes), len(nt.links), len(sc.view_layers[0].aovs),
+              [nt.nodes[f"E{int(t)}"].inputs["Strength"].default_value for t in EEVEE_MIX_T])
+    report = {"y_mix": y_mix, "y_plain": y_plain}
+    img, result = render(sc, out_dir, "rest", (0, 0, 0), "cubemap", face_size=32)
+    report["psnr"] = psnr(img, ref)
+    report["warnings"] = result.warnings
+    failures = []
+    for name in ("0 rest",) + EEVEE_MIX_VELOCITIES:
+        beta = (0, 0, 0) if name == "0 rest" else VELOCITIES[name]
+        if name != "0 rest":
+            img, _ = render(sc, out_dir, name.replace(" ", "_"), beta, "cubemap", face_size=32)
+        try:
+            report[name] = eevee_mixed_checks(img, d, beta, y_mix, y_plain, f"eevee {name}")
+        except AssertionError as exc:
+            failures.append(str(exc))
+    report["failures"] = failures
+    after = (len(nt.nodes), len(nt.links), len(sc.view_layers[0].aovs),
+             [nt.nodes[f"E{int(t)}"].inputs["Strength"].default_value for t in EEVEE_MIX_T])
+    report["restored"] = before == after and nt.nodes["Mix"].inputs["Fac"].is_linked and all(
+        nt.nodes[f"E{int(t)}"].inputs["Color"].is_linked for t in EEVEE_MIX_T)
+    report["objects"] = sorted(o.name for o in bpy.data.objects)
+    (out_dir / "out.json").write_text(json.dumps(report))
+
+
+@pytest.mark.eevee
+def test_eevee_material_mixing_two_blackbodies_is_exact_seen_directly(tmp_path):
+    report = _run_eevee(tmp_path, "eevee_mixed")
+    print(json.dumps({k: v for k, v in report.items() if k != "warnings"}))
+    assert report["psnr"] > 40.0
+    assert not [w for w in report["warnings"] if "mix_3500_10000" in w], report["warnings"]
+    assert not report["failures"], report["failures"]
+    assert report["restored"]
+    assert report["objects"] == ["Camera", "sky"]
 
 
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "eevee":
         _eevee_job(sys.argv[2])
+    elif len(sys.argv) == 3 and sys.argv[1] == "eevee_mixed":
+        _eevee_mixed_job(sys.argv[2])
     else:
-        sys.exit("usage: test_spectral_separation.py eevee OUT_DIR")
+        sys.exit("usage: test_spectral_separation.py eevee|eevee_mixed OUT_DIR")

@@ -39,7 +39,11 @@ lights illuminating other surfaces, reflections of emitters), light from lights 
 are never seen directly) and volume emission all land in the default basis, so their Doppler
 colour is computed as the default temperature's.  An Eevee map therefore has a channel per
 emitting material's temperature, the World's, and the default; a temperature only lights have
-gets none (a warning names those lights).
+gets none (a warning names those lights).  A material that mixes blackbody emissions
+(:attr:`.BasisPlan.separable_materials`) writes no mask: each view is rendered again with its
+emission switched off and once per basis but the last with only that basis's emission on
+(:class:`EeveeBasisRenders`), and the differences of the Emission passes are its first-hit
+emission per basis, exactly (the Emission pass is linear in the emission).
 
 **Driven Blackbody temperatures** (:mod:`.varying`): the varying emitters' light seen directly
 gets its own channel with each pixel's temperature (``RadianceMap.varying``), from one extra
@@ -87,6 +91,7 @@ __all__ = [
     "setup_lightgroups",
     "separate_emitters",
     "BasisRenders",
+    "EeveeBasisRenders",
     "render_still",
     "read_passes",
     "close_light_groups",
@@ -506,11 +511,89 @@ class BasisRenders:
                 img[..., 0:3] += light
 
 
-def _setup_aovs(changes, scene, vl, plan, temps, warnings):
-    """Eevee: emission masks per basis (value AOVs written by every emitting material)."""
+def _eevee_mixed(plan, warnings):
+    """Eevee: the materials mixing bases that :class:`EeveeBasisRenders` can switch (not
+    linked); a linked one keeps its dominant basis, with a warning."""
+    usable = {}
+    for m, split in plan.separable_materials.items():
+        mat = bpy.data.materials.get(m)
+        if mat is None or mat.node_tree is None:
+            continue
+        if mat.library is not None:
+            bases = plan.material_bases[m]
+            dom = plan.material_temperatures[m]
+            share = 1.0 - bases[dom] / sum(bases.values())
+            warnings.append(f"material {m!r} mixes temperatures but is linked: all of its "
+                            f"emission is Doppler-shifted as {basis_name(dom)}, "
+                            f"{share:.0%} of it (by strength) at the wrong temperature")
+            continue
+        usable[m] = split
+    return usable
+
+
+class EeveeBasisRenders:
+    """Eevee: the extra renders that split the first-hit emission of materials mixing bases.
+
+    Eevee has no light groups, so what a view needs is only the emission seen directly.  With
+    ``(T_0, ..., T_{K-1})`` the bases of all such materials (:attr:`temps`), a view is rendered
+    ordinarily (all emission on; every other pass is read from it), then with those materials'
+    emission off (``'off'``: the Emission pass ``E_off`` holds every other material's emission)
+    and, for ``k < K - 1``, with only basis ``T_k``'s emission on (``E_k``).  The Emission
+    pass is linear in the emission strengths (the same samples, filtered alike), so per pixel
+    the mixed materials' emission of basis ``T_k`` is ``E_k - E_off`` and that of ``T_{K-1}``
+    is ``E - E_off - sum_k (E_k - E_off)``: exact at every pixel, edges included.  That is
+    ``K`` extra renders per view.  The switch is :class:`BasisRenders`'s (strength inputs set
+    to 0 and unlinked, restored after).
+
+    Parameters
+    ----------
+    changes : scene_state.Changes
+    materials : dict
+        Material name -> ``{temperature: ((node name, strength socket identifier), ...)}``
+        (:attr:`.BasisPlan.separable_materials`, the usable ones).
+    """
+
+    def __init__(self, changes, materials):
+        self.temps = sorted({t for split in materials.values() for t in split})
+        self.entries = []  # (temperature, (tree, socket, default, sources))
+        for name, split in materials.items():
+            tree = bpy.data.materials[name].node_tree
+            for t, nodes in split.items():
+                for node_name, ident in nodes:
+                    sock = next(s for s in tree.nodes[node_name].inputs
+                                if s.identifier == ident)
+                    sources = [lk.from_socket for lk in sock.links]
+                    self.entries.append((t, (tree, sock, sock.default_value, sources)))
+        if self.entries:
+            changes.push(lambda: self.apply(None))
+
+    @property
+    def states(self):
+        """The extra renders of a view, in order: ``'off'``, then ``T_0 ... T_{K-2}``."""
+        return ["off"] + self.temps[:-1] if self.temps else []
+
+    def apply(self, state):
+        """``None``: all emission on (as found); ``'off'``: the mixed materials' emission off;
+        a temperature: only that basis's emission on."""
+        for t, entry in self.entries:
+            BasisRenders._switch(*entry, state is None or state == t)
+
+    def emission(self, full, extra):
+        """``(E_off, [emission of basis T_k for k < K])`` from the ordinary render's Emission
+        pass ``full`` and the extra renders' Emission passes ``extra`` (in :attr:`states`
+        order)."""
+        off = extra[0]
+        parts = [e - off for e in extra[1:]]
+        parts.append(full - off - sum(parts, np.zeros_like(full)))
+        return off, parts
+
+
+def _setup_aovs(changes, scene, vl, plan, temps, warnings, mixed=()):
+    """Eevee: emission masks per basis (value AOVs written by every emitting material but the
+    ``mixed`` ones, which :class:`EeveeBasisRenders` separates)."""
     existing = {a.name for a in vl.aovs}
     aov_of = {}
-    for t in sorted(set(plan.material_temperatures.values())):
+    for t in sorted({t for m, t in plan.material_temperatures.items() if m not in mixed}):
         name = scene_state.unique_name(existing, _PREFIX + basis_name(t))
         existing.add(name)
         aov = vl.aovs.add()
@@ -524,7 +607,7 @@ def _setup_aovs(changes, scene, vl, plan, temps, warnings):
     skipped = []
     for mat_name, t in plan.material_temperatures.items():
         mat = bpy.data.materials.get(mat_name)
-        if mat is None or mat.node_tree is None:
+        if mat is None or mat.node_tree is None or mat_name in mixed:
             continue
         if mat.library is not None:
             skipped.append(mat_name)
@@ -593,9 +676,13 @@ def close_light_groups(combined, parts, temps, default):
     return [p.astype(np.float32) for p in parts], residual
 
 
-def _split_eevee(combined, emission, environment, masks, temps, default, world_t):
-    """First-hit emission per basis from the mask AOVs; default basis = the remainder."""
+def _split_eevee(combined, emission, environment, masks, temps, default, world_t, mixed=None):
+    """First-hit emission per basis from the mask AOVs, plus ``mixed`` (``{T: emission}``, the
+    mixed materials' first-hit emission per basis); default basis = the remainder."""
     parts = {t: np.zeros_like(combined) for t in temps}
+    for t, light in (mixed or {}).items():
+        if t != default:
+            parts[t] += light
     if masks:
         ts = list(masks)
         m = np.stack([np.clip(masks[t][..., 0], 0.0, None) for t in ts], axis=-1)
@@ -725,6 +812,7 @@ class CaptureSession:
         self.cam_ob = self.cam_data = None
         self.aov_of = {}
         self.basis_renders = None
+        self.eevee_renders = None  # EeveeBasisRenders when an Eevee material mixes bases
         self.varying = None  # VaryingCapture when some Blackbody temperature is driven
         self.varying_result = None  # (direct colour, Y·lnT) after split(keep_varying=True)
         try:
@@ -740,7 +828,9 @@ class CaptureSession:
             else:
                 # Eevee separates first-hit emission per material and the World's background;
                 # the remainder (bounced light, all light from lights) is the default basis.
-                temps = (set(plan.material_temperatures.values()) | {default}) - {VARYING}
+                mixed = _eevee_mixed(plan, warnings)
+                temps = (set(plan.material_temperatures.values()) | {default}
+                         | {t for split in mixed.values() for t in split}) - {VARYING}
                 if plan.world_temperature is not None:
                     temps.add(plan.world_temperature)
                 temps = sorted(temps)
@@ -787,7 +877,9 @@ class CaptureSession:
                         f"Combined_{name}" for name, _, _ in bins]
                     self.names += self.varying.group_passes
             else:
-                self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings)
+                self.aov_of = _setup_aovs(changes, scene, vl, plan, temps, warnings, mixed)
+                if mixed:
+                    self.eevee_renders = EeveeBasisRenders(changes, mixed)
                 self.names = ["Combined", "Emission", "Environment"] + list(self.aov_of.values())
                 if plan.has_varying:
                     self.varying = varying.VaryingCapture(changes, vl, plan, engine, warnings)
@@ -835,9 +927,34 @@ class CaptureSession:
                 renders.add(img, part, r, self.temps)
         if count > 1:
             renders.apply(None)
+        if self.eevee_renders is not None:
+            img = self._render_eevee_mixed(path, img)
         if self.varying is not None and self.engine == "CYCLES":
             img = self._render_varying_direct(path, img)
         return img
+
+    def _render_eevee_mixed(self, path, img):
+        """The extra renders of an Eevee view with materials mixing bases
+        (:class:`EeveeBasisRenders`): the Emission pass becomes the other materials' emission
+        and the mixed materials' emission per basis is appended to ``img``."""
+        renders = self.eevee_renders
+        extra = []
+        try:
+            for state in renders.states:
+                renders.apply(state)
+                t0 = time.perf_counter()
+                render_still(self.scene, self.vl, path)
+                t1 = time.perf_counter()
+                extra.append(read_passes(path, self.vl, ["Emission"]))
+                self.timings["render"] += t1 - t0
+                self.timings["mixed_render"] = self.timings.get("mixed_render", 0.0) + t1 - t0
+                self.timings["read"] += time.perf_counter() - t1
+                os.remove(path)
+        finally:
+            renders.apply(None)
+        off, parts = renders.emission(img[..., 3:6], extra)
+        img[..., 3:6] = off
+        return np.concatenate([img] + parts, axis=-1)
 
     def _render_varying_direct(self, path, img):
         """The extra render of a view with driven Blackbody temperatures (:mod:`.varying`):
@@ -904,8 +1021,13 @@ class CaptureSession:
             emission, environment = stack[..., 3:6], stack[..., 6:9]
             masks = {t: stack[..., 9 + k:10 + k] for k, t in enumerate(self.aov_of)}
             split_temps = list(temps) + ([VARYING] if var is not None else [])
+            mixed = None
+            if self.eevee_renders is not None:
+                mt = self.eevee_renders.temps
+                o = stack.shape[-1] - 3 * len(mt)
+                mixed = {t: stack[..., o + 3 * k:o + 3 * k + 3] for k, t in enumerate(mt)}
             basis = _split_eevee(combined, emission, environment, masks, split_temps,
-                                 self.default, self.plan.world_temperature)
+                                 self.default, self.plan.world_temperature, mixed)
             residual = 0.0  # the default basis is the remainder by definition
             if var is not None:
                 direct, basis = basis[-1], basis[:-1]

@@ -46,8 +46,9 @@ slots emit at different temperatures is marked :attr:`Emitter.mixed` (the captur
 one temporary part per basis), and a material that mixes several temperatures (two Blackbody
 emissions in a Mix or Add Shader) is listed in :attr:`BasisPlan.separable_materials` with the
 emission nodes of each basis (the capture renders it once per basis, the others switched off).
-Where that is impossible (the emission nodes sit in a node group, one Emission is fed by several
-Blackbody nodes, or Eevee, which separates first-hit emission per *material*) the material is
+Eevee (no light groups) uses the same list to separate such a material's emission seen
+directly, rendering it basis by basis.  Where that is impossible (the emission nodes sit in a
+node group, one Emission is fed by several Blackbody nodes) the material is
 assigned to its **dominant** temperature (largest constant emission strength) and a warning
 names it with the share of its emission Doppler-shifted at the wrong temperature.  Its radiance
 is still exact (the channels add up to the normal image); only its colour shift is approximate.
@@ -649,14 +650,13 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
             split = _separable(walkers[0], default) if len(bases) > 1 else None
             if split is not None and len(split) != len(bases):
                 split = None
-            if split is not None and engine == "CYCLES":
+            if split is not None:
                 separable[mat.name] = split
             elif len(bases) > 1:
                 dom = t if t is not None else default
                 share = 1.0 - bases[dom] / sum(bases.values())
-                why = ("Eevee separates first-hit emission per material" if split is not None
-                       else "its emission nodes cannot be switched off one basis at a time "
-                            "(a node group, or one emission fed by several Blackbody nodes)")
+                why = ("its emission nodes cannot be switched off one basis at a time "
+                       "(a node group, or one emission fed by several Blackbody nodes)")
                 warnings.append(f"material {mat.name!r} mixes temperatures "
                                 f"({_describe(weights, default)}) and {why}: all of its "
                                 f"emission is Doppler-shifted as {basis_name(dom)}, "
