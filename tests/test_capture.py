@@ -310,11 +310,13 @@ def test_analysis_follows_groups_reroutes_and_warns_about_what_it_cannot_split()
     assert "several Blackbody nodes" in text and "material 'driven'" not in text
     assert "material 'driven_mix' mixes temperatures" in text
     assert len(plan.warnings) == 2
-    # Eevee separates per material only: the mixed material keeps a warning with its error.
+    # Eevee separates the mixed material's first-hit emission basis by basis too (the capture's
+    # EeveeBasisRenders): no warning for it, both of its bases are in the plan.
     eevee = scene_analysis.analyse_scene(sc, engine="BLENDER_EEVEE")
     text = "\n".join(eevee.warnings)
-    assert "material 'mixed' mixes temperatures" in text and "T2500" in text and "20%" in text
-    assert 8000.0 not in eevee.temperatures
+    assert "material 'mixed'" not in text
+    assert set(eevee.separable_materials["mixed"]) == {2500.0, 8000.0}
+    assert 8000.0 in eevee.temperatures and 2500.0 in eevee.temperatures
 
 
 # --------------------------------------------------------------------------------------------
