@@ -9,8 +9,9 @@ position-driven factor, below it a plain 5 900 K emission).  The cube capture of
 timed against the same scene with the mixed material's 10 000 K branch replaced by 3 500 K (a
 material that mixes nothing: no extra renders), side by side in one run: median wall time of
 ``--repeats`` captures after a warm-up, the render time among it, and their ratios.  A mixed
-material costs its bases' count of extra renders per view (:class:`.EeveeBasisRenders`), and
-Eevee recompiles the switched material's shaders for each (its links change).
+material costs its bases' count of extra renders per view (:class:`.EeveeBasisRenders`).
+Measured (this machine, 2 loaded cores, defaults): 3.18× in 5.0.1 (33.5 s vs 10.5 s), 3.50× in
+5.3.1 (40.1 s vs 11.5 s); all of it render time.
 """
 
 import argparse

@@ -502,6 +502,8 @@ def _eevee_mixed_job(out_dir):
     nt = bpy.data.materials["mix_3500_10000"].node_tree
     before = (len(nt.nodes), len(nt.links), len(sc.view_layers[0].aovs),
               [nt.nodes[f"E{int(t)}"].inputs["Strength"].default_value for t in EEVEE_MIX_T])
+    from test_capture import scene_settings  # what a capture must leave as it found it
+    settings = scene_settings(sc)
     report = {"y_mix": y_mix, "y_plain": y_plain}
     img, result = render(sc, out_dir, "rest", (0, 0, 0), "cubemap", face_size=32)
     report["psnr"] = psnr(img, ref)
@@ -518,8 +520,10 @@ def _eevee_mixed_job(out_dir):
     report["failures"] = failures
     after = (len(nt.nodes), len(nt.links), len(sc.view_layers[0].aovs),
              [nt.nodes[f"E{int(t)}"].inputs["Strength"].default_value for t in EEVEE_MIX_T])
-    report["restored"] = before == after and nt.nodes["Mix"].inputs["Fac"].is_linked and all(
-        nt.nodes[f"E{int(t)}"].inputs["Color"].is_linked for t in EEVEE_MIX_T)
+    report["restored"] = (before == after and scene_settings(sc) == settings
+                          and nt.nodes["Mix"].inputs["Fac"].is_linked
+                          and all(nt.nodes[f"E{int(t)}"].inputs["Color"].is_linked
+                                  for t in EEVEE_MIX_T))
     report["objects"] = sorted(o.name for o in bpy.data.objects)
     (out_dir / "out.json").write_text(json.dumps(report))
 
