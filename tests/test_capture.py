@@ -595,21 +595,25 @@ import starbow
 from starbow.addon.blender import cache
 starbow.register()
 s = bpy.context.scene.camera.starbow
+# A camera in use (Blender 5.0 saves a float setting's first change even once it is unset).
+s.exposure, s.effects, s.rgb_model, s.velocity = 0.5, "all", "spectral", (0.0, 0.1, 0.0)
 f0 = cache.scene_state_fingerprint()
+same = cache.scene_state_fingerprint() == f0
 s.exposure, s.effects, s.rgb_model, s.velocity = 1.5, "doppler", "tint", (0.0, 0.3, 0.0)
 looked = cache.scene_state_fingerprint()
 s.default_temperature = 5000.0
-report(same=looked == f0, changed=cache.scene_state_fingerprint() != f0)
+report(same=[same, looked == f0], changed=cache.scene_state_fingerprint() != f0)
 """
 
 
 def test_cache_fingerprint_ignores_how_the_map_is_looked_at(tmp_path):
-    """A new β, exposure, effect or RGB model reuses the map (cache.LOOK_SETTINGS); what the
-    map holds (the default temperature of RGB content) does not."""
+    """The same state gives the same fingerprint from the session's first call on; a new β,
+    exposure, effect or RGB model reuses the map (cache.LOOK_SETTINGS); what the map holds
+    (the default temperature of RGB content) does not."""
     from test_ui import run_script
 
     r, _ = run_script(tmp_path, "fingerprint", FINGERPRINT)
-    assert r == {"same": True, "changed": True}
+    assert r == {"same": [True, True], "changed": True}
 
 
 class _BpyWithVersion:

@@ -112,6 +112,8 @@ def _neutralise_look_settings():
         for name in LOOK_SETTINGS:
             if not hasattr(settings, name):
                 continue
+            if not settings.is_property_set(name):
+                continue  # already its default: left alone, so the state after is the state before
             value = getattr(settings, name)
             saved.append((settings, name, tuple(value) if hasattr(value, "__len__")
                           and not isinstance(value, str) else value))
