@@ -36,9 +36,6 @@ the LUT lookup and the spectral step.  Precision: float32, as the lens.
 
 from __future__ import annotations
 
-import math
-
-from ..addon.core import lut as lut_mod
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
 from .subgroups import (
@@ -174,8 +171,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         giv = g.group_input("Group Input Varying Maps", 5, 0.6)
         return varying_temperature_term(
             g, pos_tree, row_tree, giv["Varying"], giv["Varying Log T"], pos.outputs["Log D"],
-            7, -4.0, (math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)),
-            lut_mod.CHANNEL_FLOOR)
+            7, -4.0)
 
     img = spectral_step(g, n_basis, cross, row_tree, pos,
                         lambda j, gim, r0: gim[names[j]],

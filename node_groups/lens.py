@@ -77,7 +77,6 @@ import bpy  # noqa: F401  (first: in the bpy module, mathutils exists once bpy i
 import mathutils
 import numpy as np
 
-from ..addon.core import lut as lut_mod
 from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
@@ -362,8 +361,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         a = g.map_uv("Sample Varying Log T", giv["Varying Log T"], uv, giv["Interpolation"],
                      "Repeat", "Extend", 6, 1.0, label="Varying Log T (Repeat × Extend)")
         return varying_temperature_term(
-            g, pos_tree, row_tree, c, a, pos.outputs["Log D"], 7, -4.0,
-            (math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)), lut_mod.CHANNEL_FLOOR)
+            g, pos_tree, row_tree, c, a, pos.outputs["Log D"], 7, -4.0)
 
     img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
                         lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 
+from ..addon.core import lut as lut_mod
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, sock
 
 __all__ = [
@@ -771,7 +772,8 @@ def varying_panel():
 
 
 def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col, row,
-                             log_t_range, channel_floor):
+                             log_t_range=(math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)),
+                             channel_floor=lut_mod.CHANNEL_FLOOR):
     """Per pixel, :meth:`PlanckTable.apply` (``effects='all'``) of the varying light.
 
     ``ln T = A / max(Y(c), 1e-30)`` clamped to ``log_t_range`` (the rest temperatures),
@@ -794,10 +796,10 @@ def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col
         ln D clamped to the LUT's range (the LUT Position group's ``Log D``).
     col, row : float
         Where the frame goes.
-    log_t_range : tuple of float
-        (ln T_MIN, ln T_MAX).
-    channel_floor : float
-        ε of :data:`.lut.CHANNEL_FLOOR`.
+    log_t_range : tuple of float, optional
+        (ln T_MIN, ln T_MAX) of :mod:`.lut` by default.
+    channel_floor : float, optional
+        ε, :data:`.lut.CHANNEL_FLOOR` by default.
 
     Returns
     -------
