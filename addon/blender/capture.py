@@ -259,6 +259,16 @@ def _add_part(changes, scene, ob, ob_eval, mesh, name):
     return part
 
 
+def _unsplit_material_warning(plan, m, why):
+    """The warning for a material mixing bases that cannot be split (``why``: what it is)."""
+    bases = plan.material_bases[m]
+    dom = plan.material_temperatures[m]
+    share = 1.0 - bases[dom] / sum(bases.values())
+    return (f"material {m!r} mixes temperatures but {why}: all of its emission is "
+            f"Doppler-shifted as {basis_name(dom)}, {share:.0%} of it (by strength) at the "
+            "wrong temperature")
+
+
 def separate_emitters(changes, scene, vl, plan, groups, warnings):
     """Cycles: make every basis of a multi-temperature object reach its own light group.
 
@@ -292,13 +302,9 @@ def separate_emitters(changes, scene, vl, plan, groups, warnings):
         bad = [e.name for e in users if not can_change(e, len(e.materials) > 1)]
         mat = bpy.data.materials.get(m)
         if bad or mat is None or mat.library is not None:
-            bases = plan.material_bases[m]
-            dom = plan.material_temperatures[m]
-            share = 1.0 - bases[dom] / sum(bases.values())
-            warnings.append(f"material {m!r} mixes temperatures but is used by instanced or "
-                            f"linked objects ({', '.join(bad[:3]) or 'linked material'}): all "
-                            f"of its emission is Doppler-shifted as {basis_name(dom)}, "
-                            f"{share:.0%} of it (by strength) at the wrong temperature")
+            warnings.append(_unsplit_material_warning(
+                plan, m, f"is used by instanced or linked objects "
+                         f"({', '.join(bad[:3]) or 'linked material'})"))
             continue
         usable[m] = split
 
@@ -520,12 +526,7 @@ def _eevee_mixed(plan, warnings):
         if mat is None or mat.node_tree is None:
             continue
         if mat.library is not None:
-            bases = plan.material_bases[m]
-            dom = plan.material_temperatures[m]
-            share = 1.0 - bases[dom] / sum(bases.values())
-            warnings.append(f"material {m!r} mixes temperatures but is linked: all of its "
-                            f"emission is Doppler-shifted as {basis_name(dom)}, "
-                            f"{share:.0%} of it (by strength) at the wrong temperature")
+            warnings.append(_unsplit_material_warning(plan, m, "is linked"))
             continue
         usable[m] = split
     return usable
@@ -913,14 +914,7 @@ class CaptureSession:
         for r in range(count):
             if count > 1:
                 renders.apply(r)
-            t0 = time.perf_counter()
-            render_still(self.scene, self.vl, path)
-            t1 = time.perf_counter()
-            part = read_passes(path, self.vl, names)
-            t2 = time.perf_counter()
-            self.timings["render"] += t1 - t0
-            self.timings["read"] += t2 - t1
-            os.remove(path)
+            part = self._render_passes(path, names)
             if img is None:
                 img = part[..., :3 * len(self.names)].copy()
             if count > 1:
@@ -933,6 +927,21 @@ class CaptureSession:
             img = self._render_varying_direct(path, img)
         return img
 
+    def _render_passes(self, path, names, extra_timing=None):
+        """Render the view into ``path``, read its passes ``names`` (:func:`read_passes`) and
+        remove the file; the render and read times are added to :attr:`timings` (the render
+        time also to ``extra_timing``, when given)."""
+        t0 = time.perf_counter()
+        render_still(self.scene, self.vl, path)
+        t1 = time.perf_counter()
+        part = read_passes(path, self.vl, names)
+        self.timings["render"] += t1 - t0
+        if extra_timing is not None:
+            self.timings[extra_timing] = self.timings.get(extra_timing, 0.0) + t1 - t0
+        self.timings["read"] += time.perf_counter() - t1
+        os.remove(path)
+        return part
+
     def _render_eevee_mixed(self, path, img):
         """The extra renders of an Eevee view with materials mixing bases
         (:class:`EeveeBasisRenders`): the Emission pass becomes the other materials' emission
@@ -942,14 +951,7 @@ class CaptureSession:
         try:
             for state in renders.states:
                 renders.apply(state)
-                t0 = time.perf_counter()
-                render_still(self.scene, self.vl, path)
-                t1 = time.perf_counter()
-                extra.append(read_passes(path, self.vl, ["Emission"]))
-                self.timings["render"] += t1 - t0
-                self.timings["mixed_render"] = self.timings.get("mixed_render", 0.0) + t1 - t0
-                self.timings["read"] += time.perf_counter() - t1
-                os.remove(path)
+                extra.append(self._render_passes(path, ["Emission"], "mixed_render"))
         finally:
             renders.apply(None)
         off, parts = renders.emission(img[..., 3:6], extra)
@@ -963,14 +965,8 @@ class CaptureSession:
         var = self.varying
         var.apply("direct")
         try:
-            t0 = time.perf_counter()
-            render_still(self.scene, self.vl, path)
-            t1 = time.perf_counter()
-            part = read_passes(path, self.vl, var.group_passes + var.aov_names)
-            self.timings["render"] += t1 - t0
-            self.timings["varying_render"] = self.timings.get("varying_render", 0.0) + t1 - t0
-            self.timings["read"] += time.perf_counter() - t1
-            os.remove(path)
+            part = self._render_passes(path, var.group_passes + var.aov_names,
+                                       "varying_render")
         finally:
             var.apply("bounce")
         n = len(var.group_passes)
