@@ -60,6 +60,19 @@ MERGE_TOLERANCE = 0.02
 WARN_SHARE = 1e-3
 
 
+def _log_of(tree, log, temperature):
+    """Make the Math node ``log`` compute ln of the ``temperature`` socket's value (what feeds
+    it, or its own value); returns ``log``."""
+    log.operation = "LOGARITHM"
+    log.inputs[1].default_value = math.e
+    src = _source(tree, temperature)
+    if src is not None:
+        tree.links.new(src, log.inputs[0])
+    else:
+        log.inputs[0].default_value = temperature.default_value
+    return log
+
+
 def _source(tree, socket):
     """The output socket linked into ``socket``, or None."""
     for lk in socket.links:
@@ -147,14 +160,7 @@ class VaryingCapture:
     def _prepare(self, changes, tree, info):
         bb = tree.nodes[info.blackbody]
         temp_in = bb.inputs["Temperature"]
-        log = self._new(changes, tree, "ShaderNodeMath", "lnT")
-        log.operation = "LOGARITHM"
-        log.inputs[1].default_value = math.e
-        src = _source(tree, temp_in)
-        if src is not None:
-            tree.links.new(src, log.inputs[0])
-        else:
-            log.inputs[0].default_value = temp_in.default_value
+        log = _log_of(tree, self._new(changes, tree, "ShaderNodeMath", "lnT"), temp_in)
         out_t = self._new(changes, tree, "ShaderNodeOutputAOV", "lnT_aov")
         out_t.aov_name = self.lnt_aov
         tree.links.new(log.outputs[0], out_t.inputs["Value"])
@@ -339,14 +345,7 @@ def bake_log_temperature(scene, vl, ob_eval, blackbodies):
             copies.append(copy)
             nt = copy.node_tree
             sock = nt.nodes[blackbodies[mat.name]].inputs["Temperature"]
-            log = nt.nodes.new("ShaderNodeMath")
-            log.operation = "LOGARITHM"
-            log.inputs[1].default_value = math.e
-            src = _source(nt, sock)
-            if src is not None:
-                nt.links.new(src, log.inputs[0])
-            else:
-                log.inputs[0].default_value = sock.default_value
+            log = _log_of(nt, nt.nodes.new("ShaderNodeMath"), sock)
             em = nt.nodes.new("ShaderNodeEmission")
             nt.links.new(log.outputs[0], em.inputs["Color"])
             em.inputs["Strength"].default_value = 1.0
