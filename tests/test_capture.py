@@ -684,9 +684,15 @@ def test_cache_trusts_the_full_key_not_the_file_name(tmp_path):
     sc = emitters_scene(samples=1, light=False)
     folder = str(tmp_path / "cache")
     eight = cache.cached_capture(sc, face_size=8, cache_dir=folder)
+    before = set(os.listdir(folder))
     ten = cache.cached_capture(sc, face_size=10, cache_dir=folder)
     assert cache.cached_capture(sc, face_size=10, cache_dir=folder).info["cache"]["hit"]
-    shutil.copy(eight.info["cache"]["path"], ten.info["cache"]["path"])  # the impostor
+    # The impostor, under every name the face-10 map was filed as (a capture that changed the
+    # saved state files it under the state after it too, cache.cached).
+    entries = set(os.listdir(folder)) - before
+    assert os.path.basename(ten.info["cache"]["path"]) in entries
+    for name in entries:
+        shutil.copy(eight.info["cache"]["path"], os.path.join(folder, name))
     got = cache.cached_capture(sc, face_size=10, cache_dir=folder)
     assert not got.info["cache"]["hit"]
     assert got.face_size == 10
