@@ -41,7 +41,7 @@ material (as it always did).
 Mixed emitters
 --------------
 Cycles separates bases with light groups, which are per *object* (and per light, and the world).
-The plan says what :mod:`.capture` needs to separate the rest exactly: an object whose material
+The plan says what :mod:`.basis_split` needs to separate the rest exactly: an object whose material
 slots emit at different temperatures is marked :attr:`Emitter.mixed` (the capture splits it into
 one temporary part per basis), and a material that mixes several temperatures (two Blackbody
 emissions in a Mix or Add Shader) is listed in :attr:`BasisPlan.separable_materials` with the
@@ -453,7 +453,7 @@ def _separable(walker, default):
     """Per basis, the emission nodes to switch off to keep only the others, or ``None``.
 
     A material's emission can be split into its bases exactly (one temporary render per basis,
-    :mod:`.capture`) when every emitting node sits in the material's own tree (not inside a
+    :mod:`.basis_split`) when every emitting node sits in the material's own tree (not inside a
     node group, which other materials may share), has a strength input, and carries exactly
     one temperature.  Returns ``{temperature: ((node name, strength socket identifier),
     ...)}``.
@@ -726,7 +726,7 @@ def analyse_scene(scene, *, view_layer=None, default_temperature=DEFAULT_TEMPERA
         shares = {}
         if mixed:
             # Cycles: the capture gives each basis its own part of the object
-            # (capture.separate_emitters); it warns where it cannot.
+            # (basis_split.separate_emitters); it warns where it cannot.
             t, weights = _dominant([(t, w * a) for t, w, a in pooled.values()])
             for k, w in weights.items():
                 k = k if k is not None else default

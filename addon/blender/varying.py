@@ -22,11 +22,11 @@ by the session's :class:`.scene_state.Changes`:
   ordinary image is the first render's Combined plus the extra render's group: the channels
   still add up.  Cost: one more render per view (``benchmarks/bench_vartemp_capture.py``).
 * **Eevee** (no light groups): the Emission pass is split by the emission masks as for every
-  material (:mod:`.capture`); the varying materials' share is the direct light; what they light
+  material (:mod:`.basis_split`); the varying materials' share is the direct light; what they light
   up (bounced) lands in the default basis, as all of Eevee's bounced light.
 
 The direct light is stored with ``A = Y(c) ln T`` (:mod:`..core.vartemp`).  For the bounced
-light (Cycles), :func:`.capture.separate_varying` bakes every varying emitter's ln T per face
+light (Cycles), :func:`.basis_split.separate_varying` bakes every varying emitter's ln T per face
 (:func:`bake_log_temperature`) and cuts its faces into temperature bins of at most
 :data:`BIN_LOG_WIDTH` (:func:`bin_edges`), one light group each; each bin's bounced light
 becomes a basis at the luminance-weighted geometric mean temperature of the directly seen
