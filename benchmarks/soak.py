@@ -100,7 +100,7 @@ def dask_part(blend, folder, n):
         wall = time.perf_counter() - t0
     reported = [int(m.group(1)) for x in lines if "→" in x
                 for m in [re.search(r"frame (-?\d+):", x)] if m]
-    from starbow.addon.core.settings import output_complete
+    from starbow.addon.core.frame_files import output_complete
 
     files = sorted(os.listdir(out))
     return {

@@ -14,8 +14,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from starbow.addon.app import cli, commands
-from starbow.addon.core import settings as sb
+from starbow.addon.core import frame_files as sb
 from starbow.addon.core.errors import StarbowError
+from starbow.addon.core.settings import check_output
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -276,7 +277,7 @@ def test_placeholders_in_parallel(tmp_path):
     Every racer stays alive until all have finished: a placeholder whose owner has exited is
     abandoned and rightly taken over (see ``test_stale_and_orphaned_placeholders_…``).
     """
-    code = ("import sys; from starbow.addon.core.settings import plan_frame\n"
+    code = ("import sys; from starbow.addon.core.frame_files import plan_frame\n"
             "won = [f for f in range(40) if plan_frame(f'{sys.argv[1]}/f_{f:02d}.png', "
             "placeholders=True)[0] == 'render']\nprint(*won, flush=True)\nsys.stdin.read()")
     procs = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdin=subprocess.PIPE,
@@ -373,4 +374,4 @@ def test_static_scene_reuses_one_map(scenes, tmp_path):
 
 def test_settings_refuse_directly():
     with pytest.raises(StarbowError, match="longer than"):
-        sb.check_output("/tmp/" + "y" * 256 + ".png")
+        check_output("/tmp/" + "y" * 256 + ".png")

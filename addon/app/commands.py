@@ -12,10 +12,11 @@ import os
 import runpy
 import sys
 
+from ..core.blendfile import check_blend
 from ..core.errors import StarbowError
+from ..core.frame_files import clean_stale_temporaries, plan_frame
 from ..core.progress import ProgressLine
-from ..core.settings import (check_blend, check_output, clean_stale_temporaries, frame_list,
-                             frame_path, plan_frame, settings_from_args)
+from ..core.settings import check_output, frame_list, frame_path, settings_from_args
 from .session import missing_files, open_blend, start_bpy
 
 

@@ -45,7 +45,7 @@ Failures
       workers (a render cannot be interrupted) and, like the finished ones, are complete files.
       A worker killed mid-write may leave a ``.starbow-tmp-PID@HOST-*.png`` temporary in the
       output folder; the next run removes it (its process is gone, or it is older than
-      :data:`~..core.settings.STALE_AFTER`), and it never counts as a frame.
+      :data:`~..core.frame_files.STALE_AFTER`), and it never counts as a frame.
     * ``--skip-existing`` (and ``--placeholders``) leave out the frames whose files are
       complete before submitting, so a re-run after a failure renders only what is missing.
 
@@ -63,8 +63,9 @@ import time
 import uuid
 
 from ..core.errors import StarbowError, first_line
+from ..core.frame_files import clean_stale_temporaries, output_complete
 from ..core.progress import ProgressLine
-from ..core.settings import clean_stale_temporaries, frame_list, frame_path, output_complete
+from ..core.settings import frame_list, frame_path
 from .session import open_blend, start_bpy
 
 #: Re-runs of a frame whose task raised something other than a StarbowError.

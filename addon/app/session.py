@@ -12,7 +12,7 @@ import os
 
 from ..blender import quiet
 from ..core.errors import StarbowError, first_line
-from ..core.settings import blend_file_version, read_blend_header
+from ..core.blendfile import blend_file_version, read_blend_header
 
 
 def start_bpy():

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..core import vartemp
 from ..core.errors import StarbowError
-from ..core.settings import temp_prefix
+from ..core.frame_files import temp_prefix
 from ...node_groups import images as node_images
 from ...node_groups import lens
 from ...node_groups.toolkit import set_inputs

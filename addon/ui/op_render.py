@@ -23,7 +23,8 @@ import bpy
 from ..blender import camera_bridge, pipeline
 from ..blender.frame import resolve_engine
 from ..core.errors import StarbowError
-from ..core.settings import check_output, clean_stale_temporaries, plan_frame
+from ..core.frame_files import clean_stale_temporaries, plan_frame
+from ..core.settings import check_output
 from .common import (Progress, busy, check_engine, frame_settings, in_ui, one_line, running,
                      run_reporting, set_running)
 
