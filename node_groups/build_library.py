@@ -7,8 +7,8 @@ appended without the add-on.  The add-on itself builds its groups with
 :func:`starbow.node_groups.lens.build_lens_group`; ``tests/test_lens_nodes.py`` checks that
 this file still matches that code.
 
-Run from the repository root (the file is committed; rebuild it after changing ``lens.py`` or
-``subgroups.py``)::
+Run from the repository root (the file is committed; rebuild it after changing ``lens.py``,
+``subgroups.py``, ``terms.py`` or ``panels.py``)::
 
     .venv/bin/python -m starbow.node_groups.build_library [OUTPUT.blend]
 

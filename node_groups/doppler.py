@@ -29,28 +29,24 @@ itself a filter-weighted average of rays around the centre, over which D changes
 leaving an error of second order in the pixel's angular size (the cubemap lens evaluates D at
 pixel centres too).
 
-The sub-groups come from :mod:`.subgroups` (built or rebuilt in place by the builders there),
-so the cubemap lens and this group share one definition of the camera ray, the Doppler factor,
-the LUT lookup and the spectral step.  Precision: float32, as the lens.
+The sub-groups come from :mod:`.subgroups` (built or rebuilt in place by the builders there)
+and the spectral step from :mod:`.terms`, so the cubemap lens and this group share one
+definition of the camera ray, the Doppler factor, the LUT lookup and the spectral step.
+Precision: float32, as the lens.
 """
 
 from __future__ import annotations
 
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
+from .panels import RGB_INPUTS, look_and_camera_sockets, lut_panel, rgb_panel, varying_panel
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
     build_lut_position_group,
     build_lut_row_group,
-    look_and_camera_sockets,
-    lut_panel,
-    rgb_panel,
-    RGB_INPUTS,
-    spectral_step,
-    varying_panel,
-    varying_temperature_term,
 )
+from .terms import spectral_step, varying_temperature_term
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -103,7 +99,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         Index of the default basis: adds the *RGB Content* panel and the spectral model of its
         content, as :func:`.lens.build_lens_group`.
     varying : bool
-        Add the *Varying Temperature* panel (:func:`.subgroups.varying_panel`), images of
+        Add the *Varying Temperature* panel (:func:`.panels.varying_panel`), images of
         the output's size like the basis channels.
 
     Returns

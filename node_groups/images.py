@@ -7,7 +7,7 @@ into a float Non-Color ``bpy.types.Image`` (Blender's pixels run bottom-up);
 :func:`new_lut_image` stores a :class:`~starbow.addon.core.lut.DopplerLUT` in the row layout the
 "Starbow LUT Row" group (:func:`.subgroups.build_lut_row_group`) reads; :func:`new_rgb_table_image`
 stores the spectral RGB model's :class:`~starbow.addon.core.rgb_model.RGBTable` as the tile atlas
-:func:`.subgroups.rgb_spectral_term` reads (:func:`rgb_table_atlas`).
+:func:`.terms.rgb_spectral_term` reads (:func:`rgb_table_atlas`).
 """
 
 from __future__ import annotations

@@ -64,9 +64,10 @@ own pixel grid, and fills the panel with :func:`map_inputs`.
 
 Interface conventions: see :func:`build_lens_group` and :func:`lens_inputs`.
 
-The sub-groups, and the spectral step the lens shares with the direct method's "Starbow
-Doppler" group (:mod:`.doppler`), are built by :mod:`.subgroups`; the graph-building helpers
-are in :mod:`.toolkit`, and :mod:`.images` makes the images for the group's inputs.
+The sub-groups are built by :mod:`.subgroups`; the spectral step the lens shares with the
+direct method's "Starbow Doppler" group (:mod:`.doppler`) and the other per-pixel terms by
+:mod:`.terms`, the interface specs of their common inputs by :mod:`.panels`; the graph-building
+helpers are in :mod:`.toolkit`, and :mod:`.images` makes the images for the group's inputs.
 """
 
 from __future__ import annotations
@@ -80,20 +81,15 @@ import numpy as np
 from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
+from .panels import RGB_INPUTS, look_and_camera_sockets, lut_panel, rgb_panel, varying_panel
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
     build_equirect_uv_group,
     build_lut_position_group,
     build_lut_row_group,
-    look_and_camera_sockets,
-    lut_panel,
-    rgb_panel,
-    RGB_INPUTS,
-    spectral_step,
-    varying_panel,
-    varying_temperature_term,
 )
+from .terms import spectral_step, varying_temperature_term
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -259,12 +255,12 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     rgb_basis : int, optional
         Index of the default basis (RGB content, at the RGB table's 6504 K): adds the *RGB
         Model* panel and the spectral model of that basis's content
-        (:func:`.subgroups.rgb_spectral_term`, :mod:`starbow.addon.core.rgb_model`).  Without
+        (:func:`.terms.rgb_spectral_term`, :mod:`starbow.addon.core.rgb_model`).  Without
         it every basis is a Planck basis (the tint model, as before).
     varying : bool
-        Add the *Varying Temperature* panel (:func:`.subgroups.varying_panel`): the map of
+        Add the *Varying Temperature* panel (:func:`.panels.varying_panel`): the map of
         light with a driven Blackbody temperature, shifted by each pixel's own temperature
-        (:func:`.subgroups.varying_temperature_term`).
+        (:func:`.terms.varying_temperature_term`).
 
     Returns
     -------
@@ -296,7 +292,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         ``lut.log_d[-1]``), ``LUT Luminance`` (``lut.luminance``).
     Panel *RGB Content* (only with ``rgb_basis``): ``RGB Model`` (menu: Tint / Spectral),
         ``RGB Table`` (:func:`.images.new_rgb_table_image`), ``RGB Rest White``, ``RGB Warp``,
-        ``RGB t max``, ``RGB D Nodes``, ``RGB Chroma Nodes`` (:func:`.subgroups.rgb_panel`).
+        ``RGB t max``, ``RGB D Nodes``, ``RGB Chroma Nodes`` (:func:`.panels.rgb_panel`).
 
     Use :func:`lens_inputs` / :func:`set_lens_inputs` to fill the values in.
     """
@@ -476,7 +472,7 @@ def lens_inputs(camera, beta, lut=None, effects="all", exposure=0.0, interpolati
 
 
 def rgb_inputs(table, model=DEFAULT_RGB_MODEL):
-    """The *RGB Content* panel's values (:func:`.subgroups.rgb_panel`) for an
+    """The *RGB Content* panel's values (:func:`.panels.rgb_panel`) for an
     :class:`~starbow.addon.core.rgb_model.RGBTable` and a model.
 
     Raises

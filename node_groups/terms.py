@@ -1,0 +1,428 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""The per-pixel terms the Starbow Lens and the Starbow Doppler groups build into their own trees.
+
+:func:`spectral_step` is the spectral step both share (:meth:`DopplerLUT.apply` per basis and
+the effects switch), with the spectral RGB model's term of the default basis
+(:func:`rgb_spectral_term`, kept apart from the Planck bases' step:
+:func:`starbow.addon.core.rgb_model.spectral_term`) under the *RGB Model* switch, and
+:func:`varying_temperature_term` the term of driven Blackbody temperatures
+(:meth:`PlanckTable.apply`).  They read the sub-groups of :mod:`.subgroups` and the group
+inputs of :mod:`.panels`; the compositor facts they rely on are listed in :mod:`.lens`.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..addon.core import lut as lut_mod
+
+__all__ = [
+    "rgb_spectral_term",
+    "spectral_step",
+    "varying_temperature_term",
+]
+
+
+def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
+    r"""The spectral model's term :math:`S\, \rho_Y(D)\, \Delta(k, D)` of one pixel
+    (:func:`starbow.addon.core.rgb_model.spectral_term`), built into ``g``.
+
+    With the group inputs of :func:`.panels.rgb_panel` (u, the table atlas and its axes) and
+    ``LUT Luminance`` (w): :math:`q = \max(c \oslash u, 0)`, :math:`S = \sum q`,
+    :math:`k = q/S` (:math:`S` floored at 1e-30: where :math:`S = 0`, :math:`q = 0` and the
+    term is 0 whatever :math:`k`), :math:`\rho_Y(D) = w\cdot(u \odot R_j(D) + (w\cdot u)
+    Q_j(D))` (the cross part only where the basis has one).  :math:`\Delta` is read
+    bilinearly in :math:`(k_r, k_g)` from two tiles of the atlas (:func:`.images.
+    rgb_table_atlas`), nodes :math:`m_0` and :math:`m_0 + 1` around the D position
+    :math:`u_D = \mathrm{clamp}(c_m + c_m \tanh(\ln D / a)/t_{max}, 0, n_D - 1)`,
+    :math:`c_m = (n_D - 1)/2` (:meth:`RGBTable.d_position`), and blended linearly in
+    :math:`u_D` (:meth:`RGBTable.lookup`).  Sample coordinates are texel centres inside a
+    tile's replicated border, so a tile never bleeds into its neighbour.  At D = 1,
+    :math:`u_D = c_m` exactly and the centre tile is exactly 0: the term is exactly 0.
+
+    Parameters
+    ----------
+    g : Graph
+        The group being built; it needs the inputs of :func:`.panels.rgb_panel` and
+        ``LUT Luminance``.
+    c : bpy.types.NodeSocket
+        The default basis's colour :math:`c_j`.
+    ratio, cross_row : bpy.types.NodeSocket or None
+        :math:`R_j(D)` and :math:`Q_j(D)` (None: the basis has no cross term).
+    doppler : bpy.types.NodeSocket
+        The pixel's Doppler factor D (unclamped).
+    col, row : float
+        Grid position of the block.
+
+    Returns
+    -------
+    bpy.types.NodeSocket
+        The term (a vector).
+
+    References
+    ----------
+    .. [1] W. Jakob and J. Hanika, "A Low-Dimensional Function Space for Efficient Spectral
+       Upsampling", Computer Graphics Forum 38(2), 147-155 (2019), doi:10.1111/cgf.13626.
+    """
+    g.frame("Frame RGB Spectral", "RGB spectral model: S ρ_Y(D) Δ(k, D) (Jakob & Hanika "
+            "2019)", col, row)
+    gi = g.group_input("Group Input RGB", col, row)
+    u = gi["RGB Rest White"]
+    w = gi["LUT Luminance"]
+
+    # -- amount S and chromaticity k of the reflectance q = max(c/u, 0) -------------------
+    q = g.vmath("RGB Reflectance", "MAXIMUM",
+                g.vmath("RGB Over White", "DIVIDE", c, u, col=col + 1, row=row, label="c ⊘ u"),
+                (0.0, 0.0, 0.0), col=col + 2, row=row, label="q = max(c ⊘ u, 0)")
+    s = g.vmath("RGB Amount", "DOT_PRODUCT", q, (1.0, 1.0, 1.0), col=col + 3, row=row + 0.5,
+                label="S = Σ q", out=1)
+    s_floor = g.math("RGB Amount Floor", "MAXIMUM", s, 1e-30, col=col + 4, row=row + 0.5,
+                     label="max(S, 1e-30)")
+    qr, qg, _ = g.separate("RGB Reflectance XYZ", q, col + 3, row, label="q_r, q_g")
+    n = gi["RGB Chroma Nodes"]
+    last = g.math("RGB Chroma Last", "SUBTRACT", n, 1.0, col=col + 1, row=row + 1.5,
+                  label="n − 1")
+
+    def chroma_index(name, qc, r):
+        k = g.math(f"RGB k_{name}", "DIVIDE", qc, s_floor, col=col + 5, row=r, label=f"k_{name}")
+        kc = g.math(f"RGB k_{name} Clamped", "MINIMUM",
+                    g.math(f"RGB k_{name} At Least 0", "MAXIMUM", k, 0.0, col=col + 6, row=r),
+                    1.0, col=col + 7, row=r, label=f"k_{name} in [0, 1]")
+        return g.math(f"RGB Index {name}", "MULTIPLY", kc, last, col=col + 8, row=r,
+                      label=f"k_{name}·(n − 1)")
+
+    x = chroma_index("r", qr, row)
+    y = chroma_index("g", qg, row + 0.5)
+
+    # -- the D position on the table's tanh axis ------------------------------------------
+    n_d = gi["RGB D Nodes"]
+    centre = g.math("RGB D Centre", "MULTIPLY",
+                    g.math("RGB D Last", "SUBTRACT", n_d, 1.0, col=col + 1, row=row + 2.5,
+                           label="n_D − 1"),
+                    0.5, col=col + 2, row=row + 2.5, label="c_m = (n_D − 1)/2")
+    ln_d = g.math("RGB Log D", "LOGARITHM",
+                  g.math("RGB D Floor", "MAXIMUM", doppler, 1e-30, col=col + 1, row=row + 2,
+                         label="max(D, 1e-30)"),
+                  math.e, col=col + 2, row=row + 2, label="ln D")
+    t = g.math("RGB t", "TANH", g.math("RGB Log D Over Warp", "DIVIDE", ln_d, gi["RGB Warp"],
+                                       col=col + 3, row=row + 2, label="ln D / a"),
+               col=col + 4, row=row + 2, label="t = tanh(ln D / a)")
+    u_d = g.math("RGB D Position", "MULTIPLY_ADD",
+                 g.math("RGB t Ratio", "DIVIDE", t, gi["RGB t max"], col=col + 5, row=row + 2,
+                        label="t / t_max"),
+                 centre, centre, col=col + 6, row=row + 2, label="u_D = c_m + c_m t/t_max")
+    u_last = g.math("RGB D Last Index", "SUBTRACT", n_d, 1.0, col=col + 6, row=row + 2.5)
+    u_dc = g.math("RGB D Position Clamped", "MINIMUM",
+                  g.math("RGB D Position At Least 0", "MAXIMUM", u_d, 0.0, col=col + 7,
+                         row=row + 2),
+                  u_last, col=col + 8, row=row + 2, label="u_D in [0, n_D − 1]")
+    m0 = g.math("RGB Node Below", "MINIMUM",
+                g.math("RGB Floor D", "FLOOR", u_dc, col=col + 9, row=row + 2,
+                       label="⌊u_D⌋"),
+                g.math("RGB D Second Last", "SUBTRACT", n_d, 2.0, col=col + 9, row=row + 2.5,
+                       label="n_D − 2"),
+                col=col + 10, row=row + 2, label="m₀ = min(⌊u_D⌋, n_D − 2)")
+    frac = g.math("RGB D Fraction", "SUBTRACT", u_dc, m0, col=col + 11, row=row + 2,
+                  label="f = u_D − m₀")
+
+    # -- two tiles of the atlas, bilinear in (k_r, k_g) ----------------------------------
+    info = g.node("CompositorNodeImageInfo", "RGB Table Info", col + 1, row + 3,
+                  label="atlas size")
+    g.set(info.inputs[0], gi["RGB Table"])
+    width, height, _ = g.separate("RGB Table Resolution", info.outputs["Resolution"], col + 2,
+                                  row + 3, label="W, H")
+    stride = g.math("RGB Tile Stride", "ADD", n, 2.0, col=col + 2, row=row + 3.5,
+                    label="n + 2 (with the border)")
+    tiles_x = g.math("RGB Tile Columns", "FLOOR",
+                     g.math("RGB Width In Tiles", "DIVIDE", width, stride, col=col + 3,
+                            row=row + 3.5),
+                     col=col + 4, row=row + 3.5, label="tile columns ⌊W/(n + 2)⌋")
+    px = g.math("RGB Texel X", "ADD", x, 1.5, col=col + 9, row=row, label="x + 1 + ½")
+    py = g.math("RGB Texel Y", "ADD", y, 1.5, col=col + 9, row=row + 0.5, label="y + 1 + ½")
+
+    def tile_sample(tag, m, c0):
+        ty = g.math(f"RGB Tile Row {tag}", "FLOOR",
+                    g.math(f"RGB Tile Div {tag}", "DIVIDE", m, tiles_x, col=c0, row=row + 4),
+                    col=c0 + 1, row=row + 4, label="tile row ⌊m / columns⌋")
+        tx = g.math(f"RGB Tile Column {tag}", "MULTIPLY_ADD", ty,
+                    g.math(f"RGB Minus Columns {tag}", "MULTIPLY", tiles_x, -1.0, col=c0,
+                           row=row + 4.5),
+                    m, col=c0 + 2, row=row + 4, label="tile column m − row·columns")
+        uu = g.math(f"RGB Atlas U {tag}", "DIVIDE",
+                    g.math(f"RGB Atlas X {tag}", "MULTIPLY_ADD", tx, stride, px, col=c0 + 3,
+                           row=row + 4),
+                    width, col=c0 + 4, row=row + 4, label="u = (tx(n+2) + x + 1½)/W")
+        vv = g.math(f"RGB Atlas V {tag}", "DIVIDE",
+                    g.math(f"RGB Atlas Y {tag}", "MULTIPLY_ADD", ty, stride, py, col=c0 + 3,
+                           row=row + 4.5),
+                    height, col=c0 + 4, row=row + 4.5, label="v = (ty(n+2) + y + 1½)/H")
+        uv = g.combine(f"RGB Atlas UV {tag}", uu, vv, 1.0, c0 + 5, row + 4.2)
+        return g.map_uv(f"RGB Tile Sample {tag}", gi["RGB Table"], uv, "Bilinear", "Extend",
+                        "Extend", c0 + 6, row + 4.2, label=f"Δ at node m₀{tag} (Bilinear)")
+
+    lo = tile_sample("", m0, col + 3)
+    hi = tile_sample(" + 1", g.math("RGB Node Above", "ADD", m0, 1.0, col=col + 11,
+                                    row=row + 2.5, label="m₀ + 1"), col + 3.5)
+    delta = g.vmath("RGB Delta", "ADD",
+                    g.vmath("RGB Delta Low", "SCALE", lo,
+                            scale=g.math("RGB One Minus f", "SUBTRACT", 1.0, frac,
+                                         col=col + 12, row=row + 2.5, label="1 − f"),
+                            col=col + 11, row=row + 4),
+                    g.vmath("RGB Delta High", "SCALE", hi, scale=frac, col=col + 11,
+                            row=row + 4.6),
+                    col=col + 12, row=row + 4.3, label="Δ(k, D), linear in u_D")
+
+    # -- ρ_Y(D) = w·(u ⊙ R_j + (w·u) Q_j) --------------------------------------------------
+    rho = g.vmath("RGB White Ratio", "DOT_PRODUCT",
+                  g.vmath("RGB White Shifted", "MULTIPLY", u, ratio, col=col + 10, row=row + 1,
+                          label="u ⊙ R_j"),
+                  w, col=col + 11, row=row + 1, label="w·(u ⊙ R_j)", out=1)
+    if cross_row is not None:
+        wu = g.vmath("RGB White Luminance", "DOT_PRODUCT", u, w, col=col + 10, row=row + 1.5,
+                     label="w·u", out=1)
+        wq = g.vmath("RGB White Cross", "DOT_PRODUCT", cross_row, w, col=col + 10,
+                     row=row + 2.0, label="w·Q_j", out=1)
+        rho = g.math("RGB White Ratio Cross", "MULTIPLY_ADD", wu, wq, rho, col=col + 12,
+                     row=row + 1, label="ρ_Y = w·(u ⊙ R_j) + (w·u)(w·Q_j)")
+    amount = g.math("RGB Amount Times Ratio", "MULTIPLY", s, rho, col=col + 13, row=row + 1,
+                    label="S ρ_Y(D)")
+    term = g.vmath("RGB Spectral Term", "SCALE", delta, scale=amount, col=col + 13,
+                   row=row + 4.3, label="S ρ_Y(D) Δ(k, D)")
+    g.end_frame()
+    return term
+
+
+def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=None,
+                  doppler=None, extra=None):
+    """Build the per-pixel spectral step shared by the lens and the direct method's group.
+
+    Per basis j: ``c_j ⊙ R_j(D)``, plus ``(w·c_j) Q_j(D)`` where ``cross[j]`` (the LUT's rows
+    ``j`` and ``n_basis + j``, :meth:`DopplerLUT.apply`); then the effects switch (Geometry
+    Σ c_j, Doppler D⁵ Σ terms, All Σ terms) and ``2^Exposure``.
+
+    Parameters
+    ----------
+    g : Graph
+        The group being built; it needs the group inputs ``LUT``, ``LUT Luminance``,
+        ``Effects`` and ``Exposure`` (:func:`.panels.look_and_camera_sockets`,
+        :func:`.panels.lut_panel`).
+    n_basis : int
+        Number of basis channels.
+    cross : sequence of bool
+        Per basis: add the cross term.
+    row_tree : bpy.types.CompositorNodeTree
+        The "Starbow LUT Row" group (:func:`.subgroups.build_lut_row_group`).
+    pos : bpy.types.Node
+        The "Starbow LUT Position" group node giving ``U`` and ``Log D`` of each pixel's D.
+    sample : callable
+        ``sample(j, group_input, row)`` → basis j's colour socket (``group_input``: the
+        outputs of a Group Input node placed for basis j, ``row``: its grid row).
+    caption : callable
+        ``caption(j)`` → the label of basis j's frame.
+    rgb_basis : int, optional
+        Index of the default basis (RGB content at the RGB table's temperature): its term
+        gets the *RGB Model* switch, Tint (the term as above) or Spectral (plus
+        :func:`rgb_spectral_term`).  The group then needs the inputs of :func:`.panels.rgb_panel`.
+    doppler : bpy.types.NodeSocket, optional
+        The pixel's Doppler factor; needed with ``rgb_basis``.
+    extra : callable, optional
+        ``extra()`` → ``(c, term)``: one more colour and its shifted term, added to the sums
+        after the bases (:func:`varying_temperature_term`).
+
+    Returns
+    -------
+    bpy.types.NodeSocket
+        The exposed image.
+    """
+    if rgb_basis is not None:
+        rgb_basis = int(rgb_basis)
+        if not 0 <= rgb_basis < n_basis or doppler is None:
+            raise ValueError(f"the RGB model needs a basis index in [0, {n_basis}) and the "
+                             f"Doppler factor, got {rgb_basis}")
+
+    def lut_row(gim, j, row, col, r):
+        n = g.group(f"LUT Row {row}", row_tree, col, r,
+                    label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
+        g.set(n.inputs["LUT"], gim["LUT"])
+        n.inputs["Row"].default_value = row
+        g.set(n.inputs["U"], pos.outputs["U"])
+        return n.outputs["Value"]
+
+    sum_geom = sum_lut = None
+    for j in range(n_basis):
+        r0 = 2.6 + 1.8 * j
+        g.frame(f"Frame Basis {j}", caption(j) + (" + (w·c_j) Q_j(D)" if cross[j] else ""),
+                4, r0)
+        gim = g.group_input(f"Group Input Basis {j}", 4, r0)
+        c = sample(j, gim, r0)
+        ratio = lut_row(gim, j, j, 5, r0 + 0.8)
+        term = g.vmath(f"Shifted {j}", "MULTIPLY", c, ratio, col=6, row=r0 + 0.4,
+                       label="c_j ⊙ R_j")
+        if cross[j]:
+            q = lut_row(gim, j, n_basis + j, 6, r0 + 1.2)
+            y = g.vmath(f"Luminance {j}", "DOT_PRODUCT", c, gim["LUT Luminance"], col=6,
+                        row=r0 + 0.9, label="w·c_j", out=1)
+            term = g.vmath(f"Term {j}", "ADD", term,
+                           g.vmath(f"Cross {j}", "SCALE", q, scale=y, col=7, row=r0 + 1.1,
+                                   label="(w·c_j) Q_j"),
+                           col=8, row=r0 + 0.6, label="term j")
+        g.end_frame()
+        if j == rgb_basis:
+            term = _rgb_switch(g, j, term, c, ratio, q if cross[j] else None, doppler, n_basis)
+        if j == 0:
+            sum_geom, sum_lut = c, term
+        else:
+            sum_geom = g.vmath(f"Sum Geometry {j}", "ADD", sum_geom, c, col=9, row=r0,
+                               label="Σ c_j")
+            sum_lut = g.vmath(f"Sum LUT {j}", "ADD", sum_lut, term, col=9, row=r0 + 0.6,
+                              label="Σ term j")
+
+    if extra is not None:
+        c, term = extra()
+        sum_geom = g.vmath("Sum Geometry Extra", "ADD", sum_geom, c, col=9, row=1.4,
+                           label="Σ c_j + c_var")
+        sum_lut = g.vmath("Sum LUT Extra", "ADD", sum_lut, term, col=9, row=2.0,
+                          label="Σ term j + term_var")
+
+    rout = 2.6
+    g.frame("Frame Effects", "Effects and exposure", 10, rout)
+    d5 = g.math("D To The Fifth", "EXPONENT",
+                g.math("Five Log D", "MULTIPLY", pos.outputs["Log D"], 5.0, col=10,
+                       row=rout + 1.2, label="5 ln D"),
+                col=11, row=rout + 1.2, label="D⁵ (undoes the searchlight)")
+    doppler_only = g.vmath("Doppler Only", "SCALE", sum_lut, scale=d5, col=12,
+                           row=rout + 1.2, label="D⁵ Σ term j")
+    sw = g.menu_switch("Effects Switch", "VECTOR", ("Geometry", "Doppler", "All"), 13, rout,
+                       label="Effects")
+    gie = g.group_input("Group Input Effects", 12, rout - 0.6)
+    g.set(sw.inputs["Menu"], gie["Effects"])
+    g.set(sw.inputs["Geometry"], sum_geom)
+    g.set(sw.inputs["Doppler"], doppler_only)
+    g.set(sw.inputs["All"], sum_lut)
+    gain = g.math("Exposure Gain", "POWER", 2.0, gie["Exposure"], col=13, row=rout + 1.2,
+                  label="2^Exposure")
+    img = g.vmath("Apply Exposure", "SCALE", sw.outputs[0], scale=gain, col=14, row=rout,
+                  label="× 2^Exposure")
+    g.end_frame()
+    return img
+
+
+def _rgb_switch(g, j, term, c, ratio, cross_row, doppler, n_basis):
+    """Basis j's term under the *RGB Model* menu: Tint (``term``) or Spectral (plus the term
+    of :func:`rgb_spectral_term`)."""
+    r0 = 2.6 + 1.8 * n_basis
+    spec = rgb_spectral_term(g, c, ratio, cross_row, doppler, 0, r0)
+    spectral = g.vmath("RGB Spectral Sum", "ADD", term, spec, col=14, row=r0 + 4.3,
+                       label="term j + spectral term")
+    sw = g.menu_switch("RGB Model Switch", "VECTOR", ("Tint", "Spectral"), 15, r0 + 4.3,
+                       label="RGB Model")
+    gi = g.group_input("Group Input RGB Model", 14, r0 + 5)
+    g.set(sw.inputs["Menu"], gi["RGB Model"])
+    g.set(sw.inputs["Tint"], term)
+    g.set(sw.inputs["Spectral"], spectral)
+    return sw.outputs[0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Driven Blackbody temperatures (the varying-temperature term)
+# ---------------------------------------------------------------------------------------------
+def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col, row,
+                             log_t_range=(math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)),
+                             channel_floor=lut_mod.CHANNEL_FLOOR):
+    """Per pixel, :meth:`PlanckTable.apply` (``effects='all'``) of the varying light.
+
+    ``ln T = A / max(Y(c), 1e-30)`` clamped to ``log_t_range`` (the rest temperatures),
+    ``T' = exp(ln T − ln D)``; both are looked up in the table (the "Starbow LUT Position"
+    group with the table's ln T' range as its Log D range, then "Starbow LUT Row" rows 0 x̂,
+    1 flag m, 2 ℓ), and
+
+    ``c' = e^{ℓ(T') − ℓ(T)} [(1 − m) ⊙ c ⊙ x̂(T') / max(x̂(T), ε/2) + m ⊙ (c + Y(c)(x̂(T') − x̂(T)))]``.
+
+    Parameters
+    ----------
+    g : Graph
+        The group being built; it needs the inputs of :func:`.panels.varying_panel` and
+        ``LUT Luminance``.
+    pos_tree, row_tree : bpy.types.CompositorNodeTree
+        "Starbow LUT Position" and "Starbow LUT Row".
+    colour, weighted : bpy.types.NodeSocket
+        c and the sampled ``Y(c) ln T`` (first channel).
+    log_d : bpy.types.NodeSocket
+        ln D clamped to the LUT's range (the LUT Position group's ``Log D``).
+    col, row : float
+        Where the frame goes.
+    log_t_range : tuple of float, optional
+        (ln T_MIN, ln T_MAX) of :mod:`.lut` by default.
+    channel_floor : float, optional
+        ε, :data:`.lut.CHANNEL_FLOOR` by default.
+
+    Returns
+    -------
+    tuple of bpy.types.NodeSocket
+        ``(c, c')``.
+    """
+    g.frame("Frame Varying", "Varying temperature: c ⊙ R(T, D), T per pixel", col, row)
+    gi = g.group_input("Group Input Varying", col, row)
+    y = g.vmath("Varying Luminance", "DOT_PRODUCT", colour, gi["LUT Luminance"], col=col + 1,
+                row=row, label="Y(c)", out=1)
+    a, _, _ = g.separate("Varying A", weighted, col + 1, row + 0.5, label="A = Y(c) ln T")
+    lt = g.math("Varying Log T", "DIVIDE", a, g.math("Varying Y Floor", "MAXIMUM", y, 1e-30,
+                                                      col=col + 2, row=row + 0.3),
+                col=col + 3, row=row + 0.3, label="ln T = A / Y(c)")
+    lt = g.math("Varying Log T Max", "MINIMUM", g.math(
+        "Varying Log T Min", "MAXIMUM", lt, float(log_t_range[0]), col=col + 4, row=row + 0.3),
+        float(log_t_range[1]), col=col + 5, row=row + 0.3, label="clamp to T_MIN..T_MAX")
+    t_rest = g.math("Varying T", "EXPONENT", lt, col=col + 6, row=row, label="T")
+    t_obs = g.math("Varying T Observed", "EXPONENT",
+                   g.math("Varying Log T Observed", "SUBTRACT", lt, log_d, col=col + 6,
+                          row=row + 0.6, label="ln T − ln D"),
+                   col=col + 7, row=row + 0.6, label="T' = T / D")
+
+    def position(name, t, r):
+        n = g.group(name, pos_tree, col + 8, r, label=name)
+        g.set(n.inputs["LUT"], gi["Planck Table"])
+        g.set(n.inputs["Doppler Factor"], t)
+        g.set(n.inputs["Log D Min"], gi["Planck log T min"])
+        g.set(n.inputs["Log D Max"], gi["Planck log T max"])
+        return n.outputs["U"]
+
+    def table_row(name, u, k, r):
+        n = g.group(name, row_tree, col + 9, r, label=f"{name} (table row {k})")
+        g.set(n.inputs["LUT"], gi["Planck Table"])
+        n.inputs["Row"].default_value = k
+        g.set(n.inputs["U"], u)
+        return n.outputs["Value"]
+
+    u0 = position("Varying Position T", t_rest, row)
+    u1 = position("Varying Position T Observed", t_obs, row + 1.2)
+    x0 = table_row("x(T)", u0, 0, row)
+    m0 = table_row("m(T)", u0, 1, row + 0.4)
+    l0, _, _ = g.separate("l(T) XYZ", table_row("l(T)", u0, 2, row + 0.8), col + 10, row + 0.8)
+    x1 = table_row("x(T')", u1, 0, row + 1.2)
+    l1, _, _ = g.separate("l(T') XYZ", table_row("l(T')", u1, 2, row + 1.6), col + 10,
+                          row + 1.6)
+    rho = g.math("Varying Rho", "EXPONENT", g.math("Varying Log Rho", "SUBTRACT", l1, l0,
+                                                   col=col + 11, row=row + 1.2),
+                 col=col + 12, row=row + 1.2, label="ρ = Y(T')/Y(T)")
+    half = 0.5 * float(channel_floor)
+    safe = g.vmath("Varying Safe x(T)", "MAXIMUM", x0, (half, half, half), col=col + 11,
+                   row=row, label="max(x̂(T), ε/2)")
+    unflagged = g.vmath("Varying Unflagged", "MULTIPLY",
+                        g.vmath("Varying Ratio", "DIVIDE",
+                                g.vmath("Varying c x(T')", "MULTIPLY", colour, x1,
+                                        col=col + 11, row=row + 0.4),
+                                safe, col=col + 12, row=row + 0.2, label="c ⊙ x̂(T')/x̂(T)"),
+                        g.vmath("Varying One Minus m", "SUBTRACT", (1.0, 1.0, 1.0), m0,
+                                col=col + 12, row=row + 0.6, label="1 − m"),
+                        col=col + 13, row=row + 0.3)
+    flagged = g.vmath("Varying Flagged", "MULTIPLY", m0, g.vmath(
+        "Varying Cross", "ADD", colour, g.vmath(
+            "Varying Y dx", "SCALE", g.vmath("Varying dx", "SUBTRACT", x1, x0, col=col + 11,
+                                             row=row + 0.8, label="x̂(T') − x̂(T)"),
+            scale=y, col=col + 12, row=row + 0.9), col=col + 13, row=row + 0.9),
+        col=col + 14, row=row + 0.7, label="m ⊙ (c + Y(c) Δx̂)")
+    term = g.vmath("Varying Term", "SCALE", g.vmath("Varying Sum", "ADD", unflagged, flagged,
+                                                    col=col + 15, row=row + 0.4),
+                   scale=rho, col=col + 16, row=row + 0.4, label="term_var = ρ [...]")
+    g.end_frame()
+    return colour, term
