@@ -16,7 +16,7 @@ Run: ``.venv/bin/python benchmarks/bench_adaptive.py [--size 320 180] [--samples
    cache, LUT, compositor, EXR), full capture at ``--face-size`` = the output width against
    adaptive, at several β and views; capture and frame seconds and their ratios.
 3. **Accuracy**: an emissive world whose colour is a known function of direction (detail in
-   every direction; ``tests/test_capture.py``'s field), so the exact frame is known:
+   every direction; ``tests/support/sky.py``'s sky), so the exact frame is known:
 
    * Blender (Cycles, 1 sample, a 0.01 px filter: every pixel is the field at its centre),
      end to end through the compositor lens at the ``--accuracy-size`` (35 mm): RMS and max
@@ -39,14 +39,14 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, os.pardir)
-sys.path.insert(0, os.path.join(ROOT, "tests"))
+sys.path.insert(0, os.path.join(ROOT, "tests"))  # the tests' support package
 
 from starbow.addon.core import capture_plan as cp  # noqa: E402
 from starbow.addon.core import optics  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
 # the camera aiming, views and sky (detail in every direction) of the tests
-from test_capture_plan import MOTION, VIEWS, filtered_views, look_at  # noqa: E402
-from test_capture_plan import sky as field  # noqa: E402
+from support.sky import MOTION, VIEWS, filtered_views, look_at  # noqa: E402
+from support.sky import sky as field  # noqa: E402
 
 BETAS = (0.0, 0.6, 0.9, 0.99, 0.999)
 
@@ -99,9 +99,9 @@ def blender_accuracy(size, views, betas):
     import bpy  # noqa: F401
     import mathutils
 
-    import test_capture as scenes
     from starbow.addon.blender import pipeline
     from starbow.addon.core import exr
+    from support import scenes
 
     w, h = size
     sc = scenes.field_world_scene(filter_width=0.01, samples=1)

@@ -9,7 +9,7 @@ give a ``4N × 2N`` map (the same angular resolution at the equator) at the same
 pixel; the cube renders ``6 (N+2)²`` pixels, the panorama ``8 N²``.  Stages: render (the
 render calls), read (EXR decode), stitch (cube → equirect), split (basis closure) and write
 (saving the map).  Quality at equal samples: the error against the analytic map of a world
-whose colour is a known function of direction (tests/test_capture.py's ``field``).
+whose colour is a known function of direction (``tests/support/sky.py``'s ``sky``).
 """
 
 import argparse
@@ -22,12 +22,14 @@ import time
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, os.pardir, "tests"))
+sys.path.insert(0, os.path.join(HERE, os.pardir, "tests"))  # the tests' support package
 
+import bpy  # noqa: E402,F401  (first: the Blender glue's bmesh and mathutils need it)
 
-import test_capture as scenes  # noqa: E402  (scene builders)
 from starbow.addon.blender import capture  # noqa: E402
 from starbow.addon.core import sphere  # noqa: E402
+from support import scenes  # noqa: E402  (scene builders)
+from support.sky import sky as field  # noqa: E402
 
 STAGES = ("render", "read", "stitch", "split", "write")
 
@@ -52,7 +54,7 @@ def quality(n, samples):
     for method in ("cube", "equirect"):
         sc = scenes.field_world_scene(filter_width=1.5, samples=samples)
         rm = capture.capture_radiance_map(sc, face_size=n, method=method, samples=samples)
-        err = rm.combined - scenes.field(sphere.equirect_directions(rm.width, rm.height))
+        err = rm.combined - field(sphere.equirect_directions(rm.width, rm.height))
         out[method] = (float(np.sqrt((err ** 2).mean())), float(np.abs(err).max()))
     return out
 

@@ -3,9 +3,10 @@
 Run: ``PYTHONPATH=<parent of starbow> .venv/bin/python benchmarks/bench_eevee_mixed.py
 [--face 32] [--samples 2] [--repeats 3]``.
 
-Scene: tests/test_spectral_separation.py's Eevee mixed sphere (radius 20 around the camera;
-above latitude −30° one material mixing 3 500 K and 10 000 K emission by a Mix Shader with a
-position-driven factor, below it a plain 5 900 K emission).  The cube capture of that scene is
+Scene: the Eevee mixed sphere of tests/test_spectral_separation.py (radius 20 around the camera,
+``tests/support/spectral_scenes.py``; above latitude −30° one material mixing 3 500 K and
+10 000 K emission by a Mix Shader with a position-driven factor, below it a plain 5 900 K
+emission).  The cube capture of that scene is
 timed against the same scene with the mixed material's 10 000 K branch replaced by 3 500 K (a
 material that mixes nothing: no extra renders), side by side in one run: median wall time of
 ``--repeats`` captures after a warm-up, the render time among it, and their ratios.  A mixed
@@ -21,12 +22,12 @@ import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, os.pardir, "tests"))
+sys.path.insert(0, os.path.join(HERE, os.pardir, "tests"))  # the tests' support package
 
 import bpy  # noqa: E402
 
-import test_spectral_separation as ts  # noqa: E402
 from starbow.addon.blender import capture  # noqa: E402
+from support.spectral_scenes import eevee_mixed_scene  # noqa: E402
 
 
 def timed(sc, face, samples, repeats):
@@ -46,7 +47,7 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
     a = ap.parse_args(argv)
-    sc, _ = ts.eevee_mixed_scene()
+    sc, _ = eevee_mixed_scene()
     sc.frame_set(1)
     mixed = timed(sc, a.face, a.samples, a.repeats)
     bb = bpy.data.materials["mix_3500_10000"].node_tree.nodes

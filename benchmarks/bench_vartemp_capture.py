@@ -3,9 +3,9 @@
 Run: ``PYTHONPATH=<parent of starbow> .venv/bin/python benchmarks/bench_vartemp_capture.py
 [--face 32] [--samples 16] [--repeats 3]``.
 
-Scene: tests/test_varying_temperature.py's lava sphere (radius 20 around the camera,
-T = 2500…10000 K by a Map Range of the surface position) and a grey diffuse wall in front of
-the camera that only the sphere lights.
+Scene: the lava sphere of tests/test_varying_temperature.py (radius 20 around the camera,
+T = 2500…10000 K by a Map Range of the surface position; ``tests/support/spectral_scenes.py``)
+and a grey diffuse wall in front of the camera that only the sphere lights.
 
 1. **Cost**: the cube capture of that scene against the same scene with a constant Blackbody
    (6250 K: the Map Range unlinked), median wall time of ``--repeats`` captures after a warm-up,
@@ -28,14 +28,14 @@ import time
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.join(HERE, os.pardir, "tests"))
+sys.path.insert(0, os.path.join(HERE, os.pardir, "tests"))  # the tests' support package
 
 import bpy  # noqa: E402
 
-import test_varying_temperature as vt  # noqa: E402
 from starbow.addon.blender import capture  # noqa: E402
 from starbow.addon.core import colorspaces, lut, optics, remap, vartemp  # noqa: E402
 from starbow.addon.core.camera import CameraModel  # noqa: E402
+from support.spectral_scenes import T_HI, T_LO, lava_scene  # noqa: E402
 
 BANDS = 32
 
@@ -52,20 +52,20 @@ def add_wall():
 
 
 def wall_scene(kind):
-    sc, cam = vt.lava_scene()
+    sc, cam = lava_scene()
     ob = bpy.data.objects["lava"]
     if kind == "constant":
         nt = ob.data.materials[0].node_tree
         sock = nt.nodes["Blackbody"].inputs["Temperature"]
         for lk in list(sock.links):
             nt.links.remove(lk)
-        sock.default_value = 0.5 * (vt.T_LO + vt.T_HI)
+        sock.default_value = 0.5 * (T_LO + T_HI)
     elif kind == "bands":
         ob.data.materials.clear()
         import scene_kit
         for k in range(BANDS):
             z = -1 + (k + 0.5) * 2 / BANDS
-            t = vt.T_LO + (vt.T_HI - vt.T_LO) * (z + 1) / 2
+            t = T_LO + (T_HI - T_LO) * (z + 1) / 2
             ob.data.materials.append(scene_kit.emission_material(f"band{k}", t))
         for p in ob.data.polygons:
             z = p.center.z / p.center.length

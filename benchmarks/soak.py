@@ -72,7 +72,7 @@ def one_process(blend, out, n):
 
 def dask_part(blend, folder, n):
     sys.path.insert(0, os.path.join(ROOT, "tests"))
-    from test_farm import dask_cluster  # the test suite's two-worker local cluster
+    from support.farm import dask_cluster  # the test suite's two-worker local cluster
 
     out = os.path.join(folder, "dask")
     env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "10"}

@@ -2,35 +2,31 @@
 per-basis channels, restored scenes, the cache.
 
 The scene for the comparisons is an emissive world whose colour is a known function of the
-rest-frame direction (``tests/test_capture.py``'s field: detail in every direction), rendered
+rest-frame direction (:func:`support.sky.sky`: detail in every direction), rendered
 by Cycles with one sample and a tiny pixel filter, so every pixel is that function at its centre
 and the exact answer of every frame is known in numpy.
 """
 
-import ctypes.util
 import dataclasses
 import json
 import math
 import os
-import subprocess
-import sys
 
+import bpy
+import mathutils
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-
-import mathutils  # noqa: E402
-
-from starbow.addon.blender import adaptive, cache, capture, pipeline  # noqa: E402
-from starbow.addon.core import capture_plan as cp  # noqa: E402
-from starbow.addon.core import exr, optics  # noqa: E402
-from starbow.addon.core.camera import CameraModel  # noqa: E402
-
-import test_capture as scenes  # noqa: E402  (scene builders)
-from test_capture_plan import SKY_CURVATURE, VIEWS, look_at, rms  # noqa: E402
-
-pytestmark = pytest.mark.blender
+from starbow.addon.blender import adaptive, cache, pipeline
+from starbow.addon.core import capture_plan as cp
+from starbow.addon.core import optics
+from starbow.addon.core.camera import CameraModel
+from support import compositor_harness as harness
+from support import scenes
+from support.images import read_rgb
+from support.run import eevee_job, jobs_main
+from support.sky import SKY_CURVATURE, VIEWS, look_at, rms
+from support.sky import sky as field
 
 W, H = 64, 48
 MOTION = np.array([1.0, 0.0, 0.0])
@@ -51,11 +47,6 @@ def aim(sc, forward):
     sc.camera.matrix_world = mathutils.Matrix(look_at(forward).tolist()).to_4x4()
     bpy.context.view_layer.update()
     return pipeline.camera_bridge.camera_model(sc)
-
-
-def read_rgb(path):
-    ch, _ = exr.read_exr(str(path))
-    return np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
 
 
 @pytest.fixture
@@ -81,7 +72,7 @@ def test_blender_renders_the_planned_tiles(sky, speed, view):
                             center=(t.center[0] + 2.5 * t.pixel, t.center[1] - 1.5 * t.pixel))
         for t in plan.tiles))
     rm = adaptive.capture_adaptive_map(sky, plan, samples=1)
-    expect = plan.assemble([scenes.field(t.camera_model().world_directions())
+    expect = plan.assemble([field(t.camera_model().world_directions())
                             for t in plan.tiles])
     assert rm.method == "adaptive" and rm.combined.shape == expect.shape
     assert np.abs(rm.combined - expect).max() < 2e-4
@@ -108,7 +99,7 @@ def test_adaptive_and_full_agree(sky, tmp_path, speed, view):
         res = pipeline.render_frame(sky, 1, str(path), settings)
         out[mode] = read_rgb(path)
         assert out[mode].shape == (H, W, 3)
-    exact = scenes.field(optics.obs_to_rest(model.world_directions(), beta))
+    exact = field(optics.obs_to_rest(model.world_directions(), beta))
     a, f = out["adaptive"], out["full"]
     plan = cp.plan_capture(model, beta)
     # the resampling errors (tests/test_capture_plan.py), plus float32 and Cycles' own rays
@@ -197,7 +188,7 @@ def test_expensive_render_calls_fall_back_to_faces(sky, tmp_path, monkeypatch):
     res = pipeline.render_frame(sky, 1, str(path), pipeline.FrameSettings(
         velocity=tuple(beta), effects="geometry", samples=1, cache_dir=str(tmp_path)))
     assert res.cache_hit  # the same faces, from the cache
-    exact = scenes.field(optics.obs_to_rest(model.world_directions(), beta))
+    exact = field(optics.obs_to_rest(model.world_directions(), beta))
     bound_full = 2 * 2 * (2.0 / n) ** 2 * SKY_CURVATURE / 8 + 1e-3
     assert np.abs(read_rgb(path) - exact).max() <= bound_full
 
@@ -207,7 +198,6 @@ def test_expensive_render_calls_fall_back_to_faces(sky, tmp_path, monkeypatch):
 def test_lens_reads_observer_maps(tmp_path, projection, map_speed):
     """The lens's Map panel against its numpy twin (ObserverMap.sample), also with a map made
     for another β (a preview whose velocity changed after the capture)."""
-    import test_lens_nodes as tln
     from starbow.node_groups import images, lens
 
     rot = look_at((0.3, 1.0, 0.2))
@@ -215,8 +205,8 @@ def test_lens_reads_observer_maps(tmp_path, projection, map_speed):
            else CameraModel(96, 48, projection="EQUIRECT", rotation=rot))
     beta = 0.9 * np.array([0.6, 0.8, 0.0])
     m = cp.observer_map(cam, beta / 0.9 * map_speed)
-    img = tln.smooth_field(m.directions()).astype(np.float32)
-    comp = tln.Compositor(cam.width, cam.height)
+    img = harness.smooth_field(m.directions()).astype(np.float32)
+    comp = harness.Compositor(cam.width, cam.height)
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = lens.build_lens_group(1)
@@ -230,9 +220,9 @@ def test_lens_reads_observer_maps(tmp_path, projection, map_speed):
         comp.close()
     ref = m.sample(img, cam.world_directions(), beta)
     inside = ref.max(axis=-1) > 0
-    assert tln.rel_error(got[inside], ref[inside]) < 1e-4
+    assert harness.rel_error(got[inside], ref[inside]) < 1e-4
     if map_speed == 0.9:  # map velocity = β: the lens reads the texels themselves
-        assert tln.rel_error(got, tln.smooth_field(cam.world_directions())) < 1e-5
+        assert harness.rel_error(got, harness.smooth_field(cam.world_directions())) < 1e-5
 
 
 def test_map_inputs_defaults_are_the_full_capture():
@@ -317,27 +307,13 @@ def _eevee_job(out_path):
 
 @pytest.mark.eevee
 def test_eevee_adaptive_capture_in_a_subprocess(tmp_path):
-    if ctypes.util.find_library("EGL") is None:
-        pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
-                    "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
     out = tmp_path / "eevee.json"
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "eevee", str(out)],
-                          capture_output=True, text=True, timeout=600,
-                          cwd=os.path.dirname(os.path.abspath(__file__)))
-    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    eevee_job(__file__, "eevee", out, cwd=os.path.dirname(os.path.abspath(__file__)))
     r = json.loads(out.read_text())
     assert r["engine"] == "BLENDER_EEVEE" and r["restored"]
     assert r["temperatures"] == [3000.0, 6504.0, 9000.0]  # Eevee: no light groups (T2000)
     assert r["closure"] <= 1e-5 * r["peak"]
     assert r["hot"] == pytest.approx(r["total"], rel=0.02)  # first-hit emission per basis
-
-
-def test_command_line_accepts_adaptive():
-    from starbow.addon.core import settings
-
-    settings.check_method("cubemap", "adaptive")  # no longer refused
-    with pytest.raises(settings.StarbowError):
-        settings.check_method("cubemap", "partial")
 
 
 def _scene_fingerprint(sc):
@@ -364,7 +340,4 @@ def test_bad_plans_are_refused(sky):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "eevee":
-        _eevee_job(sys.argv[2])
-    else:
-        sys.exit("usage: test_adaptive.py eevee OUT.json")
+    jobs_main({"eevee": _eevee_job})

@@ -12,11 +12,8 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("bpy")
 pytest.importorskip("colour")
 pytest.importorskip("matplotlib")
-
-pytestmark = pytest.mark.blender
 
 ROOT = Path(__file__).resolve().parents[1]
 RUN_KEYS = ("scene", "method", "variant", "beta", "status")
@@ -29,6 +26,7 @@ def _finite(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
 
 
+@pytest.mark.usefixtures("blender")
 def test_quick_benchmark(tmp_path):
     out = tmp_path / "sa.json"
     charts = tmp_path / "charts"

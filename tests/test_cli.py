@@ -1,29 +1,13 @@
 """The ``starbow`` command line: bad input gets one clear line, exit 2 and no file; good input
 renders."""
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def starbow(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
-
-
-@pytest.fixture(scope="module")
-def scenes(tmp_path_factory):
-    d = tmp_path_factory.mktemp("scenes")
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_scenes.py"), str(d)],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    return d
+from support.images import read_rgb
+from support.run import starbow
 
 
 def assert_clean_failure(p, pattern, out_dir):
@@ -89,17 +73,13 @@ def test_several_frames_need_numbering(scenes, tmp_path):
 
 
 def test_render_png_and_exr(scenes, tmp_path):
-    import OpenEXR
-
     out = tmp_path / "r" / "frame_##.exr"
     p = starbow("render", scenes / "sky.blend", "--output", out, "--velocity", "0.3", "0.5",
                 "0.1", "--face-size", "32", "--samples", "2")
     assert p.returncode == 0, p.stderr
     f = tmp_path / "r" / "frame_01.exr"
     assert f.is_file()
-    with OpenEXR.File(str(f), separate_channels=True) as e:
-        ch = e.parts[0].channels
-        rgb = np.stack([ch[c].pixels for c in ("R", "G", "B")], axis=-1)
+    rgb = read_rgb(f)
     assert rgb.shape == (24, 32, 3)
     assert np.isfinite(rgb).all() and rgb.max() > 0.05
     assert "β = (0.3000, 0.5000, 0.1000)" in p.stderr  # the progress line reports the frame
@@ -157,8 +137,9 @@ def test_speeds_beyond_the_lut_are_refused(scenes, tmp_path):
     assert_clean_failure(p, "0.9999", tmp_path)
 
 
+@pytest.mark.usefixtures("bpy")
 def test_auto_face_size_follows_the_doppler_factor():
-    from starbow.addon.blender.frame import auto_face_size
+    from starbow.addon.blender.frame import auto_face_size  # Blender glue: bpy (the fixture)
     from starbow.addon.core.camera import CameraModel
 
     rot = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]])  # looks along +Y
@@ -188,14 +169,6 @@ def test_a_physically_black_view_is_reported(scenes, tmp_path):
     assert "black at any exposure" not in p.stderr
 
 
-
-def _rgb(path):
-    from starbow.addon.core import exr
-
-    ch, _ = exr.read_exr(str(path))
-    return np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
-
-
 def test_adaptive_is_the_default_and_agrees_with_full_and_direct(scenes, tmp_path):
     """The default capture is adaptive; converged, it agrees with the full capture and with
     the direct method (the accuracy reference) on the sharp-edged checker sky.  At 2 samples
@@ -215,7 +188,7 @@ def test_adaptive_is_the_default_and_agrees_with_full_and_direct(scenes, tmp_pat
     assert p.returncode == 0, p.stderr
     for out in (p.stdout, p.stderr):  # Blender's own chatter stays hidden (quiet.py)
         assert "Saved:" not in out and "Fra:" not in out, out
-    a, f, d = (_rgb(tmp_path / n) for n in ("a.exr", "f.exr", "d.exr"))
+    a, f, d = (read_rgb(tmp_path / n) for n in ("a.exr", "f.exr", "d.exr"))
 
     def rel(x, y):
         return float(np.abs(x - y).mean() / y.mean())

@@ -4,36 +4,21 @@ STARBOW_VERBOSE, exit 130 on Ctrl-C, the fisheye refusal, ``starbow bake``'s bad
 never writes into Starbow's own folder."""
 
 import ctypes.util
-import os
 import signal
 import subprocess
-import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 
 from starbow.addon.app import cli
 from starbow.addon.core import checks
+from support.images import read_rgb
+from support.run import CLI, starbow
+from support.run import python as run_python
 
 ROOT = Path(__file__).resolve().parents[1]
 RENDER = ("--face-size", "16", "--samples", "1")
-
-
-def starbow(*args, env=None, timeout=600, cwd=None):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, cwd=cwd,
-                          env=dict(os.environ, **(env or {})))
-
-
-@pytest.fixture(scope="module")
-def scenes(tmp_path_factory):
-    d = tmp_path_factory.mktemp("scenes")
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_scenes.py"), str(d)],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    return d
 
 
 def one_error_line(p, pattern):
@@ -114,7 +99,7 @@ def test_render_writes_only_its_output_and_cache_and_verbose_shows_blender(scene
 def test_ctrl_c_exits_130_and_keeps_finished_frames(scenes, tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "starbow.addon.app.cli", "render", str(scenes / "sky.blend"),
+        [*CLI, "render", str(scenes / "sky.blend"),
          "--output", str(out / "f_####.png"), "--frames", "1-200", "--capture", "full",
          *RENDER], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     seen = []
@@ -155,9 +140,7 @@ def test_fisheye_camera_is_refused(scenes, tmp_path):
     script = tmp_path / "fisheye.py"
     script.write_text(FISHEYE)
     blend = tmp_path / "fisheye.blend"
-    p = subprocess.run([sys.executable, str(script), str(scenes / "sky.blend"), str(blend)],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
+    run_python(script, scenes / "sky.blend", blend)
     out = tmp_path / "out"
     one_error_line(starbow("render", blend, "--output", out / "f.png", *RENDER), "fisheye")
     assert not out.exists() or not list(out.iterdir())
@@ -197,6 +180,7 @@ def test_bake_into_a_new_folder(scenes, tmp_path):
 
 # --- Eevee end to end; the demo ------------------------------------------------------------------
 
+@pytest.mark.eevee
 def test_render_with_eevee_end_to_end(scenes, tmp_path):
     """Eevee only ever in a subprocess (without Mesa's EGL Blender aborts in C)."""
     if ctypes.util.find_library("EGL") is None:
@@ -206,13 +190,12 @@ def test_render_with_eevee_end_to_end(scenes, tmp_path):
                 "--velocity", "0", "0.5", "0", *RENDER)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "β = (0.0000, 0.5000, 0.0000)" in p.stderr
-    from starbow.addon.core import exr
-
-    ch, _ = exr.read_exr(str(out))
-    rgb = [ch[c] for c in "RGB"]
+    img = read_rgb(out)
+    rgb = [img[..., k] for k in range(3)]
     assert all(c.min() >= 0 for c in rgb) and max(float(c.max()) for c in rgb) > 0
 
 
+@pytest.mark.usefixtures("blender")
 def test_demo_quick_smoke(tmp_path):
     out = tmp_path / "demo"
     p = starbow("demo", "--quick", "--output-dir", out, timeout=900)

@@ -11,34 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from starbow.addon.core import colorspaces, spectra
-
-D65 = np.array([0.3127, 0.3290])  # Blender/OCIO's D65 (CIE 15: 0.31271, 0.32902 differs)
-
-
-def _colour_reference(name: str) -> np.ndarray:
-    """XYZ (D65) → RGB derived independently with colour-science, same adaptation as OCIO."""
-    if name == "Linear Rec.709":
-        prim, white, cat = colour.RGB_COLOURSPACES["sRGB"].primaries, D65, None
-    elif name == "Linear Rec.2020":
-        prim, white, cat = colour.RGB_COLOURSPACES["ITU-R BT.2020"].primaries, D65, None
-    elif name == "ACEScg":
-        cs = colour.RGB_COLOURSPACES["ACEScg"]
-        prim, white, cat = cs.primaries, cs.whitepoint, "Bradford"
-    npm = colour.normalised_primary_matrix(prim, white)  # RGB → XYZ(white)
-    if cat:
-        npm = (
-            colour.adaptation.matrix_chromatic_adaptation_VonKries(
-                colour.xy_to_XYZ(white), colour.xy_to_XYZ(D65), cat
-            )
-            @ npm
-        )
-    return np.linalg.inv(npm)
+from support.references import D65  # Blender/OCIO's D65 (CIE 15: 0.31271, 0.32902 differs)
+from support.references import xyz_to_rgb_reference
 
 
 @pytest.mark.parametrize("name", colorspaces.WORKING_SPACES)
 def test_matrices_match_colour_science(name):
     np.testing.assert_allclose(
-        colorspaces.xyz_to_rgb_matrix(name), _colour_reference(name), rtol=0, atol=1e-12
+        colorspaces.xyz_to_rgb_matrix(name), xyz_to_rgb_reference(name), rtol=0, atol=1e-12
     )
     np.testing.assert_allclose(
         colorspaces.rgb_to_xyz_matrix(name) @ colorspaces.xyz_to_rgb_matrix(name),
@@ -247,7 +227,7 @@ def test_planck_rgb_matches_colour_science(name, t):
     # Relative RGB (Y = 1) vs colour-science's blackbody → XYZ → RGB with the same matrix.
     xy = _colour_xy(t)
     xyz = colour.xy_to_XYZ(xy)
-    ref = _colour_reference(name) @ xyz
+    ref = xyz_to_rgb_reference(name) @ xyz
     got = colorspaces.planck_rgb(t, name)
     got = got / (colorspaces.luminance_weights(name) @ got)
     np.testing.assert_allclose(got, ref, atol=1e-10)

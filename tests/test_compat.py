@@ -11,15 +11,14 @@ import os
 import sys
 import warnings
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-OpenEXR = pytest.importorskip("OpenEXR")
-
-from starbow.addon.blender import compat  # noqa: E402
-from starbow.addon.core import colorspaces  # noqa: E402
-from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
+from starbow.addon.blender import compat
+from starbow.addon.core import colorspaces
+from starbow.addon.core.radiance_map import RadianceMap
+from support.images import read_rgb
 
 W, H = 8, 6
 
@@ -61,9 +60,7 @@ def flat_tree(name, rgb, with_input=False):
 def f12(sc):
     """Render ``sc`` (F12) and return the colour of its (uniform) image."""
     assert "FINISHED" in bpy.ops.render.render(write_still=True, scene=sc.name)
-    with OpenEXR.File(sc.render.filepath, separate_channels=True) as f:
-        ch = f.parts[0].channels
-        px = np.stack([np.asarray(ch[c].pixels, dtype=np.float64) for c in "RGB"], -1)
+    px = read_rgb(sc.render.filepath)
     assert px.shape == (H, W, 3)
     assert np.ptp(px, axis=(0, 1)).max() < 1e-6
     return px[0, 0]

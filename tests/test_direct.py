@@ -13,24 +13,21 @@ All renders are tiny (≤ 48×32 px, ≤ 16 samples), Cycles on the CPU in this 
 
 import math
 import os
-import subprocess
 import sys
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-
-import scene_kit  # noqa: E402  (sample_scenes/, on sys.path through conftest.py)
-from starbow.addon.blender import compat, direct, pipeline  # noqa: E402
-from starbow.addon.core.settings import check_method  # noqa: E402
-from starbow.addon.blender import compositor, frame  # noqa: E402
-from starbow.node_groups import doppler, lens  # noqa: E402
-from starbow.addon.core import exr, optics  # noqa: E402
-from starbow.addon.core.camera import CameraModel  # noqa: E402
-from starbow.addon.core.errors import StarbowError  # noqa: E402
-
-pytestmark = pytest.mark.blender
+import support  # noqa: F401  (puts sample_scenes/ on sys.path, for scene_kit)
+import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
+from starbow.addon.blender import compat, compositor, direct, frame, pipeline
+from starbow.addon.core import optics
+from starbow.addon.core.camera import CameraModel
+from starbow.addon.core.errors import StarbowError
+from starbow.node_groups import doppler, lens
+from support.images import psnr, read_rgb
+from support.run import starbow
 
 BETA_OBLIQUE = tuple((0.9 * np.array([0.4, 0.8, 0.3]) / np.linalg.norm([0.4, 0.8, 0.3])).tolist())
 
@@ -116,11 +113,6 @@ def objects_scene(samples=16):
 # Helpers
 # --------------------------------------------------------------------------------------------
 
-def read_rgb(path):
-    ch, _ = exr.read_exr(str(path))
-    return np.stack([ch["R"], ch["G"], ch["B"]], axis=-1).astype(np.float64)
-
-
 def render_direct(sc, path, **kw):
     settings = pipeline.FrameSettings(method="direct", **kw)
     result = pipeline.render_frame(sc, sc.frame_current, str(path), settings)
@@ -130,11 +122,6 @@ def render_direct(sc, path, **kw):
 def model(sc, beta=(0.0, 0.0, 0.0)):
     return pipeline.frame_context(sc, sc.frame_current,
                                   pipeline.FrameSettings(velocity=beta)).camera
-
-
-def psnr(a, b):
-    peak = float(np.abs(b).max())
-    return 10 * math.log10(peak ** 2 / float(np.mean((a - b) ** 2)))
 
 
 def scene_state(sc):
@@ -160,12 +147,6 @@ def scene_state(sc):
 # --------------------------------------------------------------------------------------------
 # Pure parts
 # --------------------------------------------------------------------------------------------
-
-def test_check_method_accepts_direct_and_still_refuses_unknown_methods():
-    check_method("direct", "full")
-    with pytest.raises(StarbowError, match="unknown method"):
-        check_method("osl", "full")
-
 
 @pytest.mark.parametrize("kw", [
     dict(width=40, height=30, lens=35.0, shift_x=0.1, shift_y=-0.07, sensor_fit="VERTICAL",
@@ -423,8 +404,7 @@ def test_command_line(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
 
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", "render", str(blend),
-                               *args], capture_output=True, text=True, timeout=300)
+        return starbow("render", blend, *args, timeout=300)
 
     out = tmp_path / "out" / "frame.png"
     p = run("--output", out, "--method", "direct", "--velocity", "0", "0.8", "0")

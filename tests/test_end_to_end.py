@@ -32,17 +32,15 @@ import math
 import os
 from pathlib import Path
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-OpenEXR = pytest.importorskip("OpenEXR")
 colour = pytest.importorskip("colour")
 
 from starbow.addon.blender import camera_bridge, frame, pipeline  # noqa: E402
 from starbow.addon.core import colorspaces, optics  # noqa: E402
-
-pytestmark = pytest.mark.blender
+from support.images import psnr, read_rgb  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("starbow_test_blackbody_sky",
@@ -107,13 +105,6 @@ VELOCITIES = {
 # Images and colour
 # --------------------------------------------------------------------------------------------
 
-def read_rgb(path):
-    """Linear RGB of an EXR, float64, top row first, (H, W, 3)."""
-    with OpenEXR.File(str(path), separate_channels=True) as f:
-        ch = f.parts[0].channels
-        return np.stack([np.asarray(ch[c].pixels, dtype=np.float64) for c in "RGB"], axis=-1)
-
-
 def luminance(rgb):
     return np.asarray(rgb) @ LUMA
 
@@ -126,11 +117,6 @@ def uv_prime(rgb):
 
 def planck_rgb(t):
     return colorspaces.planck_rgb(t, SPACE)
-
-
-def psnr(img, ref):
-    mse = float(np.mean((img - ref) ** 2))
-    return 10.0 * math.log10(float(np.max(ref)) ** 2 / mse)
 
 
 # --------------------------------------------------------------------------------------------

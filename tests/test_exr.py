@@ -7,13 +7,12 @@ import subprocess
 import sys
 
 import numpy as np
+import OpenEXR
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from starbow.addon.core import exr
-
-OpenEXR = pytest.importorskip("OpenEXR")
 
 OE_COMP = {
     "none": OpenEXR.NO_COMPRESSION,
@@ -593,11 +592,6 @@ def test_group_and_ungroup_passes():
 # Blender 5.0: what it writes, and that it reads ours
 # ---------------------------------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def bpy():
-    return pytest.importorskip("bpy")
-
-
 def _tiny_cycles_scene(bpy, w, h):
     bpy.ops.wm.read_homefile(use_empty=True)
     sc = bpy.context.scene
@@ -655,7 +649,6 @@ def blender_renders(bpy, tmp_path_factory):
     return files
 
 
-@pytest.mark.blender
 @pytest.mark.parametrize("key", ["ml32", "ml16", "ml_rle", "single"])
 def test_blender_written_exr_matches_openexr(blender_renders, key):
     path = blender_renders[key]
@@ -692,7 +685,6 @@ def test_blender_written_exr_matches_openexr(blender_renders, key):
     assert depth[0, 0] > 1e9
 
 
-@pytest.mark.blender
 @pytest.mark.parametrize("pixel_type, compression", [("float", "zip"), ("half", "zips")])
 def test_blender_reads_our_multilayer(bpy, tmp_path, pixel_type, compression):
     h, w = 6, 9
@@ -747,7 +739,6 @@ def test_blender_reads_our_multilayer(bpy, tmp_path, pixel_type, compression):
     bpy.data.node_groups.remove(tree)
 
 
-@pytest.mark.blender
 def test_blender_reads_two_token_names_as_multilayer(bpy, tmp_path):
     path = tmp_path / "two.exr"
     exr.write_exr(path, exr.ungroup_passes({"T5900": np.zeros((4, 4, 3)),

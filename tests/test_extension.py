@@ -29,10 +29,11 @@ build_extension = _build_tool()
 
 
 @pytest.fixture(scope="module")
-def built_zips(tmp_path_factory):
+def built_zips(blender, tmp_path_factory):
     """All platform zips, built by tools/build_extension.py.  The wheels are downloaded into
     wheels/ once (PyPI); without network and without them there, this fails, saying so: an
-    extension without its wheels cannot read or write EXR files, so skipping would hide that."""
+    extension without its wheels cannot read or write EXR files, so skipping would hide that.
+    Blender's validator comes with bpy (the blender fixture)."""
     out = tmp_path_factory.mktemp("ext")
     try:
         return build_extension.build(out, ROOT)
@@ -110,6 +111,7 @@ def test_no_bl_info_and_relative_imports_only():
             assert not s.startswith(("from starbow", "import starbow")), f"{py}: {s}"
 
 
+@pytest.mark.usefixtures("blender")
 def test_install_enable_disable_in_isolated_session(built_zip, tmp_path):
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
     p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/ext_install.py"),

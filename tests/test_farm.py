@@ -2,102 +2,24 @@
 single-threaded worker processes on 127.0.0.1) are the frames a local render makes, a worker
 killed mid-frame costs nothing but time, and failures are one clear line."""
 
-import contextlib
-import json
-import os
 import shutil
 import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-distributed = pytest.importorskip("distributed")
+pytest.importorskip("distributed")
 Image = pytest.importorskip("PIL.Image")
 psutil = pytest.importorskip("psutil")  # a dependency of distributed
 
-pytestmark = pytest.mark.blender
+from support.farm import dask_cluster  # noqa: E402  (needs distributed)
+from support.run import starbow, starbow_bg  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
 FRAMES = 6
 RENDER = ["--frames", f"1-{FRAMES}", "--face-size", "16", "--samples", "1",
           "--velocity", "0", "0.5", "0", "--exposure", "-4"]
-
-
-def starbow(*args, env=None, timeout=300):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout,
-                          env={**os.environ, **(env or {})})
-
-
-def starbow_bg(*args):
-    return subprocess.Popen([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-class Cluster:
-    def __init__(self, address, client, workers, logs):
-        self.address, self.client, self.workers, self.logs = address, client, workers, logs
-
-    def log_tail(self):
-        return "\n".join(f"--- {p.name}\n{p.read_text()[-1500:]}" for p in self.logs)
-
-
-@contextlib.contextmanager
-def dask_cluster(folder, n_workers=2):
-    """``dask scheduler`` + ``n_workers`` × ``dask worker --nthreads 1 --no-nanny``.
-
-    No nanny, so that a killed worker stays dead and its frames must go to another one.
-    """
-    folder.mkdir(parents=True, exist_ok=True)
-    sched_file = folder / "scheduler.json"
-    procs, logs, client = [], [], None
-
-    def spawn(name, *args):
-        log = folder / f"{name}.log"
-        logs.append(log)
-        with open(log, "w") as f:
-            p = subprocess.Popen([sys.executable, "-m", "dask", *args], cwd=folder,
-                                 stdout=f, stderr=subprocess.STDOUT)
-        procs.append(p)
-        return p
-
-    try:
-        spawn("scheduler", "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-              "--scheduler-file", str(sched_file))
-        deadline = time.monotonic() + 60
-        while not sched_file.is_file() or not sched_file.read_text().strip():
-            assert time.monotonic() < deadline, "the Dask scheduler did not start"
-            assert procs[0].poll() is None, logs[0].read_text()
-            time.sleep(0.1)
-        time.sleep(0.1)  # the file is written in one go, but be sure it is complete
-        address = json.loads(sched_file.read_text())["address"]
-        workers = {}
-        for i in range(n_workers):
-            workers[f"w{i}"] = spawn(f"w{i}", "worker", address, "--name", f"w{i}",
-                                     "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                                     "--host", "127.0.0.1", "--local-directory", str(folder))
-        client = distributed.Client(address, timeout=30, set_as_default=False)
-        client.wait_for_workers(n_workers, timeout=60)
-        yield Cluster(address, client, workers, logs)
-    finally:
-        if client is not None:
-            client.close()
-        # The workers first, then the scheduler (closing both at once races in Dask's
-        # shutdown and can leave a worker hanging).
-        for group in (procs[1:], procs[:1]):
-            for p in group:
-                if p.poll() is None:
-                    p.terminate()
-            for p in group:
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
 
 
 def copy_scene(scenes, name, folder):
@@ -111,19 +33,10 @@ def pixels(path):
 
 
 @pytest.fixture(scope="module")
-def scenes(tmp_path_factory):
-    d = tmp_path_factory.mktemp("farm_scenes")
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_farm_scene.py"), str(d)],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    return d
-
-
-@pytest.fixture(scope="module")
-def reference(scenes, tmp_path_factory):
+def reference(farm_scenes, tmp_path_factory):
     """The frames rendered locally, without a scheduler."""
     d = tmp_path_factory.mktemp("farm_local")
-    blend = copy_scene(scenes, "anim.blend", d / "scene")
+    blend = copy_scene(farm_scenes, "anim.blend", d / "scene")
     p = starbow("render", blend, "--output", d / "out" / "f_####.png", *RENDER)
     assert p.returncode == 0, p.stderr
     frames = [pixels(d / "out" / f"f_{i:04d}.png") for i in range(1, FRAMES + 1)]
@@ -157,8 +70,8 @@ def workers_of(stderr):
     return out
 
 
-def test_frames_match_the_local_render(scenes, reference, cluster, tmp_path):
-    blend = copy_scene(scenes, "anim.blend", tmp_path / "scene")
+def test_frames_match_the_local_render(farm_scenes, reference, cluster, tmp_path):
+    blend = copy_scene(farm_scenes, "anim.blend", tmp_path / "scene")
     t0 = time.perf_counter()
     p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png", *RENDER,
                 "--scheduler", cluster.address)
@@ -174,8 +87,8 @@ def test_frames_match_the_local_render(scenes, reference, cluster, tmp_path):
     print(f"farm render of {FRAMES} frames: {elapsed:.1f} s")
 
 
-def test_worker_killed_mid_frame(scenes, reference, tmp_path):
-    blend = copy_scene(scenes, "anim.blend", tmp_path / "scene")
+def test_worker_killed_mid_frame(farm_scenes, reference, tmp_path):
+    blend = copy_scene(farm_scenes, "anim.blend", tmp_path / "scene")
     out = tmp_path / "out"
     with dask_cluster(tmp_path / "cluster") as c:
         names = {a: w["name"] for a, w in c.client.scheduler_info(n_workers=-1)["workers"].items()}
@@ -225,8 +138,8 @@ def test_worker_killed_mid_frame(scenes, reference, tmp_path):
           f"all {FRAMES} frames done at {elapsed:.1f} s")
 
 
-def test_scene_errors_come_back_once_per_frame(scenes, cluster, tmp_path):
-    blend = copy_scene(scenes, "nocam.blend", tmp_path / "scene")
+def test_scene_errors_come_back_once_per_frame(farm_scenes, cluster, tmp_path):
+    blend = copy_scene(farm_scenes, "nocam.blend", tmp_path / "scene")
     p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png",
                 "--frames", "1-3", "--face-size", "16", "--scheduler", cluster.address)
     assert p.returncode == 2, p.stderr
@@ -238,11 +151,12 @@ def test_scene_errors_come_back_once_per_frame(scenes, cluster, tmp_path):
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
 
 
-def test_unreachable_scheduler(scenes, tmp_path):
+def test_unreachable_scheduler(farm_scenes, tmp_path):
     with socket.socket() as s:  # a free port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    p = starbow("render", scenes / "anim.blend", "--output", tmp_path / "out" / "f_####.png",
+    p = starbow("render", farm_scenes / "anim.blend", "--output",
+                tmp_path / "out" / "f_####.png",
                 "--frames", "1-2", "--scheduler", f"tcp://127.0.0.1:{port}",
                 env={"STARBOW_SCHEDULER_TIMEOUT": "2"})
     assert p.returncode == 2, p.stderr
@@ -251,7 +165,7 @@ def test_unreachable_scheduler(scenes, tmp_path):
     assert lines[0].startswith(
         f"starbow: error: cannot reach the Dask scheduler at tcp://127.0.0.1:{port}"), lines
     assert not (tmp_path / "out").exists()
-    p = starbow("render", scenes / "anim.blend", "--output", tmp_path / "out" / "f.png",
+    p = starbow("render", farm_scenes / "anim.blend", "--output", tmp_path / "out" / "f.png",
                 "--scheduler", "no-port-here")
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "cannot reach the Dask scheduler at no-port-here" in p.stderr

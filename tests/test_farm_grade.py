@@ -15,9 +15,8 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from starbow.addon.app import cli, commands
 from starbow.addon.core import settings as sb
-from starbow.addon.core.errors import StarbowError
-
-ROOT = Path(__file__).resolve().parents[1]
+from support.run import python as run_python
+from support.run import starbow
 
 # The extra scenes: a missing texture, a missing linked library, an Empty as the scene camera.
 EXTRA_SCENES = r'''
@@ -50,20 +49,11 @@ bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "empty_cam.blend"))
 '''
 
 
-def starbow(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
-
-
 @pytest.fixture(scope="module")
-def scenes(tmp_path_factory):
-    d = tmp_path_factory.mktemp("scenes")
-    for script, args in ((ROOT / "tests/helpers/make_farm_scene.py", [d]),
-                         ("-c", [EXTRA_SCENES, d])):
-        p = subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True,
-                           text=True, timeout=300)
-        assert p.returncode == 0, p.stderr[-2000:]
-    return d
+def scenes(farm_scenes):
+    """The farm scenes (``anim.blend``, ``sky.blend``) and the extra ones above."""
+    run_python("-c", EXTRA_SCENES, farm_scenes)
+    return farm_scenes
 
 
 def files_in(folder):
@@ -369,8 +359,3 @@ def test_static_scene_reuses_one_map(scenes, tmp_path):
     assert p.returncode == 0, p.stderr
     done = [line for line in p.stderr.splitlines() if "→" in line]
     assert len(done) == 3 and not any("cached map" in line for line in done), done
-
-
-def test_settings_refuse_directly():
-    with pytest.raises(StarbowError, match="longer than"):
-        sb.check_output("/tmp/" + "y" * 256 + ".png")

@@ -13,8 +13,6 @@ sharpness where D > 1.
 import colorsys
 import json
 import math
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -25,6 +23,7 @@ from starbow.addon.app import demo
 from starbow.addon.core import optics
 from starbow.addon.core.errors import StarbowError
 from starbow.addon.core.settings import FrameSettings
+from support.run import python as run_python
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -138,16 +137,13 @@ PANEL_JOB = textwrap.dedent("""
 
 
 def _run(code, *args, timeout=600):
-    p = subprocess.run([sys.executable, "-c", code, *map(str, args)], cwd=ROOT,
-                       capture_output=True, text=True, timeout=timeout)  # a hang guard
-    assert p.returncode == 0, p.stderr[-3000:]
+    p = run_python("-c", code, *args, cwd=ROOT, timeout=timeout)  # a hang guard
     assert "Traceback" not in p.stderr
     return p
 
 
 @pytest.fixture(scope="module")
-def colour_panel(tmp_path_factory):
-    pytest.importorskip("bpy")
+def colour_panel(blender, tmp_path_factory):
     pytest.importorskip("matplotlib")
     out = tmp_path_factory.mktemp("colour_shift")
     _run(PANEL_JOB, out)
@@ -192,7 +188,6 @@ def _tile(out, model, key):
     return out / f"colour_shift_{model}_{key}.png"
 
 
-@pytest.mark.blender
 def test_colour_panel_renders_the_grid(colour_panel):
     out, job = colour_panel
     info = job["info"]
@@ -214,7 +209,6 @@ def test_colour_panel_renders_the_grid(colour_panel):
         assert im.width >= 2 * w and im.height >= 7 * h
 
 
-@pytest.mark.blender
 def test_colour_panel_at_rest_shows_the_scenes_colours(colour_panel):
     out, _ = colour_panel
     import colour_shift  # sample_scenes/colour_shift.py (conftest puts it on sys.path)
@@ -230,7 +224,6 @@ def test_colour_panel_at_rest_shows_the_scenes_colours(colour_panel):
         assert np.abs(got - want).max() < 0.04, (name, got, want)
 
 
-@pytest.mark.blender
 def test_colour_panel_tint_model_keeps_each_hue(colour_panel):
     out, _ = colour_panel
     rest = [hue(c) for c in panel_colours(_tile(out, "tint", "00"))[:4]]
@@ -241,7 +234,6 @@ def test_colour_panel_tint_model_keeps_each_hue(colour_panel):
             assert abs(_hue_delta(hue(c), h0)) < 12.0, (key, name, hue(c), h0)
 
 
-@pytest.mark.blender
 def test_colour_panel_spectral_model_shifts_hue_toward_shorter_wavelengths_approaching(
         colour_panel):
     """Approaching (D < 1) the light left at longer wavelengths: a red reflectance's rising
@@ -281,7 +273,6 @@ def _predicted_display(rgb, centre, beta, model, exposure):
     return _srgb(lin * 2.0 ** exposure)
 
 
-@pytest.mark.blender
 @pytest.mark.parametrize("model", ["tint", "spectral"])
 def test_colour_panel_matches_the_numpy_rgb_model(colour_panel, model):
     """Each plain panel's rendered colour against :func:`_predicted_display`, to 0.05 of the
@@ -311,13 +302,12 @@ SHARPNESS_JOB = textwrap.dedent("""
 """)
 
 
-@pytest.mark.blender
+@pytest.mark.usefixtures("blender")
 def test_gallery_method_keeps_the_detail_a_full_capture_blurs_where_d_exceeds_1(tmp_path):
     """Panel (b) of Penrose–Terrell and the 360° still, 192 × 96, the demo's --quick face size
     scaled to the width: the full capture keeps under half of a converged direct render's
     high-frequency detail where D > 1, the demo's method nearly all of it (its sampling noise
     raises the gradient and high-pass energies, which is why ``detail`` is the main check)."""
-    pytest.importorskip("bpy")
     pytest.importorskip("scipy")
     out = tmp_path / "sharp.json"
     _run(SHARPNESS_JOB, out)

@@ -8,144 +8,27 @@ readable pixels after a background render).  The GPU compositor device runs in a
 it needs an EGL context, and a failing EGL set-up aborts the process.
 """
 
-import json
 import math
-import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-OpenEXR = pytest.importorskip("OpenEXR")
-
-import mathutils  # noqa: E402  (comes with bpy)
-
-from starbow.addon.blender import compat  # noqa: E402
-from starbow.addon.core import lut as lut_mod  # noqa: E402
-from starbow.addon.core import optics, remap, sphere  # noqa: E402
-from starbow.addon.core.camera import CameraModel  # noqa: E402
-from starbow.node_groups import images, lens  # noqa: E402
-
-pytestmark = pytest.mark.blender
+from starbow.addon.core import lut as lut_mod
+from starbow.addon.core import optics, remap, sphere
+from starbow.addon.core.camera import CameraModel
+from starbow.node_groups import images, lens
+from support.compositor_harness import (Compositor, euler_matrix, make_maps, rel_error,
+                                        render_lens, unit)
+from support.run import gpu_compositor_probe, job, jobs_main
 
 ROOT = Path(__file__).resolve().parents[1]
 LIBRARY = ROOT / "node_groups" / "starbow_nodes.blend"
 
 # --------------------------------------------------------------------------------------------
-# Helpers (also imported by the GPU subprocess)
+# Helpers (the compositor harness: support.compositor_harness)
 # --------------------------------------------------------------------------------------------
-
-
-def smooth_field(d, k=0.0):
-    """A smooth RGB function of direction with structure everywhere (no symmetry)."""
-    x, y, z = d[..., 0], d[..., 1], d[..., 2]
-    return np.stack([1 + 0.5 * np.sin(3 * x + 2 * y + k), 1 + 0.5 * np.cos(2 * y - 3 * z + k),
-                     1 + 0.4 * x * z + 0.3 * y + 0.1 * k], axis=-1)
-
-
-def make_maps(n, width=128, height=64):
-    d = sphere.equirect_directions(width, height)
-    return [(smooth_field(d, k) * (1.0 - 0.25 * k)).astype(np.float32) for k in range(n)]
-
-
-def euler_matrix(x, y, z):
-    """Blender's Euler XYZ as a matrix, written out independently: Rz(z) Ry(y) Rx(x)."""
-    cx, sx, cy, sy, cz, sz = math.cos(x), math.sin(x), math.cos(y), math.sin(y), math.cos(z), \
-        math.sin(z)
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def read_exr(path):
-    """RGBA float32 pixels of an EXR, top row first, shape (H, W, 4)."""
-    ch = OpenEXR.File(str(path), separate_channels=True).parts[0].channels
-    return np.stack([np.asarray(ch[c].pixels, dtype=np.float32) for c in "RGBA"], axis=-1)
-
-
-class Compositor:
-    """A fresh compositor tree on the current scene; images made through it are removed."""
-
-    def __init__(self, width, height, device="CPU"):
-        self.scene = bpy.context.scene
-        old = bpy.data.node_groups.get("Starbow Test Compositor")
-        if old is not None:
-            bpy.data.node_groups.remove(old)
-        self.tree = bpy.data.node_groups.new("Starbow Test Compositor", "CompositorNodeTree")
-        self.tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-        self.out = self.tree.nodes.new("NodeGroupOutput")
-        compat.set_compositor_group(self.scene, self.tree)
-        r = self.scene.render
-        r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
-        r.pixel_aspect_x = r.pixel_aspect_y = 1.0
-        r.use_compositing = True
-        r.compositor_device = device
-        s = r.image_settings
-        s.media_type = "IMAGE"
-        s.file_format = "OPEN_EXR"
-        s.color_depth = "32"
-        s.exr_codec = "ZIP"
-        s.color_mode = "RGBA"
-        self.images = []
-
-    def image(self, img):
-        self.images.append(img)
-        n = self.tree.nodes.new("CompositorNodeImage")
-        n.image = img
-        return n.outputs["Image"]
-
-    def node(self, idname):
-        return self.tree.nodes.new(idname)
-
-    def link(self, a, b):
-        return self.tree.links.new(a, b)
-
-    def render(self, path, socket):
-        self.link(socket, self.out.inputs[0])
-        self.scene.render.filepath = str(path)
-        assert "FINISHED" in bpy.ops.render.render(write_still=True)
-        return read_exr(path)
-
-    def close(self):
-        for img in self.images:
-            bpy.data.images.remove(img)
-        bpy.data.node_groups.remove(self.tree)
-
-
-def render_lens(path, maps, camera, beta, lut=None, effects="all", exposure=0.0,
-                interpolation="Bilinear", output="Image", device="CPU", cross_terms=True,
-                group=None):
-    """Composite the lens for ``camera`` and return the output (H, W, 4), top row first."""
-    group = group or lens.build_lens_group(len(maps), cross_terms=cross_terms)
-    comp = Compositor(camera.width, camera.height, device)
-    try:
-        node = comp.node("CompositorNodeGroup")
-        node.node_tree = group
-        for j, m in enumerate(maps):
-            comp.link(comp.image(images.new_float_image(f"Test Map {j}", m)),
-                      node.inputs[f"Basis {j}"])
-        comp.link(comp.image(images.new_canvas_image(camera.width, camera.height, "Test Canvas")),
-                  node.inputs["Canvas"])
-        if lut is not None:
-            comp.link(comp.image(images.new_lut_image(lut, "Test LUT", pack=False)),
-                      node.inputs["LUT"])
-        lens.set_lens_inputs(node, lens.lens_inputs(camera, beta, lut, effects, exposure,
-                                                    interpolation))
-        return comp.render(path, node.outputs[output])
-    finally:
-        comp.close()
-
-
-def rel_error(got, ref):
-    """Max error relative to the reference, with a floor of 1e-6 of its largest value."""
-    ref = np.asarray(ref, dtype=np.float64)
-    floor = 1e-6 * np.max(np.abs(ref))
-    return float(np.max(np.abs(got - ref) / np.maximum(np.abs(ref), floor)))
 
 
 @pytest.fixture(scope="module")
@@ -154,11 +37,6 @@ def luts():
     return {n: lut_mod.build_lut([1500.0, 5900.0, 12000.0][:n] if n > 1 else [5900.0],
                                  size=257)
             for n in (1, 2, 3)}
-
-
-def unit(v):
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v)
 
 
 # --------------------------------------------------------------------------------------------
@@ -620,50 +498,31 @@ def test_asset_library_matches_the_code():
 # CPU and GPU compositor devices
 # --------------------------------------------------------------------------------------------
 
-_GPU_SCRIPT = textwrap.dedent("""
-    import importlib.util, json, sys
-    import numpy as np
-    spec = importlib.util.spec_from_file_location("tln", sys.argv[1])
-    tln = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(tln)
-    out = sys.argv[2]
-    lut = tln.lut_mod.build_lut([1500.0, 5900.0, 12000.0], size=257)
-    maps = tln.make_maps(3)
+def _gpu_job(out):
+    """Subprocess body: the lens on both compositor devices and the numpy reference, saved."""
+    lut = lut_mod.build_lut([1500.0, 5900.0, 12000.0], size=257)
+    maps = make_maps(3)
     cases = {
-        "persp": (tln.CameraModel(96, 64, lens=24.0, shift_x=0.1,
-                                  rotation=tln.euler_matrix(1.2, 0.1, 0.3)), (0.0, 0.9, 0.2)),
-        "equirect": (tln.CameraModel(96, 48, projection="EQUIRECT",
-                                     rotation=tln.euler_matrix(1.5, 0.0, 0.0)), (0.3, 0.94, 0.0)),
+        "persp": (CameraModel(96, 64, lens=24.0, shift_x=0.1,
+                              rotation=euler_matrix(1.2, 0.1, 0.3)), (0.0, 0.9, 0.2)),
+        "equirect": (CameraModel(96, 48, projection="EQUIRECT",
+                                 rotation=euler_matrix(1.5, 0.0, 0.0)), (0.3, 0.94, 0.0)),
     }
-    res = {}
     for name, (cam, beta) in cases.items():
         for dev in ("CPU", "GPU"):
-            img = tln.render_lens(f"{out}/{name}_{dev}.exr", maps, cam, beta, lut, "all",
-                                  device=dev)
+            img = render_lens(f"{out}/{name}_{dev}.exr", maps, cam, beta, lut, "all",
+                              device=dev)
             np.save(f"{out}/{name}_{dev}.npy", img)
-        ref = tln.remap.relativistic_image(maps, cam, beta, lut, "all")
+        ref = remap.relativistic_image(maps, cam, beta, lut, "all")
         np.save(f"{out}/{name}_ref.npy", ref)
     print("DONE")
-""")
-
-
-def gpu_compositor_probe(tmp_path):
-    """Skip (the GPU compositor device is absent) only when a Starbow-free probe says so."""
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/gpu_probe.py"), str(tmp_path)],
-                       capture_output=True, text=True, timeout=300, cwd=str(tmp_path))
-    if "GPU USABLE" not in p.stdout:
-        pytest.skip("capability absent: Blender's GPU compositor device cannot render here "
-                    f"(probe exit {p.returncode}: {(p.stdout + p.stderr)[-300:]})")
 
 
 def test_cpu_and_gpu_compositor_devices_agree(tmp_path):
     """Both devices give the numpy reference.  (Where Blender renders the GPU device on the CPU,
     the two images are bit-identical and the check is still the reference's.)"""
     gpu_compositor_probe(tmp_path)
-    script = tmp_path / "gpu.py"
-    script.write_text(_GPU_SCRIPT)
-    p = subprocess.run([sys.executable, str(script), __file__, str(tmp_path)],
-                       capture_output=True, text=True, timeout=600, cwd=str(ROOT))
+    p = job(__file__, "gpu", tmp_path, timeout=600, cwd=str(ROOT))
     assert p.returncode == 0 and "DONE" in p.stdout, (p.stderr or p.stdout)[-2000:]
     for name in ("persp", "equirect"):
         cpu = np.load(tmp_path / f"{name}_CPU.npy")
@@ -673,3 +532,7 @@ def test_cpu_and_gpu_compositor_devices_agree(tmp_path):
         assert rel_error(cpu[..., :3], ref) < 1e-4, name
         assert rel_error(gpu[..., :3], cpu[..., :3]) < 1e-4, name
         assert rel_error(gpu[..., :3], ref) < 1e-4, name
+
+
+if __name__ == "__main__":
+    jobs_main({"gpu": _gpu_job})

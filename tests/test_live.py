@@ -3,14 +3,14 @@
 Background mode has no timers: the script drives :meth:`LiveSession.tick` and
 :meth:`RangeJob.step` itself, one cube face per call, as the operators' timers do in the
 interface, and hands :meth:`RangeJob.handle` a fake Esc event.  One fresh bpy in a subprocess
-(``tests/test_ui.py``'s ``run_script``); the sky scene with 16-px faces and 1 sample (Cycles).
+(:func:`support.run.run_script`); the sky scene with 16-px faces and 1 sample (Cycles).
 """
 
 import shutil
 
 import pytest
 
-from test_ui import run_script, scenes  # noqa: F401  (the module fixture)
+from support.run import run_script
 
 LIVE = r'''
 import starbow
@@ -251,7 +251,7 @@ report(groups=[g.name for g in bpy.data.node_groups],
 
 
 @pytest.fixture(scope="module")
-def live(scenes, tmp_path_factory):  # noqa: F811
+def live(scenes, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("live")
     shutil.copy(scenes / "sky.blend", tmp / "sky.blend")
     r, p = run_script(tmp, "live", LIVE, tmp / "sky.blend")

@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from starbow.addon.core import colorspaces, lut, spectra
+from support.references import xyz_to_rgb_reference
 
 REC709 = "Linear Rec.709"
 D65 = np.array([0.3127, 0.3290])
@@ -184,11 +185,9 @@ def test_tint_kept_in_unflagged_channels_of_a_flagged_basis():
 def _reference_rest_rgb_over_y(t, space):
     """RGB / Y of Planck(T) computed independently of Starbow: colour-science's blackbody
     spectrum and CIE 1931 2° table (1 nm, 360-830 nm), its own working-space matrix."""
-    from test_colorspaces import _colour_reference  # noqa: PLC0415 (the one independent matrix)
-
     cmfs = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"]
     shape = colour.SpectralShape(360, 830, 1)
-    m = _colour_reference(space)
+    m = xyz_to_rgb_reference(space)  # the one independent matrix
     xyz = colour.sd_to_XYZ(colour.sd_blackbody(t, shape), cmfs.copy().align(shape),
                            method="Integration", k=1)
     rgb = m @ xyz

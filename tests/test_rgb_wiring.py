@@ -16,27 +16,24 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
 import shutil
-import subprocess
-import sys
-import textwrap
 from dataclasses import replace
 from pathlib import Path
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-OpenEXR = pytest.importorskip("OpenEXR")
-
-from test_lens_nodes import Compositor, euler_matrix, make_maps, read_exr, unit  # noqa: E402
-
-from starbow.addon.core import lut as lut_mod  # noqa: E402
-from starbow.addon.core import optics, remap, rgb_model, settings  # noqa: E402
-from starbow.addon.core.camera import CameraModel  # noqa: E402
-from starbow.node_groups import doppler, images, lens  # noqa: E402
-
-pytestmark = pytest.mark.blender
+from starbow.addon.core import lut as lut_mod
+from starbow.addon.core import optics, remap, rgb_model, settings
+from starbow.addon.core.camera import CameraModel
+from starbow.node_groups import doppler, images, lens
+from support import HELPERS
+from support.compositor_harness import Compositor, euler_matrix, make_maps, unit
+from support.images import read_rgba
+from support.run import gpu_compositor_probe, job, jobs_main, run_script, starbow
+from support.run import python as run_python
 
 ROOT = Path(__file__).resolve().parents[1]
 T0 = 6504.0
@@ -332,47 +329,38 @@ def test_rest_is_the_tint_output_bit_for_bit(tmp_path, table, planck, group):
     np.testing.assert_array_equal(out["tint"], out["plain"])
 
 
-_GPU_SCRIPT = textwrap.dedent("""
-    import sys
-    sys.path.insert(0, sys.argv[1])
-    import numpy as np
-    import test_rgb_wiring as t
-    out = sys.argv[2]
-    table = t.rgb_model.load_table("Linear Rec.709")
-    planck = t.lut_mod.build_lut([1500.0, t.T0, 12000.0])
-    rot = t.euler_matrix(1.3, 0.1, 0.5)
-    cam = t.CameraModel(48, 32, lens=12.0, rotation=rot)
+def _gpu_job(out):
+    """Subprocess body: both groups' spectral block on both compositor devices, and the
+    references, saved."""
+    table = rgb_model.load_table("Linear Rec.709")
+    planck = lut_mod.build_lut([1500.0, T0, 12000.0])
+    rot = euler_matrix(1.3, 0.1, 0.5)
+    cam = CameraModel(48, 32, lens=12.0, rotation=rot)
     beta = 0.9 * rot[:, 0]
-    chans = [t.random_colours(32, 48, k) for k in range(3)]
-    maps = t.make_maps(3)
+    chans = [random_colours(32, 48, k) for k in range(3)]
+    maps = make_maps(3)
     for dev in ("CPU", "GPU"):
-        np.save(f"{out}/doppler_{dev}.npy", t.render_doppler(
+        np.save(f"{out}/doppler_{dev}.npy", render_doppler(
             f"{out}/d_{dev}.exr", chans, cam, beta, planck, rgb_basis=1, table=table,
             device=dev))
-        np.save(f"{out}/lens_{dev}.npy", t.render_lens_rgb(
+        np.save(f"{out}/lens_{dev}.npy", render_lens_rgb(
             f"{out}/l_{dev}.exr", maps, cam, beta, planck, rgb_basis=1, table=table,
             device=dev))
-    d = t.optics.doppler_factor(cam.world_directions(), beta)
+    d = optics.doppler_factor(cam.world_directions(), beta)
     c64 = [c.astype(np.float64) for c in chans]
-    np.save(f"{out}/doppler_ref.npy", t.doppler_reference(c64, d, planck, 1, "spectral", "all",
-                                                           0.0, table))
-    np.save(f"{out}/doppler_tint.npy", t.doppler_reference(c64, d, planck, 1, "tint", "all",
-                                                            0.0, table))
+    np.save(f"{out}/doppler_ref.npy", doppler_reference(c64, d, planck, 1, "spectral", "all",
+                                                         0.0, table))
+    np.save(f"{out}/doppler_tint.npy", doppler_reference(c64, d, planck, 1, "tint", "all",
+                                                          0.0, table))
     print("DONE")
-""")
 
 
 def test_cpu_and_gpu_compositor_devices_agree(tmp_path):
     """The spectral block on the GPU compositor device gives the CPU's image (and the
     reference).  Where Blender runs the GPU device on the CPU (Mesa's llvmpipe here), this
     checks the GPU code path's nodes and texel conventions, not a GPU's texture filtering."""
-    from test_lens_nodes import gpu_compositor_probe
-
     gpu_compositor_probe(tmp_path)
-    script = tmp_path / "gpu.py"
-    script.write_text(_GPU_SCRIPT)
-    p = subprocess.run([sys.executable, str(script), str(ROOT / "tests"), str(tmp_path)],
-                       capture_output=True, text=True, timeout=600, cwd=str(ROOT))
+    p = job(__file__, "gpu", tmp_path, timeout=600, cwd=str(ROOT))
     assert p.returncode == 0 and "DONE" in p.stdout, (p.stderr or p.stdout)[-2000:]
     ref = np.load(tmp_path / "doppler_ref.npy")
     tint = np.load(tmp_path / "doppler_tint.npy")
@@ -441,18 +429,11 @@ E2E_BETA = (0.0, 0.32, 0.0)
 E2E_MEDIAN, E2E_MAX = 1.0, 5.0
 
 
-def starbow_cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout)
-
-
 @pytest.fixture(scope="module")
 def rgb_scene(tmp_path_factory):
     d = tmp_path_factory.mktemp("rgb_scene")
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_rgb_scene.py"),
-                        str(d / "rgb_sky.blend"), json.dumps(QUADRANT_COLOURS)],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
+    run_python(os.path.join(HELPERS, "make_rgb_scene.py"), d / "rgb_sky.blend",
+               json.dumps(QUADRANT_COLOURS))
     return d / "rgb_sky.blend"
 
 
@@ -467,11 +448,11 @@ def e2e_renders(rgb_scene, tmp_path_factory):
             key = (method, model, beta == E2E_BETA)
             path = d / f"{method}_{model}_{int(key[2])}.exr"
             extra = ("--capture", "full", "--face-size", "32") if method == "cubemap" else ()
-            p = starbow_cli("render", rgb_scene, "--output", path, "--velocity", *beta,
+            p = starbow("render", rgb_scene, "--output", path, "--velocity", *beta,
                             "--method", method, "--rgb-model", model, *extra)
             assert p.returncode == 0, p.stderr[-2000:]
             assert "warning" not in p.stderr, p.stderr
-            out[key] = read_exr(path)[..., :3].astype(np.float64)
+            out[key] = read_rgba(path)[..., :3].astype(np.float64)
     return out
 
 
@@ -588,7 +569,7 @@ def test_cli_models_tint_is_the_old_output_and_spectral_moves_hues(e2e_renders, 
 
 
 def test_cli_bad_rgb_model_is_one_line(rgb_scene, tmp_path):
-    p = starbow_cli("render", rgb_scene, "--output", tmp_path / "o.exr", "--rgb-model", "hue")
+    p = starbow("render", rgb_scene, "--output", tmp_path / "o.exr", "--rgb-model", "hue")
     assert p.returncode == 2
     lines = [line for line in p.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("starbow: error: ") and "--rgb-model" in \
@@ -600,13 +581,11 @@ def test_cli_falls_back_to_tint_with_one_warning(tmp_path):
     """A default temperature other than the table's 6504 K: the spectral model cannot apply;
     the frame renders with the tint model and says why in one line."""
     blend = tmp_path / "warm.blend"
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_rgb_scene.py"),
-                        str(blend), json.dumps(QUADRANT_COLOURS), "5000"],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
+    run_python(os.path.join(HELPERS, "make_rgb_scene.py"), blend, json.dumps(QUADRANT_COLOURS),
+               "5000")
     out = {}
     for model in ("spectral", "tint"):
-        p = starbow_cli("render", blend, "--output", tmp_path / f"{model}.exr", "--velocity",
+        p = starbow("render", blend, "--output", tmp_path / f"{model}.exr", "--velocity",
                         *E2E_BETA, "--method", "direct", "--rgb-model", model)
         assert p.returncode == 0, p.stderr[-2000:]
         warnings = [line for line in p.stderr.splitlines() if "warning" in line]
@@ -617,7 +596,7 @@ def test_cli_falls_back_to_tint_with_one_warning(tmp_path):
             assert "5000 K" in warnings[0] and "tint" in warnings[0]
         else:
             assert warnings == [], p.stderr
-        out[model] = read_exr(tmp_path / f"{model}.exr")
+        out[model] = read_rgba(tmp_path / f"{model}.exr")
     np.testing.assert_array_equal(out["spectral"], out["tint"])
     assert out["tint"][..., :3].max() > 0.01  # not a black image
 
@@ -724,8 +703,6 @@ report(**r)
 
 
 def test_camera_setting_panel_and_setup_compositor(rgb_scene, tmp_path):
-    from test_ui import run_script
-
     shutil.copy(rgb_scene, tmp_path / "rgb_sky.blend")
     out = tmp_path / "out"
     out.mkdir()
@@ -794,8 +771,6 @@ report(**r)
 
 
 def test_live_preview_follows_the_rgb_model(rgb_scene, tmp_path):
-    from test_ui import run_script
-
     shutil.copy(rgb_scene, tmp_path / "rgb_sky.blend")
     r, p = run_script(tmp_path, "rgb_live", LIVE, tmp_path / "rgb_sky.blend", timeout=600)
     assert "done" in r["steps"], r["steps"]
@@ -805,3 +780,7 @@ def test_live_preview_follows_the_rgb_model(rgb_scene, tmp_path):
     assert r["back"] == r["spectral"]
     assert r["renders_after_capture"] == 0  # rebuilt from the same map, nothing captured
     assert "Traceback" not in p.stderr
+
+
+if __name__ == "__main__":
+    jobs_main({"gpu": _gpu_job})

@@ -17,8 +17,6 @@ Everything Blender does runs in ``starbow`` subprocesses (a few seconds each, 2 
 
 import json
 import math
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -28,6 +26,8 @@ import pytest
 from starbow.addon.core import optics, remap, sphere
 from starbow.addon.core.camera import CameraModel
 from starbow.addon.core.circle_fit import outline_circle
+from support import run
+from support.images import read_rgb
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "sample_scenes"
@@ -40,22 +40,14 @@ FLY_RES = (320, 180)
 LOOK_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
-def starbow(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=timeout, cwd=ROOT)
+def starbow(*args):
+    """The command line, run from the repository root."""
+    return run.starbow(*args, timeout=300, cwd=ROOT)
 
 
 def ok(p):
     assert p.returncode == 0, (p.returncode, p.stderr[-3000:])
     return p
-
-
-def read_exr(path):
-    import OpenEXR
-
-    with OpenEXR.File(str(path), separate_channels=True) as e:
-        ch = e.parts[0].channels
-        return np.stack([ch[c].pixels for c in "RGB"], axis=-1).astype(np.float64)
 
 
 def read_png(path):
@@ -203,7 +195,7 @@ def test_outline_fit_on_known_shapes():
 # --------------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
+def built(blender, tmp_path_factory):
     d = tmp_path_factory.mktemp("sample_scenes")
     jobs = {
         "penrose_terrell": ["--resolution", *PT_RES, "--samples", 8, "--lens", PT_LENS],
@@ -219,7 +211,6 @@ def built(tmp_path_factory):
     return out
 
 
-@pytest.mark.blender
 def test_each_script_builds(built):
     for name in ("penrose_terrell", "flythrough", "vr360"):
         head = built[name].read_bytes()[:12]
@@ -227,7 +218,6 @@ def test_each_script_builds(built):
             or head.startswith(b"\x1f\x8b"), (name, head)
 
 
-@pytest.mark.blender
 @pytest.mark.parametrize("effects, level, local", [
     ("geometry", 0.25, None),
     # The searchlight makes the disc ~4 × brighter on one side than the other: find its edge at
@@ -239,7 +229,7 @@ def test_penrose_terrell_outline_is_a_circle(built, effects, level, local):
     p = ok(starbow("render", built["penrose_terrell"], "--output", out, "--effects", effects,
                    "--face-size", PT_FACE))
     assert "β = (0.9000, 0.0000, 0.0000)" in p.stderr
-    img = read_exr(out)
+    img = read_rgb(out)
     assert img.shape == (PT_RES[1], PT_RES[0], 3)
     fit = outline_circle(img.max(axis=-1), level=level, local=local)
     cam = CameraModel(width=PT_RES[0], height=PT_RES[1], lens=PT_LENS, rotation=LOOK_Y)
@@ -302,7 +292,6 @@ def fly_probe(built):
     return json.loads((d / "probe.json").read_text(encoding="utf-8")), d
 
 
-@pytest.mark.blender
 def test_flythrough_beta_follows_the_keys(fly_probe):
     info, _ = fly_probe
     assert info["mode"] == "VIEW" and info["overlay"] is True
@@ -327,7 +316,6 @@ def test_flythrough_beta_follows_the_keys(fly_probe):
     assert np.abs(motion[1:] - speed[1:]).max() < 2e-3, np.abs(motion - speed).max()
 
 
-@pytest.mark.blender
 def test_flythrough_overlay_prints_on_the_top_band(fly_probe):
     info, d = fly_probe
     assert info["text"].startswith("β = 0.9900   γ = 7.089   t = 3.00 s")
@@ -342,7 +330,6 @@ def test_flythrough_overlay_prints_on_the_top_band(fly_probe):
     assert info["font"] == 12  # the stamp settings are put back after the frame
 
 
-@pytest.mark.blender
 def test_flythrough_renders_as_an_animation(built):
     out = built["dir"] / "fly" / "frame_####.png"
     p = ok(starbow("render", built["flythrough"], "--frames", "72-73", "--output", out,
@@ -352,7 +339,6 @@ def test_flythrough_renders_as_an_animation(built):
     assert "0.9900" in p.stderr and "γ = 7.0888" in p.stderr
 
 
-@pytest.mark.blender
 def test_vr360_renders_an_equirectangular_frame(built):
     out = built["dir"] / "vr.png"
     p = ok(starbow("render", built["vr360"], "--output", out, "--face-size", 32))

@@ -7,37 +7,37 @@ Scenes (tiny: 32 × 32 pixels, a 90° camera at the origin looking along +x):
 * ``mixed``: a sphere whose one material adds two Blackbody emissions (2 500 K and 8 000 K);
 * ``lit``: a grey diffuse wall lit by two sun lamps, 2 500 K and 9 000 K (bounced light only).
 
-References are independent of Starbow's code: the aberration and Doppler formulas written out
-here, Planck's law integrated at 1 nm against colour-science's CIE 1931 2° colour-matching
-functions, and the rest luminance of each part measured on ordinary Blender renders (with the
-other parts switched off).  Per pixel the observed light is Planck(T/D) for each rest-frame
-temperature T (seed eq. 3), scaled by the rest luminance over Y(Planck(T)).
+References are independent of Starbow's code: the aberration and Doppler formulas written out,
+Planck's law integrated at 1 nm against colour-science's CIE 1931 2° colour-matching functions
+(``tests/support/references.py``), and the rest luminance of each part measured on ordinary
+Blender renders (with the other parts switched off).  Per pixel the observed light is
+Planck(T/D) for each rest-frame temperature T (seed eq. 3), scaled by the rest luminance over
+Y(Planck(T)).
 
 Eevee runs in a subprocess (this file as a script), as in ``tests/test_capture.py``.
 """
 
-import ctypes.util
 import json
 import math
-import os
-import subprocess
-import sys
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-colour = pytest.importorskip("colour")
-OpenEXR = pytest.importorskip("OpenEXR")
+pytest.importorskip("colour")  # colour-science: the references (support.references) need it
 
-import conftest  # noqa: E402,F401  (sample_scenes/ on sys.path, also when run as a script)
-import scene_kit  # noqa: E402
-from starbow.addon.blender import pipeline  # noqa: E402
+import support  # noqa: E402,F401  (puts sample_scenes/ on sys.path, also run as a script)
+import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
+from support.images import psnr  # noqa: E402
+from support.references import (check_pixels, planck_xyz, rest_direction_and_d,  # noqa: E402
+                                 rgb_to_xyz)
+from support.run import eevee_job, jobs_main  # noqa: E402
+from support.scenes import scene_settings  # noqa: E402
+from support.spectral_scenes import (EEVEE_MIX_T, FOV, LAT_EDGE, PLAIN_T, RES,  # noqa: E402
+                                     big_sphere, camera_directions, camera_scene,
+                                     eevee_mixed_scene, ordinary_render, pipeline_render)
 
-RES = 32
-FOV = math.pi / 2
 SKY_T = (3500.0, 5900.0, 10000.0)
-LAT_EDGE = math.radians(30.0)
 #: name -> β (the camera looks along +x)
 VELOCITIES = {
     "0.6 ahead": (0.6, 0.0, 0.0),
@@ -46,121 +46,15 @@ VELOCITIES = {
     "0.99 ahead": (0.99, 0.0, 0.0),
     "0.99 oblique": (0.7, 0.0, 0.7),
 }
-UV_TOL, Y_TOL = 0.004, 0.03
-BT709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
-
-
-# --------------------------------------------------------------------------------------------
-# Independent references
-# --------------------------------------------------------------------------------------------
-
-_CMF = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
-    colour.SpectralShape(360, 830, 1))
-_LAM = _CMF.wavelengths * 1e-9
-_H, _C, _K = 6.62607015e-34, 2.99792458e8, 1.380649e-23
-
-
-def planck_xyz(t):
-    """CIE XYZ of Planck's spectral radiance at temperatures ``t`` (any shape), 1 nm sums."""
-    t = np.asarray(t, dtype=np.float64)[..., None]
-    with np.errstate(over="ignore"):
-        b = 2 * _H * _C ** 2 / _LAM ** 5 / np.expm1(_H * _C / (_LAM * _K * t))
-    return b @ _CMF.values
-
-
-def uv(xyz):
-    x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
-    d = x + 15 * y + 3 * z
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.stack([4 * x / d, 9 * y / d], axis=-1)
-
-
-def rgb_to_xyz(rgb):
-    return colour.RGB_to_XYZ(np.asarray(rgb, dtype=np.float64), BT709)
-
-
-def camera_directions(ob):
-    """World view directions (RES, RES, 3) of the pixels of a square perspective camera."""
-    tan = math.tan(FOV / 2)
-    c = (np.arange(RES) + 0.5) / RES * 2 - 1
-    x, y = np.meshgrid(c * tan, -c * tan)
-    d = np.stack([x, y, -np.ones_like(x)], axis=-1) @ np.asarray(ob.matrix_world.to_3x3()).T
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
-
-
-def rest_direction_and_d(d_obs, beta):
-    """Aberration and Doppler factor, written out (DESIGN, conventions): photons travel along
-    n = −d; n_rest = [n⊥/γ + (n·û + β) û] / (1 + β n·û); D = γ (1 − β·d_obs)."""
-    beta = np.asarray(beta, dtype=np.float64)
-    b = np.linalg.norm(beta)
-    if b == 0:
-        return d_obs, np.ones(d_obs.shape[:-1])
-    u = beta / b
-    g = 1 / math.sqrt(1 - b * b)
-    n = -d_obs
-    nu = n @ u
-    perp = n - nu[..., None] * u
-    n_rest = (perp / g + (nu + b)[..., None] * u) / (1 + b * nu)[..., None]
-    return -n_rest, g * (1 - d_obs @ beta)
-
-
-def read_rgb(path):
-    with OpenEXR.File(str(path), separate_channels=True) as f:
-        ch = f.parts[0].channels
-        return np.stack([np.asarray(ch[c].pixels, dtype=np.float64) for c in "RGB"], axis=-1)
-
-
-def ordinary_render(sc, path):
-    s = sc.render.image_settings
-    s.media_type, s.file_format, s.color_depth = "IMAGE", "OPEN_EXR", "32"
-    sc.render.filepath = str(path)
-    assert "FINISHED" in bpy.ops.render.render(write_still=True, scene=sc.name)
-    return read_rgb(path)
-
-
-def psnr(img, ref):
-    mse = float(np.mean((img - ref) ** 2))
-    return math.inf if mse == 0 else 10 * math.log10(float(ref.max()) ** 2 / mse)
-
-
-def check_pixels(img, sel, xyz_ref, what):
-    """Median Δu'v' and relative luminance error over ``sel`` against reference XYZ."""
-    xyz = rgb_to_xyz(img[sel])
-    ref = xyz_ref[sel] if xyz_ref.shape[:-1] == sel.shape else xyz_ref
-    duv = np.linalg.norm(uv(xyz) - uv(ref), axis=-1)
-    dy = np.abs(xyz[..., 1] / ref[..., 1] - 1)
-    med_uv, med_y = float(np.nanmedian(duv)), float(np.nanmedian(dy))
-    assert med_uv < UV_TOL, f"{what}: median Δu'v' {med_uv:.4f}"
-    assert med_y < Y_TOL, f"{what}: median luminance error {med_y:.3f}"
-    return med_uv, med_y
 
 
 # --------------------------------------------------------------------------------------------
 # Scenes
 # --------------------------------------------------------------------------------------------
 
-def _scene(engine="CYCLES", samples=4):
-    sc = scene_kit.fresh_scene(engine=engine, samples=samples, resolution=(RES, RES),
-                               adaptive_sampling=False, factory_settings=True)
-    if engine != "CYCLES":
-        sc.eevee.use_shadows = False
-        sc.eevee.use_raytracing = False
-    cam = scene_kit.add_camera(rotation=(math.pi / 2, 0.0, -math.pi / 2))  # along +x
-    cam.data.angle = FOV
-    cam.data.clip_end = 1000.0
-    return sc, cam
-
-
-def _sphere(name):
-    bpy.ops.mesh.primitive_uv_sphere_add(radius=20, segments=32, ring_count=6)
-    ob = bpy.context.object
-    ob.name = name
-    return ob
-
-
 def sky_scene(engine="CYCLES"):
-    sc, cam = _scene(engine)
-    ob = _sphere("sky")
+    sc, cam = camera_scene(engine)
+    ob = big_sphere("sky")
     for t in SKY_T:
         ob.data.materials.append(scene_kit.emission_material(f"sky{int(t)}", t, strength=1.0))
     for p in ob.data.polygons:
@@ -173,7 +67,7 @@ MIX_T = (2500.0, 8000.0)
 
 
 def mixed_scene():
-    sc, cam = _scene()
+    sc, cam = camera_scene()
     m = bpy.data.materials.new("two_blackbodies")
     nt = m.node_tree
     for n in list(nt.nodes):
@@ -189,7 +83,7 @@ def mixed_scene():
         nt.links.new(bb.outputs[0], em.inputs["Color"])
         nt.links.new(em.outputs[0], add.inputs[k])
     nt.links.new(add.outputs[0], out.inputs["Surface"])
-    _sphere("mixed").data.materials.append(m)
+    big_sphere("mixed").data.materials.append(m)
     return sc, cam
 
 
@@ -197,7 +91,7 @@ LAMP_T = (2500.0, 9000.0)
 
 
 def lit_scene():
-    sc, cam = _scene(samples=64)
+    sc, cam = camera_scene(samples=64)
     bpy.ops.mesh.primitive_plane_add(size=400, location=(3, 0, 0), rotation=(0, math.pi / 2, 0))
     wall = bpy.context.object
     mat = bpy.data.materials.new("grey")  # Lambertian: the same radiance in every direction
@@ -219,18 +113,6 @@ def lit_scene():
 # --------------------------------------------------------------------------------------------
 # Rendering through the pipeline
 # --------------------------------------------------------------------------------------------
-
-def render(sc, tmp_path, name, beta, method, face_size=48):
-    path = tmp_path / f"{name}_{method}.exr"
-    kw = dict(velocity=tuple(beta), samples=None, effects="all", exposure=0.0)
-    if method == "direct":
-        settings = pipeline.FrameSettings(method="direct", **kw)
-    else:
-        settings = pipeline.FrameSettings(method="cubemap", capture="full", face_size=face_size,
-                                          cache_dir=str(tmp_path / "cache"), **kw)
-    result = pipeline.render_frame(sc, 1, str(path), settings)
-    return read_rgb(path), result
-
 
 def sky_rest_luminance(img, d):
     """Median rest luminance (Y) of each sky band, from an ordinary render."""
@@ -280,7 +162,7 @@ def sky(tmp_path_factory):
 
 @pytest.mark.parametrize("method", ["cubemap", "direct"])
 def test_sky_at_rest_is_the_ordinary_render_and_has_no_warning(sky, method):
-    img, result = render(sky["scene"], sky["tmp"], "rest", (0, 0, 0), method)
+    img, result = pipeline_render(sky["scene"], sky["tmp"], "rest", (0, 0, 0), method)
     # the cubemap resamples a 48 px face map: the bands' edges soften
     assert psnr(img, sky["ref"]) > (40.0 if method == "direct" else 34.0)
     assert not [w for w in result.warnings if "sky" in w]
@@ -292,7 +174,7 @@ def test_sky_at_rest_is_the_ordinary_render_and_has_no_warning(sky, method):
 @pytest.mark.parametrize("name", list(VELOCITIES))
 def test_sky_bands_are_planck_at_t_over_d(sky, name, method):
     beta = VELOCITIES[name]
-    img, _ = render(sky["scene"], sky["tmp"], name.replace(" ", "_"), beta, method)
+    img, _ = pipeline_render(sky["scene"], sky["tmp"], name.replace(" ", "_"), beta, method)
     sky_checks(img, sky["d"], beta, sky["y_rest"], f"{method} {name}")
 
 
@@ -316,12 +198,12 @@ def test_a_material_mixing_two_blackbodies_is_split_into_both(tmp_path):
     a = [y[k] / planck_xyz(t)[1] for k, t in enumerate(MIX_T)]
     d_obs = camera_directions(cam)
     for method in ("cubemap", "direct"):
-        img, result = render(sc, tmp_path, "rest", (0, 0, 0), method)
+        img, result = pipeline_render(sc, tmp_path, "rest", (0, 0, 0), method)
         assert psnr(img, ref) > 40.0, method
         assert not [w for w in result.warnings if "two_blackbodies" in w]
         for name in ("0.6 ahead", "0.99 oblique"):
             beta = VELOCITIES[name]
-            img, _ = render(sc, tmp_path, name.replace(" ", "_"), beta, method)
+            img, _ = pipeline_render(sc, tmp_path, name.replace(" ", "_"), beta, method)
             _, dop = rest_direction_and_d(d_obs, beta)
             xyz = sum(a[k] * planck_xyz(t / dop) for k, t in enumerate(MIX_T))
             check_pixels(img, np.ones(dop.shape, bool), xyz, f"mixed {method} {name}")
@@ -343,11 +225,11 @@ def test_a_grey_wall_lit_by_two_lamps_reflects_both_spectra(tmp_path):
     a = [y[k] / planck_xyz(t)[1] for k, t in enumerate(LAMP_T)]
     d_obs = camera_directions(cam)
     for method in ("cubemap", "direct"):
-        img, _ = render(sc, tmp_path, "rest", (0, 0, 0), method)
+        img, _ = pipeline_render(sc, tmp_path, "rest", (0, 0, 0), method)
         assert psnr(img, ref) > 30.0, method  # 64 samples of a diffuse wall: noise
         for name in ("0.6 side", "0.6 oblique"):
             beta = VELOCITIES[name]
-            img, _ = render(sc, tmp_path, name.replace(" ", "_"), beta, method)
+            img, _ = pipeline_render(sc, tmp_path, name.replace(" ", "_"), beta, method)
             d_rest, dop = rest_direction_and_d(d_obs, beta)
             sel = d_rest[..., 0] > 0.2  # the wall (rest directions toward +x)
             xyz = sum(a[k] * planck_xyz(t / dop) for k, t in enumerate(LAMP_T))
@@ -368,12 +250,12 @@ def _eevee_job(out_dir):
     d = camera_directions(cam)
     y_rest = sky_rest_luminance(ref, d)
     report = {}
-    img, result = render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
+    img, result = pipeline_render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
     report["psnr"] = psnr(img, ref)
     report["warnings"] = result.warnings
     failures = []
     for name in ("0.6 ahead", "0.99 oblique", "0.6 side"):
-        img, _ = render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
+        img, _ = pipeline_render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
         try:
             report[name] = sky_checks(img, d, VELOCITIES[name], y_rest, f"eevee {name}")
         except AssertionError as exc:
@@ -383,14 +265,7 @@ def _eevee_job(out_dir):
 
 
 def _run_eevee(tmp_path, job):
-    if ctypes.util.find_library("EGL") is None:
-        pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
-                    "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), job, str(tmp_path)],
-                          capture_output=True, text=True, timeout=600)
-    if proc.returncode != 0:
-        pytest.fail(f"Eevee subprocess exited with {proc.returncode}:\n"
-                    f"{(proc.stdout + proc.stderr)[-2000:]}")
+    eevee_job(__file__, job, tmp_path)
     return json.loads((tmp_path / "out.json").read_text())
 
 
@@ -399,51 +274,6 @@ def test_eevee_sky_bands_are_planck_at_t_over_d(tmp_path):
     report = _run_eevee(tmp_path, "eevee")
     assert report["psnr"] > 40.0
     assert not report["failures"], report["failures"]
-
-
-EEVEE_MIX_T = (3500.0, 10000.0)
-PLAIN_T = 5900.0
-
-
-def eevee_mixed_scene():
-    """A sphere around the camera: above latitude −30° one material mixing 3 500 K and
-    10 000 K emission by a Mix Shader whose factor is f = (1 + z)/2 of the normalised position
-    (so f is known in every rest-frame direction), below it a plain 5 900 K emission."""
-    sc, cam = _scene("BLENDER_EEVEE", samples=2)
-    m = bpy.data.materials.new("mix_3500_10000")
-    nt = m.node_tree
-    nt.nodes.clear()
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    mix = nt.nodes.new("ShaderNodeMixShader")
-    mix.name = "Mix"
-    geo = nt.nodes.new("ShaderNodeNewGeometry")
-    norm = nt.nodes.new("ShaderNodeVectorMath")
-    norm.operation = "NORMALIZE"
-    sep = nt.nodes.new("ShaderNodeSeparateXYZ")
-    fac = nt.nodes.new("ShaderNodeMath")
-    fac.operation = "MULTIPLY_ADD"
-    fac.inputs[1].default_value = 0.5
-    fac.inputs[2].default_value = 0.5
-    nt.links.new(geo.outputs["Position"], norm.inputs[0])
-    nt.links.new(norm.outputs["Vector"], sep.inputs[0])
-    nt.links.new(sep.outputs["Z"], fac.inputs[0])
-    nt.links.new(fac.outputs[0], mix.inputs["Fac"])
-    for k, t in enumerate(EEVEE_MIX_T):
-        em = nt.nodes.new("ShaderNodeEmission")
-        em.name = f"E{int(t)}"
-        bb = nt.nodes.new("ShaderNodeBlackbody")
-        bb.inputs[0].default_value = t
-        em.inputs["Strength"].default_value = 1.0
-        nt.links.new(bb.outputs[0], em.inputs["Color"])
-        nt.links.new(em.outputs[0], mix.inputs[1 + k])
-    nt.links.new(mix.outputs[0], out.inputs["Surface"])
-    ob = _sphere("sky")
-    ob.data.materials.append(m)
-    ob.data.materials.append(scene_kit.emission_material("plain", PLAIN_T, strength=1.0))
-    for p in ob.data.polygons:
-        lat = math.asin(max(-1.0, min(1.0, p.center.z / p.center.length)))
-        p.material_index = 1 if lat < -LAT_EDGE else 0
-    return sc, cam
 
 
 def _mix_luminance(sc, out_dir, name, value):
@@ -502,17 +332,17 @@ def _eevee_mixed_job(out_dir):
     nt = bpy.data.materials["mix_3500_10000"].node_tree
     before = (len(nt.nodes), len(nt.links), len(sc.view_layers[0].aovs),
               [nt.nodes[f"E{int(t)}"].inputs["Strength"].default_value for t in EEVEE_MIX_T])
-    from test_capture import scene_settings  # what a capture must leave as it found it
-    settings = scene_settings(sc)
+    settings = scene_settings(sc)  # what a capture must leave as it found it
     report = {"y_mix": y_mix, "y_plain": y_plain}
-    img, result = render(sc, out_dir, "rest", (0, 0, 0), "cubemap", face_size=32)
+    img, result = pipeline_render(sc, out_dir, "rest", (0, 0, 0), "cubemap", face_size=32)
     report["psnr"] = psnr(img, ref)
     report["warnings"] = result.warnings
     failures = []
     for name in ("0 rest",) + EEVEE_MIX_VELOCITIES:
         beta = (0, 0, 0) if name == "0 rest" else VELOCITIES[name]
         if name != "0 rest":
-            img, _ = render(sc, out_dir, name.replace(" ", "_"), beta, "cubemap", face_size=32)
+            img, _ = pipeline_render(sc, out_dir, name.replace(" ", "_"), beta, "cubemap",
+                                     face_size=32)
         try:
             report[name] = eevee_mixed_checks(img, d, beta, y_mix, y_plain, f"eevee {name}")
         except AssertionError as exc:
@@ -540,9 +370,4 @@ def test_eevee_material_mixing_two_blackbodies_is_exact_seen_directly(tmp_path):
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "eevee":
-        _eevee_job(sys.argv[2])
-    elif len(sys.argv) == 3 and sys.argv[1] == "eevee_mixed":
-        _eevee_mixed_job(sys.argv[2])
-    else:
-        sys.exit("usage: test_spectral_separation.py eevee|eevee_mixed OUT_DIR")
+    jobs_main({"eevee": _eevee_job, "eevee_mixed": _eevee_mixed_job})

@@ -2,80 +2,20 @@
 reload safety with and without the extension, and keyframed velocity through the command line.
 
 Each Blender session runs in a subprocess (a fresh bpy, like a new Blender): the scripts below
-print one ``REPORT {json}`` line that the tests check.  Scenes are tiny (32×24 output, 16 px
+(:func:`support.run.run_script`, after its PRELUDE) print one ``REPORT {json}`` line that the
+tests check.  Scenes are tiny (32×24 output, 16 px
 cube faces, 1 sample, Cycles).
 """
 
-import json
 import math
-import os
 import re
 import shutil
-import subprocess
-import sys
-import textwrap
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
-PRELUDE = '''
-import json, math, os, sys
-import numpy as np
-import bpy
-
-def report(**kw):
-    print("REPORT " + json.dumps(kw), flush=True)
-
-def read_rgb(path):
-    from starbow.addon.core import exr
-    ch, _ = exr.read_exr(str(path))
-    return np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
-
-def exr_output(scene):
-    # 5.2/5.3 default to the GPU compositor, which headless prints EGL errors on stderr.
-    scene.render.compositor_device = "CPU"
-    ims = scene.render.image_settings
-    ims.media_type = "IMAGE"
-    ims.file_format = "OPEN_EXR"
-    ims.color_depth = "32"
-
-def f12(scene, path):
-    """What F12 gives with the scene's own compositor (no Starbow Python involved)."""
-    res = bpy.ops.render.render(scene=scene.name)
-    assert "FINISHED" in res, res
-    bpy.data.images["Render Result"].save_render(filepath=str(path), scene=scene)
-    return read_rgb(path)
-
-def op_error(fn):
-    """Run an operator that must fail; return its one-line message and its result."""
-    try:
-        return "no error", sorted(fn())
-    except RuntimeError as e:
-        return str(e), "raised"
-'''
-
-
-def run_script(tmp_path, name, code, *args, timeout=300, env=None):
-    script = tmp_path / f"{name}.py"
-    script.write_text(PRELUDE + textwrap.dedent(code))
-    p = subprocess.run([sys.executable, str(script), *map(str, args)], capture_output=True,
-                       text=True, timeout=timeout, cwd=str(tmp_path),
-                       env=dict(os.environ, **(env or {})))
-    assert p.returncode == 0, p.stdout[-3000:] + "\n" + p.stderr[-3000:]
-    line = [l for l in p.stdout.splitlines() if l.startswith("REPORT ")][-1]
-    return json.loads(line[len("REPORT "):]), p
-
-
-@pytest.fixture(scope="module")
-def scenes(tmp_path_factory):
-    d = tmp_path_factory.mktemp("ui_scenes")
-    p = subprocess.run([sys.executable, str(ROOT / "tests/helpers/make_scenes.py"), str(d)],
-                       capture_output=True, text=True, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    return d
+from support.images import read_rgb
+from support.run import gpu_compositor_probe, run_script, starbow
 
 
 # ---------------------------------------------------------------------------------------------
@@ -705,14 +645,12 @@ report(ok=True)
 
 
 def test_cli_render_follows_keyframed_velocity(scenes, tmp_path):
-    from starbow.addon.core import colorspaces, exr, spectra
+    from starbow.addon.core import colorspaces, spectra
 
     run_script(tmp_path, "keyed", KEYED_SCENE, scenes / "sky.blend", tmp_path / "keyed.blend")
     out = tmp_path / "out" / "k_####.exr"
-    p = subprocess.run([sys.executable, "-m", "starbow.addon.app.cli", "render",
-                        str(tmp_path / "keyed.blend"), "--output", str(out), "--frames", "1-2",
-                        "--face-size", "16", "--samples", "1"],
-                       capture_output=True, text=True, timeout=300)
+    p = starbow("render", tmp_path / "keyed.blend", "--output", out, "--frames", "1-2",
+                "--face-size", "16", "--samples", "1", timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     betas = {}
     for m in re.finditer(r"frame (\d+): β = \(([-\d.]+), ([-\d.]+), ([-\d.]+)\)", p.stderr):
@@ -722,8 +660,7 @@ def test_cli_render_follows_keyframed_velocity(scenes, tmp_path):
     for f in (1, 2):
         t = f / 3  # keys at frames 0 and 3
         assert betas[f] == pytest.approx([0.3 * t, 0.6 * smoothstep(t), 0.0], abs=1e-4), f
-        ch, _ = exr.read_exr(str(tmp_path / "out" / f"k_000{f}.exr"))
-        rgb = np.stack([ch[c] for c in "RGB"], axis=-1).astype(np.float64)
+        rgb = read_rgb(tmp_path / "out" / f"k_000{f}.exr")
         centre[f] = rgb[11:13, 15:17].mean(axis=(0, 1))  # the 2×2 pixels round the centre
     # The centre looks along +Y; in a uniform 5900 K sky it sees Planck(5900 K / D) with
     # D = γ (1 − β·ŷ), whatever the aberration: the ratio of the two frames per channel is
@@ -760,17 +697,7 @@ def test_gpu_compositor_evaluates_the_same_tree(session):
     (here Mesa's llvmpipe) gives the CPU's image.  Skipped only where a Starbow-free probe
     (tests/helpers/gpu_probe.py) finds no GPU compositor device."""
     _, _, tmp, out = session
-    probe = subprocess.run([sys.executable, str(ROOT / "tests/helpers/gpu_probe.py"), str(out)],
-                           capture_output=True, text=True, timeout=300, cwd=str(tmp))
-    if "GPU USABLE" not in probe.stdout:
-        pytest.skip("capability absent: Blender's GPU compositor device cannot render here "
-                    f"(probe exit {probe.returncode}: {(probe.stdout + probe.stderr)[-300:]})")
-    script = tmp / "gpu.py"
-    script.write_text(PRELUDE + textwrap.dedent(GPU))
-    p = subprocess.run([sys.executable, str(script), str(tmp / "saved.blend"), str(out)],
-                       capture_output=True, text=True, timeout=300, cwd=str(tmp))
-    lines = [l for l in p.stdout.splitlines() if l.startswith("REPORT ")]
-    assert p.returncode == 0 and lines, (p.stderr or p.stdout)[-2000:]
-    r = json.loads(lines[-1][len("REPORT "):])
+    gpu_compositor_probe(out)
+    r, _ = run_script(tmp, "gpu", GPU, tmp / "saved.blend", out)
     assert r["gpu_max"] > 0.05
     assert r["diff"] < 1e-4

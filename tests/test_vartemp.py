@@ -10,31 +10,11 @@ from starbow.addon.core import lut, vartemp
 
 colour = pytest.importorskip("colour")
 
-_CMF = colour.MSDS_CMFS["CIE 1931 2 Degree Standard Observer"].copy().align(
-    colour.SpectralShape(360, 830, 1))
-_LAM = _CMF.wavelengths * 1e-9
-_H, _C, _K = 6.62607015e-34, 2.99792458e8, 1.380649e-23
-BT709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
-
-
-def planck_xyz(t):
-    t = np.asarray(t, dtype=np.float64)[..., None]
-    with np.errstate(over="ignore"):
-        b = 2 * _H * _C ** 2 / _LAM ** 5 / np.expm1(_H * _C / (_LAM * _K * t))
-    return b @ _CMF.values
+from support.references import BT709, planck_xyz, rgb_to_xyz, uv  # noqa: E402  (colour-science)
 
 
 def to_rgb(xyz):
     return colour.XYZ_to_RGB(xyz, BT709)
-
-
-def to_xyz(rgb):
-    return colour.RGB_to_XYZ(rgb, BT709)
-
-
-def uv(xyz):
-    d = xyz[..., 0] + 15 * xyz[..., 1] + 3 * xyz[..., 2]
-    return np.stack([4 * xyz[..., 0] / d, 9 * xyz[..., 1] / d], axis=-1)
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +32,9 @@ def test_a_varying_blackbody_is_observed_as_planck_at_t_over_d(table):
     beta = rng.uniform(-0.99, 0.99, 500)
     d = 1 / np.sqrt(1 - beta ** 2) * (1 - beta * rng.uniform(-1, 1, 500))
     c = to_rgb(planck_xyz(t)) * rng.uniform(0.1, 10, 500)[:, None]  # any strength
-    out = to_xyz(table.apply(c, _weighted(c, t, table), d))
-    ref = planck_xyz(t / d) * (to_xyz(c)[:, 1] / planck_xyz(t)[:, 1])[:, None]
-    keep = ref[:, 1] > 1e-4 * to_xyz(c)[:, 1]
+    out = rgb_to_xyz(table.apply(c, _weighted(c, t, table), d))
+    ref = planck_xyz(t / d) * (rgb_to_xyz(c)[:, 1] / planck_xyz(t)[:, 1])[:, None]
+    keep = ref[:, 1] > 1e-4 * rgb_to_xyz(c)[:, 1]
     assert keep.sum() > 300
     assert np.abs(uv(out[keep]) - uv(ref[keep])).max() < 1e-4
     assert np.abs(out[keep, 1] / ref[keep, 1] - 1).max() < 1e-3

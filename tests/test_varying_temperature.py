@@ -5,35 +5,34 @@ addon/core/vartemp.py).
 Scene (tiny: 32 × 32 pixels, a 90° camera at the origin looking along +x): one UV sphere of
 radius 20 around the camera, Emission(Blackbody(T)) with
 ``T = MapRange(normalize(position).z, −1…1 → 2500…10000 K)``: every direction has its own
-temperature, ``T(d) = 6250 + 3750 d_z``.
+temperature, ``T(d) = 6250 + 3750 d_z`` (:func:`support.spectral_scenes.lava_scene`).
 
 References are independent of Starbow's code: the temperature of a pixel comes from the scene's
 definition and the pixel's rest-frame direction (aberration written out in
-tests/test_spectral_separation.py), the observed colour is Planck(T/D) integrated against
+tests/support/references.py), the observed colour is Planck(T/D) integrated against
 colour-science's CIE 1931 CMFs, scaled by the rest luminance measured on an ordinary render.
 Eevee runs in a subprocess (this file as a script).
 """
 
-import ctypes.util
 import json
 import math
-import os
-import subprocess
-import sys
 
+import bpy
 import numpy as np
 import pytest
 
-bpy = pytest.importorskip("bpy")
-colour = pytest.importorskip("colour")
-OpenEXR = pytest.importorskip("OpenEXR")
+pytest.importorskip("colour")  # colour-science: the references (support.references) need it
 
-import conftest  # noqa: E402,F401
-import test_spectral_separation as sep  # noqa: E402  (the shared independent references)
 from starbow.addon.blender import capture, pipeline, scene_analysis  # noqa: E402
 from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
+from support import compositor_harness as harness  # noqa: E402
+from support.images import psnr, read_rgb  # noqa: E402
+from support.references import (check_pixels, planck_xyz, rest_direction_and_d,  # noqa: E402
+                                 rgb_to_xyz)
+from support.run import eevee_job, jobs_main, run_script  # noqa: E402
+from support.spectral_scenes import (T_HI, T_LO, camera_directions, lava_scene,  # noqa: E402
+                                     ordinary_render, pipeline_render)
 
-T_LO, T_HI = 2500.0, 10000.0
 VELOCITIES = {
     "0.3 ahead": (0.3, 0.0, 0.0),
     "0.3 side": (0.0, 0.3, 0.0),
@@ -50,44 +49,11 @@ def scene_temperature(d):
     return T_LO + (T_HI - T_LO) * (np.clip(d[..., 2], -1, 1) + 1) / 2
 
 
-def lava_material():
-    m = bpy.data.materials.new("lava")
-    nt = m.node_tree
-    for n in list(nt.nodes):
-        nt.nodes.remove(n)
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    em = nt.nodes.new("ShaderNodeEmission")
-    bb = nt.nodes.new("ShaderNodeBlackbody")
-    geo = nt.nodes.new("ShaderNodeNewGeometry")
-    nrm = nt.nodes.new("ShaderNodeVectorMath")
-    nrm.operation = "NORMALIZE"
-    sxyz = nt.nodes.new("ShaderNodeSeparateXYZ")
-    mr = nt.nodes.new("ShaderNodeMapRange")
-    for k, v in (("From Min", -1.0), ("From Max", 1.0), ("To Min", T_LO), ("To Max", T_HI)):
-        mr.inputs[k].default_value = v
-    nt.links.new(geo.outputs["Position"], nrm.inputs[0])
-    nt.links.new(nrm.outputs[0], sxyz.inputs[0])
-    nt.links.new(sxyz.outputs["Z"], mr.inputs["Value"])
-    nt.links.new(mr.outputs["Result"], bb.inputs["Temperature"])
-    nt.links.new(bb.outputs[0], em.inputs["Color"])
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
-    return m
-
-
-def lava_scene(engine="CYCLES"):
-    sc, cam = sep._scene(engine)
-    bpy.ops.mesh.primitive_uv_sphere_add(radius=20, segments=32, ring_count=16)
-    ob = bpy.context.object
-    ob.name = "lava"
-    ob.data.materials.append(lava_material())
-    return sc, cam
-
-
 def lava_checks(img, d_obs, beta, y_rest, what):
-    d_rest, dop = sep.rest_direction_and_d(d_obs, beta)
+    d_rest, dop = rest_direction_and_d(d_obs, beta)
     t = scene_temperature(d_rest)
-    xyz = sep.planck_xyz(t / dop) * (y_rest / sep.planck_xyz(t)[..., 1])[..., None]
-    return sep.check_pixels(img, np.ones(dop.shape, bool), xyz, what)
+    xyz = planck_xyz(t / dop) * (y_rest / planck_xyz(t)[..., 1])[..., None]
+    return check_pixels(img, np.ones(dop.shape, bool), xyz, what)
 
 
 def scene_fingerprint():
@@ -103,9 +69,9 @@ def lava(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lava")
     sc, cam = lava_scene()
     sc.frame_set(1)
-    ref = sep.ordinary_render(sc, tmp / "ordinary.exr")
-    y = sep.rgb_to_xyz(ref)[..., 1]
-    return dict(scene=sc, tmp=tmp, ref=ref, d=sep.camera_directions(cam),
+    ref = ordinary_render(sc, tmp / "ordinary.exr")
+    y = rgb_to_xyz(ref)[..., 1]
+    return dict(scene=sc, tmp=tmp, ref=ref, d=camera_directions(cam),
                 y_rest=float(np.median(y)), y_spread=float(np.ptp(y) / np.median(y)),
                 before=scene_fingerprint())
 
@@ -124,8 +90,8 @@ def test_blenders_blackbody_has_constant_luminance(lava):
 
 @pytest.mark.parametrize("method", ["cubemap", "direct"])
 def test_at_rest_the_channels_add_up_and_the_scene_is_restored(lava, method):
-    img, result = sep.render(lava["scene"], lava["tmp"], "rest", (0, 0, 0), method)
-    assert sep.psnr(img, lava["ref"]) > (40.0 if method == "direct" else 34.0)
+    img, result = pipeline_render(lava["scene"], lava["tmp"], "rest", (0, 0, 0), method)
+    assert psnr(img, lava["ref"]) > (40.0 if method == "direct" else 34.0)
     assert not result.warnings
     lava_checks(img, lava["d"], (0, 0, 0), lava["y_rest"], f"{method} rest")
     assert scene_fingerprint() == lava["before"]
@@ -135,7 +101,7 @@ def test_at_rest_the_channels_add_up_and_the_scene_is_restored(lava, method):
 @pytest.mark.parametrize("name", list(VELOCITIES))
 def test_every_pixel_is_planck_at_its_own_t_over_d(lava, name, method):
     beta = VELOCITIES[name]
-    img, _ = sep.render(lava["scene"], lava["tmp"], name.replace(" ", "_"), beta, method)
+    img, _ = pipeline_render(lava["scene"], lava["tmp"], name.replace(" ", "_"), beta, method)
     lava_checks(img, lava["d"], beta, lava["y_rest"], f"{method} {name}")
 
 
@@ -146,7 +112,7 @@ def test_the_adaptive_capture_keeps_each_pixels_temperature(lava, name):
     result = pipeline.render_frame(lava["scene"], 1, str(path), pipeline.FrameSettings(
         method="cubemap", capture="adaptive", velocity=beta, cache_dir=str(lava["tmp"] / "ac")))
     assert not result.warnings
-    lava_checks(sep.read_rgb(path), lava["d"], beta, lava["y_rest"], f"adaptive {name}")
+    lava_checks(read_rgb(path), lava["d"], beta, lava["y_rest"], f"adaptive {name}")
 
 
 def test_the_map_keeps_the_varying_passes(lava, tmp_path):
@@ -229,9 +195,9 @@ def test_bounced_light_is_split_by_temperature_with_a_warning_naming_the_error(t
     np.testing.assert_allclose(rmap.basis_sum(), rmap.combined, rtol=1e-5, atol=1e-5)
     # The channels add up to the ordinary render (64 spp: the split changes the noise).
     sc.cycles.samples = 64
-    ref = sep.ordinary_render(sc, tmp_path / "o.exr")
-    img, result = sep.render(sc, tmp_path, "rest", (0, 0, 0), "direct")
-    assert sep.psnr(img, ref) > 30.0
+    ref = ordinary_render(sc, tmp_path / "o.exr")
+    img, result = pipeline_render(sc, tmp_path, "rest", (0, 0, 0), "direct")
+    assert psnr(img, ref) > 30.0
     assert abs(img.mean() / ref.mean() - 1) < 0.01
 
 
@@ -256,19 +222,19 @@ def _synthetic_varying(width=128, height=64):
 @pytest.mark.parametrize("beta", [(0.0, 0.0, 0.0), (0.3, 0.0, 0.2), (0.0, -0.9, 0.1),
                                   (0.0, 0.0, 0.99)])
 def test_the_lens_group_is_the_numpy_reference(tmp_path, beta):
-    import test_lens_nodes as tln
     from starbow.addon.core import lut as lut_mod
     from starbow.addon.core import remap, vartemp
     from starbow.addon.core.camera import CameraModel
     from starbow.node_groups import images, lens
 
-    camera = CameraModel(96, 48, projection="EQUIRECT", rotation=tln.euler_matrix(1.3, 0.2, 0.7))
-    maps = tln.make_maps(1)
+    camera = CameraModel(96, 48, projection="EQUIRECT",
+                         rotation=harness.euler_matrix(1.3, 0.2, 0.7))
+    maps = harness.make_maps(1)
     lut = lut_mod.build_lut([5900.0], size=257)
     table = vartemp.build_planck_table()
     colour_, weighted = _synthetic_varying()
     group = lens.build_lens_group(1, varying=True)
-    comp = tln.Compositor(camera.width, camera.height)
+    comp = harness.Compositor(camera.width, camera.height)
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
@@ -292,26 +258,26 @@ def test_the_lens_group_is_the_numpy_reference(tmp_path, beta):
                                    table=table)
     no_var = remap.relativistic_image(maps, camera, beta, lut)
     assert np.abs(ref - no_var).max() > 0.1 * np.abs(ref).max()  # the varying light counts
-    err = tln.rel_error(got[..., :3], ref)
+    err = harness.rel_error(got[..., :3], ref)
     assert err < 5e-4, f"max relative error {err:.3g}"
 
 
 @pytest.mark.parametrize("beta", [(0.0, 0.0, 0.0), (0.0, -0.9, 0.1), (0.6, 0.0, 0.6)])
 def test_the_doppler_group_is_the_numpy_reference(tmp_path, beta):
     """The direct method's group: images at the output's pixels, D from each pixel's ray."""
-    import test_lens_nodes as tln
     from starbow.addon.core import lut as lut_mod
     from starbow.addon.core import optics, vartemp
     from starbow.addon.core.camera import CameraModel
     from starbow.node_groups import doppler, images
 
-    camera = CameraModel(96, 48, projection="EQUIRECT", rotation=tln.euler_matrix(0.4, 0.1, 1.1))
-    maps = tln.make_maps(1, 96, 48)
+    camera = CameraModel(96, 48, projection="EQUIRECT",
+                         rotation=harness.euler_matrix(0.4, 0.1, 1.1))
+    maps = harness.make_maps(1, 96, 48)
     lut = lut_mod.build_lut([5900.0], size=257)
     table = vartemp.build_planck_table()
     colour_, weighted = _synthetic_varying(96, 48)  # already at the output's pixels
     group = doppler.build_doppler_group(1, varying=True)
-    comp = tln.Compositor(camera.width, camera.height)
+    comp = harness.Compositor(camera.width, camera.height)
     try:
         node = comp.node("CompositorNodeGroup")
         node.node_tree = group
@@ -331,7 +297,7 @@ def test_the_doppler_group_is_the_numpy_reference(tmp_path, beta):
         bpy.data.node_groups.remove(group)
     dop = optics.doppler_factor(camera.world_directions(), beta)
     ref = lut.apply(maps[0][None], dop) + table.apply(colour_, weighted[..., 0], dop)
-    err = tln.rel_error(got[..., :3], ref)
+    err = harness.rel_error(got[..., :3], ref)
     assert err < 5e-4, f"max relative error {err:.3g}"
 
 
@@ -341,12 +307,11 @@ def test_the_doppler_group_is_the_numpy_reference(tmp_path, beta):
 
 SETUP = """
 import starbow
-sys.path.insert(0, sys.argv[2])
-import test_varying_temperature as vt
 from starbow.addon.blender import pipeline
+from support.spectral_scenes import lava_scene
 out = sys.argv[1]
 starbow.register()
-sc, cam = vt.lava_scene()
+sc, cam = lava_scene()
 bpy.ops.wm.save_as_mainfile(filepath=os.path.join(out, "lava.blend"))
 sc = bpy.context.scene
 cam = sc.camera
@@ -370,8 +335,7 @@ report(**r)
 
 
 def test_the_set_up_compositor_shifts_each_pixel_by_its_own_temperature(tmp_path):
-    import test_ui
-    r, _ = test_ui.run_script(tmp_path, "setup", SETUP, tmp_path, os.path.dirname(__file__))
+    r, _ = run_script(tmp_path, "setup", SETUP, tmp_path)
     assert r["setup"] == ["FINISHED"] and r["remove"] == ["FINISHED"]
     assert r["linked"] == [True, True, True] and r["table_packed"]
     assert r["f12_vs_pipeline"] < 1e-4, r
@@ -386,13 +350,13 @@ def _eevee_job(out_dir):
     out_dir = Path(out_dir)
     sc, cam = lava_scene("BLENDER_EEVEE")
     sc.frame_set(1)
-    ref = sep.ordinary_render(sc, out_dir / "ordinary.exr")
-    d = sep.camera_directions(cam)
-    y_rest = float(np.median(sep.rgb_to_xyz(ref)[..., 1]))
-    img, result = sep.render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
-    report = {"psnr": sep.psnr(img, ref), "warnings": result.warnings, "failures": []}
+    ref = ordinary_render(sc, out_dir / "ordinary.exr")
+    d = camera_directions(cam)
+    y_rest = float(np.median(rgb_to_xyz(ref)[..., 1]))
+    img, result = pipeline_render(sc, out_dir, "rest", (0, 0, 0), "cubemap")
+    report = {"psnr": psnr(img, ref), "warnings": result.warnings, "failures": []}
     for name in ("0.3 side", "0.9 ahead", "0.9 oblique"):
-        img, _ = sep.render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
+        img, _ = pipeline_render(sc, out_dir, name.replace(" ", "_"), VELOCITIES[name], "cubemap")
         try:
             report[name] = lava_checks(img, d, VELOCITIES[name], y_rest, f"eevee {name}")
         except AssertionError as exc:
@@ -402,21 +366,11 @@ def _eevee_job(out_dir):
 
 @pytest.mark.eevee
 def test_eevee_every_pixel_is_planck_at_its_own_t_over_d(tmp_path):
-    if ctypes.util.find_library("EGL") is None:
-        pytest.fail("Eevee needs Mesa's EGL (libEGL not found): "
-                    "apt install libegl1 libegl-mesa0 libgl1-mesa-dri")
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__), "eevee", str(tmp_path)],
-                          capture_output=True, text=True, timeout=600)
-    if proc.returncode != 0:
-        pytest.fail(f"Eevee subprocess exited with {proc.returncode}:\n"
-                    f"{(proc.stdout + proc.stderr)[-2000:]}")
+    eevee_job(__file__, "eevee", tmp_path)
     report = json.loads((tmp_path / "out.json").read_text())
     assert report["psnr"] > 34.0, report
     assert not report["failures"], report["failures"]
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "eevee":
-        _eevee_job(sys.argv[2])
-    else:
-        sys.exit("usage: test_varying_temperature.py eevee OUT_DIR")
+    jobs_main({"eevee": _eevee_job})
