@@ -19,6 +19,7 @@ import tempfile
 
 import bpy
 
+from ..core.files import atomic_write, map_file_name, map_file_prefix
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from . import capture, compat, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
@@ -278,11 +279,11 @@ def cache_dir_for(scene=None):
 
 
 def _entry_name(frame, key):
-    return f"{_entry_prefix(frame)}{key[:24]}.exr"
+    return map_file_name("frame", frame, key, key_chars=24)
 
 
 def _entry_prefix(frame):
-    return "frame_static_" if frame is None else f"frame_{int(frame):05d}_"
+    return map_file_prefix("frame", frame=frame)
 
 
 #: Cached maps kept per frame (the most recently used ones).
@@ -415,9 +416,7 @@ def remember_state(scene, rmap):
     if os.path.exists(dest):
         return
     try:
-        tmp = dest + ".tmp"
-        shutil.copyfile(info["path"], tmp)
-        os.replace(tmp, dest)
+        atomic_write(dest, lambda tmp: shutil.copyfile(info["path"], tmp))
     except OSError:
         return  # a cache is an optimisation: never fail a frame over it
     # The copy carries the old key in its header: record the new one beside it.

@@ -50,11 +50,12 @@ from __future__ import annotations
 import contextlib
 import io
 import os
-import secrets
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 import numpy as np
+
+from .files import atomic_write
 
 __all__ = [
     "Attribute",
@@ -402,57 +403,15 @@ def write_exr(
     except RuntimeError as exc:
         raise ValueError(f"{path}: OpenEXR refuses the image "
                          f"({' '.join(str(exc).split()) or 'error'})") from None
-    _atomic_write(path, image.write, fsync)
 
-
-def _atomic_write(path: str, write_to, fsync: bool) -> None:
-    """``write_to(temporary path)``, then :func:`os.replace` onto ``path``; never leave debris."""
-    directory = os.path.dirname(os.path.abspath(path))
-    base = os.path.basename(path)
-    while True:
-        tmp = os.path.join(directory, f".{base}.{secrets.token_hex(6)}.tmp")
+    def write_to(tmp):
         try:
-            # Create it ourselves (0o666: the umask applies as for any new file; O_EXCL: the
-            # name is ours); OpenEXR then truncates and fills it, keeping the mode.
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
-                         0o666)
-            break
-        except FileExistsError:
-            continue
-    os.close(fd)
-    try:
-        try:
-            write_to(tmp)
+            image.write(tmp)
         except RuntimeError as exc:  # the library reports I/O failures as RuntimeError
             raise OSError(f"{path}: cannot write the OpenEXR file "
                           f"({str(exc).splitlines()[0] if str(exc) else 'error'})") from None
-        if fsync:
-            fd = os.open(tmp, os.O_RDONLY | getattr(os, "O_BINARY", 0))
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-        os.replace(tmp, path)
-        if fsync and hasattr(os, "O_DIRECTORY"):
-            _fsync_directory(directory)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
-
-def _fsync_directory(directory: str) -> None:
-    """Persist the rename itself (POSIX); failures here are not errors of the write."""
-    try:
-        dfd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:
-        pass
-    finally:
-        os.close(dfd)
+    atomic_write(path, write_to, fsync=fsync)
 
 
 # --------------------------------------------------------------------------------------------
