@@ -13,15 +13,16 @@ setting it touches restored.
 from __future__ import annotations
 
 import os
-import tempfile
 import time
+from dataclasses import dataclass
 
 import bpy
 import numpy as np
 
 from ..core import vartemp
 from ..core.errors import StarbowError
-from ..core.settings import temp_prefix
+from ..core.files import atomic_write
+from ..core.radiance_map import LAYER
 from ...node_groups import images as node_images
 from ...node_groups import lens
 from ...node_groups.toolkit import set_inputs
@@ -29,9 +30,8 @@ from . import camera_bridge, compat
 from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
-__all__ = ["Compositor", "lens_compositor", "rgb_basis", "feed_rgb_table", "feed_varying",
-           "write_composite"]
-
+__all__ = ["Compositor", "KeptLens", "lens_compositor", "rgb_basis", "feed_rgb_table",
+           "feed_varying", "feed_planck_table", "write_composite"]
 
 
 class Compositor:
@@ -142,48 +142,120 @@ class Compositor:
         self._groups_before = None
 
 
+def feed_planck_table(comp, name, *, pack=False, label=None):
+    """Feed the Planck table of the file's working space (:mod:`..core.vartemp`) to the
+    *Varying Temperature* panel's ``Planck Table`` input and set its range; returns the image."""
+    table = vartemp.build_planck_table(compat.working_space())
+    # to_image_rows() is in Blender's row order (bottom first); new_float_image takes top first.
+    img = comp.own(node_images.new_float_image(name, table.to_image_rows()[::-1], pack=pack))
+    comp.feed("Planck Table", img, label=label)
+    set_inputs(comp.node, {"Planck log T min": table.log_t_min,
+                           "Planck log T max": table.log_t_max})
+    return img
+
+
 def feed_varying(comp, varying, prefix):
     """Feed the *Varying Temperature* panel: ``varying = (colour, Y·lnT)`` images and the
-    Planck table of the file's working space (:mod:`..core.vartemp`)."""
-    table = vartemp.build_planck_table(compat.working_space())
+    Planck table (:func:`feed_planck_table`), named ``<prefix> Varying`` and so on."""
     colour, weighted = varying
     comp.feed_array("Varying", f"{prefix} Varying", colour)
     comp.feed_array("Varying Log T", f"{prefix} Varying Log T",
                     np.repeat(np.asarray(weighted)[..., :1], 3, axis=-1))
-    # to_image_rows() is in Blender's row order (bottom first); feed_array flips top-first.
-    comp.feed_array("Planck Table", f"{prefix} Planck Table", table.to_image_rows()[::-1])
-    set_inputs(comp.node, {"Planck log T min": table.log_t_min,
-                           "Planck log T max": table.log_t_max})
+    feed_planck_table(comp, f"{prefix} Planck Table")
 
 
-def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None):
-    """A temporary compositor running the Starbow Lens on ``rmap``'s basis maps.
+@dataclass(frozen=True)
+class KeptLens:
+    """A lens compositor that stays in the file (Set Up Relativistic Compositor's), for
+    :func:`lens_compositor`: the map is read from its file, the group and node are named, the
+    images are named ``<what> (<scene>)`` and (but the map) packed, their nodes labelled."""
+
+    map_path: str  # the radiance-map file (multilayer, layer ``Starbow``)
+    scene_name: str
+    group_name: str
+    node_name: str
+
+
+def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=None):
+    """A compositor running the Starbow Lens on ``rmap``'s basis maps.
 
     The inputs that do not change within a frame are set (maps, canvas, LUT image, with
     ``rgb`` (:class:`.frame.RGBChoice`) of the spectral model the RGB table image, and the
     varying-temperature map and table where ``rmap`` has them); the look (camera, β, effects,
     RGB model) is set per frame with :func:`..node_groups.lens.set_lens_inputs`.
+
+    Without ``kept`` it is a frame's, temporary (:meth:`Compositor.remove` it): the maps are
+    images made from ``rmap``'s arrays.  With ``kept`` (:class:`KeptLens`) it is set-up's: one
+    Image node reads every pass of the map file ``kept.map_path``; :meth:`Compositor.keep` it.
     """
     names = rmap.names()
     basis = rgb_basis(rgb)
     varying = getattr(rmap, "varying", None)
+    group_name = {} if kept is None else {"name": kept.group_name}
     comp = Compositor(name, lambda: lens.build_lens_group(
-        len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
-        rgb_basis=basis, varying=varying is not None))
+        len(names), **group_name, basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
+        rgb_basis=basis, varying=varying is not None),
+        node_name=None if kept is None else kept.node_name)
+    suffix = "" if kept is None else f" ({kept.scene_name})"
+    pack = kept is not None
+
+    def label(text):
+        return None if kept is None else text
+
     try:
-        for n, m in zip(names, rmap.basis):
-            comp.feed_array(n, f"Starbow Map {n}", m)
-        if varying is not None:
-            feed_varying(comp, varying, "Starbow Map")
-        w, h = camera_bridge.render_size(scene)
-        comp.feed("Canvas", comp.own(node_images.new_canvas_image(w, h, "Starbow Canvas")))
-        comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow LUT", pack=False)))
+        # This order is set-up's node layout, top to bottom (frames' nodes go unseen).
         if basis is not None:
-            feed_rgb_table(comp, rgb.table)
+            feed_rgb_table(comp, rgb.table, f"Starbow RGB Table{suffix}", pack=pack,
+                           label=label("Starbow RGB Table"))
+        if kept is None:
+            for n, m in zip(names, rmap.basis):
+                comp.feed_array(n, f"Starbow Map {n}", m)
+        else:
+            src = _feed_map_file(comp, kept, names)
+        w, h = camera_bridge.render_size(scene)
+        canvas = node_images.new_canvas_image(w, h, f"Starbow Canvas{suffix}")
+        comp.feed("Canvas", comp.own(canvas), label=label("Starbow Canvas"))
+        lut_img = node_images.new_lut_image(lut, f"Starbow LUT{suffix}", pack=pack)
+        comp.feed("LUT", comp.own(lut_img), label=label("Starbow LUT"))
+        if varying is not None and kept is None:
+            feed_varying(comp, varying, "Starbow Map")
+        elif varying is not None:  # the map file's passes, and a packed table
+            for name, socket in (("Varying", "Varying"), ("VaryingLogT", "Varying Log T")):
+                _link_pass(comp, src, name, socket, kept.map_path)
+            feed_planck_table(comp, f"Starbow Planck Table ({kept.scene_name})", pack=True,
+                              label="Starbow Planck Table")
     except BaseException:
         comp.remove()
         raise
     return comp
+
+
+def _feed_map_file(comp, kept, names):
+    """One Image node on the map file (layer ``Starbow``) feeding every basis pass; returns
+    the node."""
+    path = kept.map_path
+    img = comp.own(bpy.data.images.load(path, check_existing=False))
+    img.name = f"Starbow Map ({kept.scene_name})"
+    try:  # radiance, not colour: no view or colour-space transform, whatever the file's
+        img.colorspace_settings.name = "Non-Color"
+    except TypeError:  # pragma: no cover - a configuration without "Non-Color"
+        pass
+    if bpy.data.filepath:
+        try:
+            img.filepath = bpy.path.relpath(path)
+        except ValueError:  # another drive (Windows)
+            pass
+    src = comp.feed(names[0], img, names[0], label="Starbow Map", layer=LAYER)
+    for name in names[1:]:  # one Image node serves every pass of the map
+        _link_pass(comp, src, name, name, path)
+    return src
+
+
+def _link_pass(comp, src, name, socket, path):
+    out = src.outputs.get(name)
+    if out is None:
+        raise StarbowError(f"the map file {path} has no pass {name!r}")
+    comp.tree.links.new(out, comp.node.inputs[socket])
 
 
 def rgb_basis(rgb):
@@ -219,58 +291,48 @@ def write_composite(scene, tree, output, overlay_text=None):
     """
     r = scene.render
     ext = os.path.splitext(output)[1].lower()
-    folder = os.path.dirname(os.path.abspath(output))
-    os.makedirs(folder, exist_ok=True)
-    tmp = None  # made after the render, so it lives only while the file is saved
+    os.makedirs(os.path.dirname(os.path.abspath(output)), exist_ok=True)
     changes = Changes()
-    try:
-        with compat.compositor_only(scene, tree):
-            try:
-                changes.set(r, "use_compositing", True)
-                changes.set(r, "use_sequencer", False)
-                if overlay_text:
-                    changes.set(r, "use_stamp", True)
-                    changes.set(r, "use_stamp_note", True)
-                    changes.set(r, "stamp_note_text", overlay_text)
-                    # Legible on bright frames and at video sizes: white text on an opaque black band
-                    # (a translucent band over bright tunnel walls came out light grey), the font scaled
-                    # with the frame height (Blender's default: 12 px, 80 % grey on a 25 % black band).
-                    _, h = camera_bridge.render_size(scene)
-                    changes.set(r, "stamp_font_size", max(8, round(h / 28)))
-                    changes.set(r, "stamp_foreground", (1.0, 1.0, 1.0, 1.0))
-                    changes.set(r, "stamp_background", (0.0, 0.0, 0.0, 1.0))
-                    for k in _STAMP_FIELDS:
-                        if hasattr(r, f"use_stamp_{k}"):
-                            changes.set(r, f"use_stamp_{k}", False)
-                if ext == ".exr":
-                    set_image_format(changes, r.image_settings, media_type="IMAGE",
-                                     file_format="OPEN_EXR", color_depth="32", exr_codec="ZIP",
-                                     color_mode="RGBA")
-                else:
-                    set_image_format(changes, r.image_settings, media_type="IMAGE", file_format="PNG",
-                                     color_depth="8", color_mode="RGB")
-                t0 = time.perf_counter()
-                with quiet_blender():
-                    res = bpy.ops.render.render(scene=scene.name)
-                t1 = time.perf_counter()
-                if "FINISHED" not in res:
-                    raise StarbowError("the compositor did not finish")
-                result = bpy.data.images["Render Result"]
-                # The process and host in the name let a re-run tell an abandoned temporary
-                # (settings.clean_stale_temporaries) from one being written.
-                fd, tmp = tempfile.mkstemp(prefix=temp_prefix(), suffix=ext, dir=folder)
-                os.close(fd)
+    with compat.compositor_only(scene, tree):
+        try:
+            changes.set(r, "use_compositing", True)
+            changes.set(r, "use_sequencer", False)
+            if overlay_text:
+                changes.set(r, "use_stamp", True)
+                changes.set(r, "use_stamp_note", True)
+                changes.set(r, "stamp_note_text", overlay_text)
+                # Legible on bright frames and at video sizes: white text on an opaque black band
+                # (a translucent band over bright tunnel walls came out light grey), the font scaled
+                # with the frame height (Blender's default: 12 px, 80 % grey on a 25 % black band).
+                _, h = camera_bridge.render_size(scene)
+                changes.set(r, "stamp_font_size", max(8, round(h / 28)))
+                changes.set(r, "stamp_foreground", (1.0, 1.0, 1.0, 1.0))
+                changes.set(r, "stamp_background", (0.0, 0.0, 0.0, 1.0))
+                for k in _STAMP_FIELDS:
+                    if hasattr(r, f"use_stamp_{k}"):
+                        changes.set(r, f"use_stamp_{k}", False)
+            if ext == ".exr":
+                set_image_format(changes, r.image_settings, media_type="IMAGE",
+                                 file_format="OPEN_EXR", color_depth="32", exr_codec="ZIP",
+                                 color_mode="RGBA")
+            else:
+                set_image_format(changes, r.image_settings, media_type="IMAGE", file_format="PNG",
+                                 color_depth="8", color_mode="RGB")
+            t0 = time.perf_counter()
+            with quiet_blender():
+                res = bpy.ops.render.render(scene=scene.name)
+            t1 = time.perf_counter()
+            if "FINISHED" not in res:
+                raise StarbowError("the compositor did not finish")
+            result = bpy.data.images["Render Result"]
+
+            def save(tmp):  # the temporary is made after the render: it lives only briefly
                 with quiet_blender():
                     result.save_render(filepath=tmp, scene=scene)
                 if not os.path.getsize(tmp):
                     raise StarbowError(f"Blender wrote an empty file for {output}")
-                umask = os.umask(0)
-                os.umask(umask)
-                os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is for the temporary only
-                os.replace(tmp, output)
-                return {"composite": t1 - t0, "write": time.perf_counter() - t1}
-            finally:
-                changes.restore()
-    finally:
-        if tmp is not None and os.path.exists(tmp):
-            os.remove(tmp)
+
+            atomic_write(output, save)
+            return {"composite": t1 - t0, "write": time.perf_counter() - t1}
+        finally:
+            changes.restore()
