@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Benchmark the live preview (``addon/ui/op_live.py``) on the fly-through scene.
+"""Benchmark the live preview (``addon/blender/live.py``) on the fly-through scene.
 
 1. **Camera move → updated preview**: Live on, the frame stepped by one (the fly-through's
    camera moves every frame), then :meth:`LiveSession.tick` until the new map is written and
@@ -34,7 +34,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "sample_scenes"))
 
 import starbow  # noqa: E402
-from starbow.addon.ui import op_live  # noqa: E402
+from starbow.addon.blender import live  # noqa: E402
 
 
 def load_flythrough():
@@ -59,7 +59,7 @@ def fresh(fly, folder, engine, samples, width, height):
     scene = bpy.context.scene
     scene.render.engine = engine
     scene.render.compositor_device = "CPU"
-    op_live.clear_index()
+    live.clear_index()
     return scene, scene.camera
 
 
@@ -69,7 +69,7 @@ def bench_moves(fly, folder, engine, args):
     cam.starbow.live_samples = args.samples
     scene.frame_set(20)
     cam.starbow.live = True
-    s = op_live.session_for(scene)
+    s = live.session_for(scene)
     while s.tick() not in ("done", "cached"):  # the first map (set-up of the tree included)
         pass
     times, faces = [], None
@@ -80,7 +80,7 @@ def bench_moves(fly, folder, engine, args):
         while s.tick() not in ("done", "cached"):
             ticks += 1
         times.append(time.perf_counter() - t0)
-        faces = op_live.want_at(scene).face_size
+        faces = live.want_at(scene).face_size
     comp = statistics.median(compositor_frame(scene) for _ in range(3))
     cam.starbow.live = False
     return dict(engine=engine, face=faces, samples=args.samples,
@@ -94,8 +94,8 @@ def bench_playback(fly, folder, args):
     frames = list(range(20, 20 + args.playback_frames))
     scene.frame_set(frames[0])
     cam.starbow.live = True
-    s = op_live.session_for(scene)
-    job = op_live.RangeJob(scene, frames)
+    s = live.session_for(scene)
+    job = live.RangeJob(scene, frames)
     t0 = time.perf_counter()
     while not job.done:
         job.step()

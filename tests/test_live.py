@@ -14,7 +14,7 @@ from test_ui import run_script, scenes  # noqa: F401  (the module fixture)
 
 LIVE = r'''
 import starbow
-from starbow.addon.ui import op_live
+from starbow.addon.blender import live as op_live
 from starbow.addon.blender import compat
 from starbow.addon.core.radiance_map import RadianceMap
 starbow.register()

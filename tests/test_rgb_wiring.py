@@ -757,7 +757,7 @@ def test_camera_setting_panel_and_setup_compositor(rgb_scene, tmp_path):
 LIVE = r'''
 import starbow
 from starbow.addon.blender import compat
-from starbow.addon.ui import op_live
+from starbow.addon.blender import live as op_live
 starbow.register()
 bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
 scene = bpy.context.scene

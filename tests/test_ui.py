@@ -281,7 +281,8 @@ def test_panel_bake_and_the_limited_velocity_warning(scenes, tmp_path):
 SESSION = '''
 import starbow
 from starbow.addon.blender import camera_bridge, pipeline, props
-from starbow.addon.ui import op_render, op_setup_compositor as osc
+from starbow.addon.ui import op_render
+from starbow.addon.blender import compositor_setup as osc
 from starbow.node_groups import lens
 
 blend, out = sys.argv[1], sys.argv[2]

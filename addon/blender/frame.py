@@ -18,13 +18,14 @@ from ..core import optics
 from ..core import rgb_model
 from ..core import velocity as vel
 from ..core.errors import StarbowError
-from ..core.settings import check_engine, engine_id
+from ..core.settings import FrameSettings, check_engine, engine_id
 from . import camera_bridge, compat
 from .props import evaluate_velocity
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["FrameContext", "frame_context", "resolve_engine", "resolve_capture",
-           "resolve_face_size", "resolve_velocity", "auto_face_size", "capture_defaults",
+__all__ = ["FrameContext", "frame_context", "frame_settings", "check_scene_engine",
+           "resolve_engine", "resolve_capture", "resolve_face_size", "resolve_velocity",
+           "auto_face_size", "capture_defaults",
            "build_lut", "working_space", "black_frame_warning", "overlay_text",
            "RGBChoice", "resolve_rgb_model", "rgb_choice",
            "AUTO_FACE_MIN", "AUTO_FACE_MAX", "BLACK_RATIO"]
@@ -33,6 +34,28 @@ __all__ = ["FrameContext", "frame_context", "resolve_engine", "resolve_capture",
 def starbow_settings(cam):
     """The camera's Starbow settings (``cam.starbow``), or None where the add-on is absent."""
     return getattr(cam, "starbow", None)
+
+
+def frame_settings(cam, *, map_only=False):
+    """The :class:`~..core.settings.FrameSettings` of the camera's Starbow settings.
+
+    ``map_only``: for baking a radiance map (the radiance-map method with a full capture,
+    whatever the camera's Method and Capture say).
+    """
+    s = starbow_settings(cam)
+    if s is None:
+        return FrameSettings()
+    capture = "full" if map_only else s.capture
+    return FrameSettings(
+        method="cubemap" if map_only else s.method, capture=capture,
+        face_size=(s.face_size or None) if capture != "adaptive" else None,
+        samples=s.samples or None)
+
+
+def check_scene_engine(scene):
+    """Refuse the scene's render engine where Starbow cannot capture with it, in the
+    interface's words (:func:`..core.settings.check_engine`)."""
+    check_engine(scene.render.engine)
 
 
 def resolve_engine(scene, settings):

@@ -24,12 +24,13 @@ from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
 from . import adaptive, cache, camera_bridge, direct, frame
 from .compositor import lens_compositor
-from .frame import (black_frame_warning, capture_defaults, frame_context, resolve_capture,
-                    resolve_engine, resolve_face_size, resolve_velocity)
+from .frame import (black_frame_warning, capture_defaults, check_scene_engine, frame_context,
+                    frame_settings, resolve_capture, resolve_engine, resolve_face_size,
+                    resolve_velocity)
 from .quiet import quiet_blender
 
-__all__ = ["FrameSettings", "FrameResult", "render_frame", "bake_frame", "capture_map",
-           "load_map"]
+__all__ = ["FrameSettings", "FrameResult", "render_frame", "bake_frame", "bake_current_frame",
+           "describe_map", "capture_map", "load_map"]
 
 
 def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None):
@@ -61,6 +62,24 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
     except OSError as e:
         raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
     return rmap
+
+
+def bake_current_frame(scene, progress=None):
+    """Bake (or reuse from the cache) the radiance map of the scene's current frame with the
+    camera's settings (Bake Radiance Map, Set Up Relativistic Compositor)."""
+    cam = camera_bridge.camera_object(scene)
+    settings = frame_settings(cam, map_only=True)
+    check_scene_engine(scene)
+    return bake_frame(scene, scene.frame_current, settings, progress=progress)
+
+
+def describe_map(rmap):
+    """One line on a baked map: frame, size, bases, whether it came from the cache, its file."""
+    info = rmap.info.get("cache", {})
+    bases = ", ".join(f"{t:.0f} K" for t in rmap.temperatures)
+    where = info.get("path") or "not cached"
+    return (f"frame {rmap.frame}: {rmap.width}×{rmap.height} radiance map, bases {bases}"
+            f"{' (cached)' if info.get('hit') else ''} → {where}")
 
 
 def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):

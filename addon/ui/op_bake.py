@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import bpy
 
-from .common import Progress, bake_current_frame, busy, describe_map, one_line, run_reporting
+from ..blender.pipeline import bake_current_frame, describe_map
+from ..blender.progress import Progress
+from .common import busy, one_line, run_reporting
+
 
 class STARBOW_OT_bake(bpy.types.Operator):
     """Capture the radiance map of the current frame from the camera's position (six cube \
@@ -23,7 +26,7 @@ faces), or reuse the cached one; maps are kept in //starbow_cache/"""
         def run():
             progress = Progress(context, 1)
             try:
-                rmap = bake_current_frame(context, progress)
+                rmap = bake_current_frame(context.scene, progress)
                 msg = describe_map(rmap)
                 progress.step_done(msg)
             finally:
