@@ -30,8 +30,10 @@ Build it and render the animation with::
 import os
 import sys
 
+from bpy_extras import anim_utils
+
 if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
-    sys.path.insert(0, _HERE)  # for scene_kit and tunnel, also when loaded by path (demo)
+    sys.path.insert(0, _HERE)  # for scene_kit and tunnel, also when imported in a package (demo)
 import scene_kit  # noqa: E402
 import tunnel  # noqa: E402
 
@@ -45,8 +47,6 @@ Y_START = 0.5
 
 def _fcurve(obj, data_path, index=0):
     """The F-curve animating ``obj.<data_path>[index]`` (Blender 5 layered actions)."""
-    from bpy_extras import anim_utils
-
     ad = obj.animation_data
     bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
     return bag.fcurves.find(data_path, index=index)

@@ -6,8 +6,9 @@ imports ``bpy``, so it runs inside Blender or next to the ``bpy`` module; it is 
 extension (``sample_scenes/`` is left out of the extension's zip).
 
 The scripts in this folder find it on ``sys.path`` (``starbow python sample_scenes/X.py`` puts
-the folder there; each script also adds it itself, for when it is loaded from its file, as
-``starbow demo`` does); the tests and the benchmark add the folder themselves.
+the folder there; each script also adds it itself, for when it is imported as
+``starbow.sample_scenes.<name>``, as ``starbow demo`` does); the tests and the benchmark add
+the folder themselves.
 """
 
 import argparse

@@ -18,7 +18,7 @@ import sys
 import bpy
 
 if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
-    sys.path.insert(0, _HERE)  # for scene_kit, also when this file is loaded by path (demo)
+    sys.path.insert(0, _HERE)  # for scene_kit, also when imported as a package module (demo)
 import scene_kit  # noqa: E402
 
 LENGTH = 40.0  # tunnel length along +Y

@@ -30,7 +30,7 @@ import os
 import sys
 
 if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
-    sys.path.insert(0, _HERE)  # for its siblings, also when this file is loaded by path (demo)
+    sys.path.insert(0, _HERE)  # for its siblings, also when imported as a package module (demo)
 import penrose_terrell  # noqa: E402
 import scene_kit  # noqa: E402
 import tunnel  # noqa: E402

@@ -83,7 +83,8 @@ def test_zip_ships_only_the_extension(built_zip):
         assert infos[f"{stem}.npy"].file_size == (ROOT / f"{stem}.npy").stat().st_size, stem
     assert sum(i.file_size for n, i in infos.items() if "/rgb_jakob2019_" in n) < 6_000_000
     for banned in ("tests/", "benchmarks/", "sample_scenes/", "tools/", ".ci/", ".venv/",
-                   "dist/", "pyproject.toml", "setup.sh", "constraints.txt"):
+                   "dist/", "pyproject.toml", "setup.sh", "constraints.txt",
+                   "addon/app/demo.py"):  # the demo needs sample_scenes/: out with them
         assert not any(n.startswith(banned) for n in names), banned
     assert not any("__pycache__" in n for n in names)
 

@@ -4,18 +4,22 @@ Reads the sources (no imports), so it holds for every module, including those th
 Layers, lowest first: ``addon/core`` (pure numpy: physics, colour, settings) < ``node_groups``
 (compositor group builders) < ``addon/blender`` (Blender glue) < ``addon/ui`` (operators,
 panel) < ``addon/registration`` < ``addon/app`` (entry points) < the extension's
-``__init__``.  A module may import its own layer or lower ones, never a higher one.
+``__init__``.  A module may import its own layer or lower ones, never a higher one.  The
+sample scenes (``sample_scenes/``, which the demo imports and the extension's zip leaves out)
+sit just below ``addon/app``; nothing the zip ships imports what it leaves out, but lazily.
 """
 
 import ast
+import fnmatch
 import os
+import tomllib
 
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PACKAGE = "starbow"
 LAYERS = ("addon.core", "node_groups", "addon.blender", "addon.ui", "addon.registration",
-          "addon.app", "")  # "" : the package root (and addon/__init__)
+          "sample_scenes", "addon.app", "")  # "" : the package root (and addon/__init__)
 BLENDER_MODULES = {"bpy", "mathutils", "bpy_extras", "bl_math", "gpu", "blf", "bmesh",
                    "cycles", "addon_utils", "_bpy"}
 
@@ -23,7 +27,7 @@ BLENDER_MODULES = {"bpy", "mathutils", "bpy_extras", "bl_math", "gpu", "blf", "b
 def modules():
     """``{dotted name (without 'starbow.'): path}`` of every module of the extension."""
     out = {}
-    for base in ("addon", "node_groups"):
+    for base in ("addon", "node_groups", "sample_scenes"):
         for dirpath, dirnames, files in os.walk(os.path.join(ROOT, base)):
             dirnames[:] = [d for d in dirnames if d != "__pycache__"]
             for f in files:
@@ -97,6 +101,11 @@ def test_the_walk_sees_the_package():
     assert {"addon.core.optics", "addon.blender.pipeline", "addon.ui.panel", "addon.app.cli",
             "node_groups.lens"} <= set(MODULES)
     assert any(i.target == "addon.core.optics" for i in GRAPH["addon.blender.frame"])
+    assert "sample_scenes.tunnel" in MODULES
+    # the demo's scenes: an arrow the walk sees (no importlib behind its back)
+    assert {i.target for i in GRAPH["addon.app.demo"]} >= {
+        f"sample_scenes.{n}" for n in ("tunnel", "penrose_terrell", "vr360", "colour_shift",
+                                       "flythrough")}
 
 
 def test_no_import_cycle():
@@ -171,6 +180,41 @@ def test_function_level_imports_say_why():
     bad = [f"{m}:{i.node.lineno}" for m in MODULES for i in GRAPH[m]
            if i.nested and not i.commented and ours(i)]
     assert not bad, "function-level imports without a comment saying why: " + ", ".join(bad)
+
+
+def _left_out_of_the_zip():
+    """A test ``(path relative to the root) -> bool`` of the manifest's
+    ``paths_exclude_pattern`` (gitignore-like: ``/x`` anchored at the root, ``x/`` a folder,
+    ``*`` wildcards), which Blender's ``extension build`` leaves out of the zip."""
+    with open(os.path.join(ROOT, "blender_manifest.toml"), "rb") as f:
+        patterns = tomllib.load(f)["build"]["paths_exclude_pattern"]
+
+    def left_out(rel):
+        parts = rel.replace(os.sep, "/").split("/")
+        for pat in patterns:
+            folder, body = pat.endswith("/"), pat.strip("/")
+            if pat.startswith("/"):
+                n = body.count("/") + 1
+                if fnmatch.fnmatch("/".join(parts[:n]), body) and (len(parts) > n or not folder):
+                    return True
+            elif any(fnmatch.fnmatch(p, body) for p in (parts[:-1] if folder else parts)):
+                return True
+        return False
+
+    return left_out
+
+
+def test_the_zip_ships_what_its_modules_import():
+    """The extension's zip leaves out the sample scenes and the demo that needs them
+    (``blender_manifest.toml``); no module it ships imports one it leaves out at its top (only
+    lazily, where a command reports that it needs a checkout)."""
+    left_out = _left_out_of_the_zip()
+    shipped = {m for m, path in MODULES.items() if not left_out(os.path.relpath(path, ROOT))}
+    assert "addon.app.demo" not in shipped and "sample_scenes.tunnel" not in shipped
+    assert {"addon.app.cli", "addon.blender.live", "addon.core.files", ""} <= shipped
+    bad = [f"{m} → {i.target}" for m in sorted(shipped) for i in GRAPH[m]
+           if i.target in MODULES and i.target not in shipped and not i.nested]
+    assert not bad, "shipped modules import modules the zip leaves out: " + ", ".join(bad)
 
 
 def test_the_layers_test_can_fail(tmp_path):

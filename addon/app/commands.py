@@ -109,6 +109,13 @@ def run_python(script, argv):
 
 def run_demo(args):
     """The main job: the sample scenes' renders in ``out/`` (see sample_scenes/)."""
-    from . import demo  # imports matplotlib and PIL only for the demo
+    try:
+        from . import demo  # imports matplotlib and PIL only for the demo
+    except ModuleNotFoundError as e:
+        if e.name != f"{__package__}.demo":
+            raise
+        # The extension's zip leaves the demo out, with the sample scenes it needs.
+        raise StarbowError("the demo is not part of the extension: run it from a Starbow "
+                           "checkout") from None
 
     return demo.main(args.output_dir, quick=args.quick)

@@ -20,13 +20,12 @@ What it writes (``--quick``: smaller images and a fly-through of 7 frames instea
 Every image is rendered with the method the speed/accuracy study recommends for it
 (:data:`RENDER`).
 
-Development-side only (it needs the repository's ``sample_scenes/`` and matplotlib); the
-extension itself never runs it.
+Development-side only: it needs the repository's ``sample_scenes/`` (imported as
+``starbow.sample_scenes``) and matplotlib, and the extension's zip leaves it out with them.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import os
@@ -42,6 +41,7 @@ import numpy as np
 from ..core import lut
 from ..core.circle_fit import outline_circle
 from ..core.errors import StarbowError
+from ..core.files import atomic_write
 from ..core.progress import ProgressLine
 from .session import start_bpy
 
@@ -253,13 +253,19 @@ def _render_info(name, quick):
 
 
 def load_scene_module(name):
+    """The sample scene script ``sample_scenes/<name>.py``, imported (it imports bpy)."""
     path = SCENES / f"{name}.py"
     if not path.is_file():
         raise StarbowError(f"sample scene script not found: {path} (run from a Starbow checkout)")
-    spec = importlib.util.spec_from_file_location(f"starbow_sample_{name}", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    # Lazily: the scene scripts import bpy (start_bpy starts it first) and exist only in a
+    # checkout (neither the extension nor an installed package has sample_scenes/).
+    from ...sample_scenes import colour_shift, flythrough, penrose_terrell, tunnel, vr360
+
+    scenes = {m.__name__.rsplit(".", 1)[-1]: m
+              for m in (colour_shift, flythrough, penrose_terrell, tunnel, vr360)}
+    if name not in scenes:
+        raise StarbowError(f"not a sample scene: {name!r} (one of {', '.join(sorted(scenes))})")
+    return scenes[name]
 
 
 def read_gray(path):
@@ -477,10 +483,9 @@ def write_gif(paths, output, *, fps, width=320):
         if im.width > width:
             im = im.resize((width, round(im.height * width / im.width)), Image.LANCZOS)
         imgs.append(im.quantize(colors=255, method=Image.Quantize.MEDIANCUT))
-    tmp = str(output) + ".tmp.gif"
-    imgs[0].save(tmp, save_all=True, append_images=imgs[1:], duration=round(1000 / fps),
-                 loop=0, optimize=False)
-    os.replace(tmp, output)
+    atomic_write(output, lambda tmp: imgs[0].save(
+        tmp, save_all=True, append_images=imgs[1:], duration=round(1000 / fps), loop=0,
+        optimize=False))
 
 
 def write_mp4(paths, output, *, fps):
@@ -523,15 +528,19 @@ def write_mp4(paths, output, *, fps):
         r.ffmpeg.format = "MPEG4"
         r.ffmpeg.codec = "H264"
         r.ffmpeg.constant_rate_factor = "HIGH"
-        with tempfile.TemporaryDirectory(prefix="starbow-video-",
-                                         dir=os.path.dirname(os.path.abspath(output))) as tmp:
-            r.filepath = os.path.join(tmp, "video_")
-            with quiet_blender():
-                bpy.ops.render.render(animation=True, scene=sc.name)
-            made = [f for f in os.listdir(tmp) if f.endswith(".mp4")]
-            if not made:
-                raise StarbowError("Blender wrote no video")
-            os.replace(os.path.join(tmp, made[0]), output)
+
+        def render(path):  # Blender names the video itself: render it into a scratch folder
+            with tempfile.TemporaryDirectory(prefix="starbow-video-",
+                                             dir=os.path.dirname(os.path.abspath(output))) as tmp:
+                r.filepath = os.path.join(tmp, "video_")
+                with quiet_blender():
+                    bpy.ops.render.render(animation=True, scene=sc.name)
+                made = [f for f in os.listdir(tmp) if f.endswith(".mp4")]
+                if not made:
+                    raise StarbowError("Blender wrote no video")
+                os.replace(os.path.join(tmp, made[0]), path)
+
+        atomic_write(output, render)
     finally:
         bpy.data.scenes.remove(sc)
 
@@ -543,10 +552,10 @@ def write_mp4(paths, output, *, fps):
 def _save_figure(fig, output):
     import matplotlib.pyplot as plt
 
-    tmp = str(output) + ".tmp.png"
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, output)
+    try:
+        atomic_write(output, fig.savefig)
+    finally:
+        plt.close(fig)
 
 
 def contact_sheet(paths, captions, output, title, *, cols=2):
@@ -646,10 +655,12 @@ def main(out_dir="out", *, quick=False):
         report[name] = info
     report["seconds_total"] = round(time.perf_counter() - t0, 1)
     meas = out / "measurements.json"
-    tmp = str(meas) + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(report, f, indent=1, ensure_ascii=False)
-    os.replace(tmp, meas)
+
+    def dump(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(report, f, indent=1, ensure_ascii=False)
+
+    atomic_write(meas, dump)
     written.append(str(meas))
     fit = report["penrose_terrell"]["circle_fit"]["b"]["subpixel"]
     sys.stderr.write(
