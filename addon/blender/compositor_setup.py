@@ -145,7 +145,7 @@ def _channelbag(obj):
 
 def bake_motion_velocity(scene, cam, frames):
     """Keyframe ``cam.starbow.motion_velocity`` on ``frames`` (linear in between) with the β
-    :func:`..blender.props.evaluate_velocity` gives there: the camera's world velocity from its
+    :func:`.props.evaluate_velocity` gives there: the camera's world velocity from its
     positions half a frame either side, over ``light_speed``, limited to ``|β| ≤ BETA_LIMIT``.
 
     Earlier keys of ``motion_velocity`` are replaced.  Returns the list of β.
@@ -378,11 +378,10 @@ def _fresh_name(collection, base):
     return f"{base} {k}"
 
 
-
 def build_compositor(scene, cam, rmap, map_path, warnings=None):
     """Make the "Starbow Compositor" tree of ``scene`` from a baked map; returns the tree.
 
-    The tree is the shared lens compositor's (:func:`..blender.compositor.lens_compositor`)
+    The tree is the shared lens compositor's (:func:`.compositor.lens_compositor`)
     with the map read from its file, a packed LUT (and, for the spectral RGB model, its packed
     table) and drivers from the camera.  The previous set-up of ``scene`` (if any) is replaced;
     the group it replaced stays the one :func:`remove_compositor` restores.  Why the spectral
