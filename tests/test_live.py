@@ -14,7 +14,7 @@ from support.run import run_script
 
 LIVE = r'''
 import starbow
-from starbow.addon.ui import op_live
+from starbow.addon.blender import live as op_live
 from starbow.addon.blender import compat
 from starbow.addon.core.radiance_map import RadianceMap
 starbow.register()
