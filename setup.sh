@@ -92,10 +92,14 @@ if [ ! -x "$VENV/bin/python" ] || ! is_version "$VENV/bin/python"; then
   rm -rf "$VENV"
   "$PY" -m venv "$VENV"
 fi
-"$VENV/bin/python" -m pip install -q --upgrade pip
+# pip -q still shows its warnings and errors.  An editable install of this layout (the repository
+# root is the package `starbow`) always gets setuptools' informational "Editable installation."
+# notice (be careful with folders named like the package); that one notice is filtered, nothing else.
+pip_() { "$VENV/bin/python" -m pip --disable-pip-version-check "$@"; }
+pip_ install -q --upgrade pip
 echo "starbow setup: installing Blender $BLENDER's pinned packages from $CONSTRAINTS" \
      "(bpy is a ~400 MB download the first time)"
-"$VENV/bin/python" -m pip install -q -c "$CONSTRAINTS" -e ".[dev]"
+PYTHONWARNINGS="${PYTHONWARNINGS:+$PYTHONWARNINGS,}ignore:Editable installation" pip_ install -q -c "$CONSTRAINTS" -e ".[dev]"
 "$VENV/bin/starbow" check >/dev/null
 echo "starbow setup: ready: $VENV (Blender $("$VENV/bin/python" -c 'import bpy; print(bpy.app.version_string)' 2>/dev/null | tail -n 1))"
 
