@@ -26,7 +26,7 @@ lowers it, sampling noise raises it), and, insensitive to noise,
 
     .venv/bin/python benchmarks/gallery_sharpness.py [--quick] [--json out.json]
 
-The numbers are in the README's gallery section.
+The numbers are in docs/gallery.md.
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ from the scene camera's :class:`CameraModel`.  Every variant renders an EXR with
 Variants (each at β = (0, 0.9, 0) forward unless stated; Cycles capture at ``--capture-samples``)
 ---------------------------------------------------------------------------------------------------
 * ``full``: full cube capture at face sizes ``--face-sizes`` (default 128 … 1024; 2048 only
-  when ``--face-sizes`` names it: see the README for its cost on 2 cores);
+  when ``--face-sizes`` names it: see docs/accuracy-and-speed.md for its cost on 2 cores);
 * ``adaptive``: ``capture='adaptive'`` when the pipeline has it (else recorded "unavailable");
 * ``direct``: ``--direct-samples`` samples per pixel;
 * ``lut``: LUT sizes ``--lut-sizes`` (full capture at ``--fixed-face``, the capture reused);

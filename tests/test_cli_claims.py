@@ -1,5 +1,5 @@
-"""The README's promises about the ``starbow`` command, each tried: exit 1 and STARBOW_DEBUG,
-STARBOW_VERBOSE, exit 130 on Ctrl-C, the fisheye refusal, ``starbow bake``'s bad input,
+"""The promises of docs/command-line.md about the ``starbow`` command, each tried: exit 1 and
+STARBOW_DEBUG, STARBOW_VERBOSE, exit 130 on Ctrl-C, the fisheye refusal, ``starbow bake``'s bad input,
 ``--engine eevee`` end to end, ``starbow check``, ``starbow demo --quick``, and that a render
 never writes into Starbow's own folder."""
 
@@ -67,7 +67,7 @@ def test_check_prints_every_public_check_and_passes():
     p = starbow("check", timeout=120)
     assert p.returncode == 0, p.stdout + p.stderr
     rows = [l.split() for l in p.stdout.splitlines()[2:] if l.strip()]
-    assert {int(r[0]) for r in rows} == set(range(1, 9))  # the README's table: checks 1-8
+    assert {int(r[0]) for r in rows} == set(range(1, 9))  # docs/physics.md's table: checks 1-8
     assert all(r[-1] == "pass" for r in rows), p.stdout
     circles = [l for l in p.stdout.splitlines() if l.split()[0] == "5"]
     assert circles and "circle" in circles[0]

@@ -1,4 +1,4 @@
-"""The farm's README claims at unit level: a Blender crash inside a worker is retried, the
+"""The farm's claims (docs/farm.md) at unit level: a Blender crash inside a worker is retried, the
 scheduler's allowed-failures is reported, a .blend changed since submitting is refused."""
 
 import os
@@ -62,7 +62,7 @@ def test_dask_retries_a_task_that_raised_up_to_retries_times(tmp_path):
                             pure=False)
         with pytest.raises(RuntimeError):
             bad.result(timeout=60)
-    assert farm.RETRIES == 3  # the README's figure
+    assert farm.RETRIES == 3  # docs/farm.md's figure
 
 
 def test_killed_workers_are_reported_with_the_allowed_failures():

@@ -33,8 +33,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # --------------------------------------------------------------------------------------------
 
 def test_every_gallery_image_uses_a_method_that_is_sharp_where_d_exceeds_1():
-    """The study (README, "Speed against accuracy"): with Cycles, the direct method; the full
-    capture at a fixed face size blurs where D > 1 (adaptive would not)."""
+    """The study (docs/accuracy-and-speed.md, "Speed against accuracy"): with Cycles, the direct
+    method; the full capture at a fixed face size blurs where D > 1 (adaptive would not)."""
     assert set(demo.RENDER) == set(demo.SIZES)
     for name in demo.RENDER:
         for quick in (False, True):

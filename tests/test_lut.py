@@ -201,7 +201,8 @@ def test_flagging_matches_measured_conditioning(space):
     decided here from an independent Planck → RGB (the closest call is 0.009 from the floor:
     ACEScg at 1500 K, 0.059)."""
     t = (1000.0, 1500.0, 1900.0, 2100.0, 2200.0, 6500.0)
-    want = [(_reference_rest_rgb_over_y(x, space) <= 0.05).tolist() for x in t]  # ε, README
+    # ε: the luminance-ratio rule of docs/physics.md, "Approximate" (2)
+    want = [(_reference_rest_rgb_over_y(x, space) <= 0.05).tolist() for x in t]
     assert _lut(t, space, 17).flagged.tolist() == want
     assert any(any(row) for row in want) and not all(all(row) for row in want)
     rest = colorspaces.planck_rgb(1900.0)

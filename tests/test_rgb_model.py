@@ -119,7 +119,8 @@ def test_white_under_the_default_illuminant_is_the_planck_basis(space):
     # the same as the tint model (the default Planck basis) ...
     np.testing.assert_allclose(out, rgb_model.apply(white, d, planck, 0, "tint"), rtol=1e-6,
                                atol=1e-300)
-    # ... which is Planck(T0 / D), directly integrated (README check 6), within the LUT's error
+    # ... which is Planck(T0 / D), directly integrated (docs/physics.md, check 6), within the LUT's
+    # error
     direct = 0.37 * colorspaces.planck_rgb(T0 / d, space)
     mid = (d > 0.3) & (d < 3)
     np.testing.assert_allclose(out[mid], direct[mid], rtol=2e-3)

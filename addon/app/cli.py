@@ -21,7 +21,7 @@ EXIT_USAGE = 2
 
 COMMANDS_HELP = """\
 commands:
-  check     print the public physics checks (README), computed by the optics core
+  check     print the public physics checks (docs/physics.md), computed by the optics core
   bake      render the radiance map (six cube faces → equirectangular multilayer EXR)
   render    render what the moving camera sees (one frame or an animation)
   python    run a Python script in a bpy session with the add-on enabled

@@ -73,9 +73,9 @@ def auto_face_size(camera, beta):
     ``fov_x / W`` in the observer's frame, which is ``1/D`` times larger in the rest frame
     (the aberration map's local scale factor is D).  So N = W · (90°/fov_x) · D_centre,
     rounded up to a power of two and kept in [64, 2048].  Larger faces do not help: forward at
-    high β bilinear lookups then point-sample a squeezed sky and alias (README, "Speed against
-    accuracy": at β = 0.9 forward, face 1024 is 1.7–3.5× worse than 128–256 for a 320-px
-    output).
+    high β bilinear lookups then point-sample a squeezed sky and alias
+    (docs/accuracy-and-speed.md, "Speed against accuracy": at β = 0.9 forward, face 1024 is
+    1.7–3.5× worse than 128–256 for a 320-px output).
     """
     if camera.projection == "EQUIRECT":
         n_rest = camera.width / 4.0
@@ -107,7 +107,8 @@ def resolve_capture(cam, settings, engine="CYCLES"):
     The setting's own, else ``'full'`` when a face size is given (only a full capture has
     faces), else the camera's Starbow Capture (default ``'auto'``).  ``'auto'`` is full with
     a face size or with Eevee, whose per-render overhead (seconds per call through a software
-    GL) makes the adaptive tiles 1.8-3.4× slower than six faces (README); else adaptive.
+    GL) makes the adaptive tiles 1.8-3.4× slower than six faces (docs/how-it-works.md,
+    "Render calls, and why Eevee defaults to full"); else adaptive.
     """
     choice = settings.capture
     if not choice:

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Which Planck basis temperatures a scene uses, and which emitter belongs to which basis.
 
-Starbow models the scene's light as a sum of Planck spectra (README, "The spectral model and where it approximates"):
+Starbow models the scene's light as a sum of Planck spectra (docs/physics.md, "The spectral model and where it approximates"):
 one basis channel per temperature that the scene actually uses, plus a *default basis* (a
 setting, 6504 K unless chosen otherwise) for everything that has no temperature.
 

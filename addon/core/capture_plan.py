@@ -3,7 +3,7 @@ r"""The adaptive capture plan: which rest-frame directions a view needs, at what
 
 The full capture renders the whole rest-frame sky at one resolution.  The view, however, needs
 only the rest-frame region its pixels look at, and there at a resolution that follows the local
-scale factor of the aberration map (README, "Speed against accuracy"): aberration is
+scale factor of the aberration map (docs/how-it-works.md, "`--capture adaptive`"): aberration is
 conformal with :math:`d\Omega_{obs} = D^2\, d\Omega_{rest}`, so a small angle :math:`\delta` in
 the observer's frame spans :math:`\delta / D` in the rest frame S.  Forward (D < 1) the view
 needs a large region coarsely, backward (D > 1) a small one finely.  This module plans the

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The public physics checks (README, "Public physics checks"), computed by the optics and colour cores (``starbow check``).
+"""The public physics checks (docs/physics.md, "Public physics checks"), computed by the optics and colour cores (``starbow check``).
 
 Each row: number, what is checked, the value computed, the value expected, pass/fail.  The same
 numbers are asserted by the test-suite; this table is for people.
@@ -81,7 +81,7 @@ def _rows():
 
 def format_table():
     """The checks as a plain-text table."""
-    lines = [f"Starbow physics checks (README), beta = {BETA} along +Z",
+    lines = [f"Starbow physics checks (docs/physics.md), beta = {BETA} along +Z",
              f"{'#':>2}  {'check':<46} {'computed':>14} {'expected':>10}  result"]
     for num, what, got, want, ok in _rows():
         lines.append(f"{num:>2}  {what:<46} {got:>14.6g} {want:>10.6g}  {'pass' if ok else 'FAIL'}")

@@ -149,8 +149,8 @@ def planck_rgb(temperature_K, working_space: str = DEFAULT_WORKING_SPACE) -> np.
     """Scene-linear RGB of a Planck spectrum, absolute scale: ``xyz_to_rgb(planck_xyz(T))``.
 
     Units as :func:`.spectra.planck_xyz` (W·sr⁻¹·m⁻², CMF-weighted).  By Planck closure
-    (README, public physics check 6) ``planck_rgb(T / D)`` is the observed colour of a blackbody at rest
-    temperature T seen with Doppler factor D, searchlight included.
+    (docs/physics.md, public physics check 6) ``planck_rgb(T / D)`` is the observed colour of a
+    blackbody at rest temperature T seen with Doppler factor D, searchlight included.
 
     Parameters
     ----------

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The Doppler–searchlight lookup table of the Planck basis (README, "The spectral model and where it approximates").
+"""The Doppler–searchlight lookup table of the Planck basis (docs/physics.md, "The spectral model and where it approximates").
 
 Pure numpy; never imports bpy or colour-science.
 
@@ -478,7 +478,8 @@ def build_lut(
     h = math.log(d_max) / k0
     log_d = h * (np.arange(size) - k0)  # log_d[k0] == 0.0 exactly
 
-    # Observed temperatures T_j / D for every (j, node): Planck closure (README, public physics check 6).
+    # Observed temperatures T_j / D for every (j, node): Planck closure (docs/physics.md, public
+    # physics check 6).
     t_obs = t[:, None] * np.exp(-log_d)[None, :]
     x = spectra.planck_xyz(t_obs) @ m.T  # (n, size, 3): X_j(D)
     rest = x[:, k0, :].copy()  # X_j(1), bit-identical to the centre column

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Special-relativistic optics of a moving observer: aberration, Doppler factor, velocity addition.
 
-Conventions (README, "The physics model"):
+Conventions (docs/physics.md, "The physics model"):
 
 * ``beta`` is the observer's velocity over c, a 3-vector in world coordinates, ``|beta| < 1``.
 * ``d_obs`` is a unit *viewing* direction (eye → scene) in the observer's frame with world-aligned
@@ -194,7 +194,7 @@ def aberrate(d, beta):
 
     With :math:`\hat u = \beta/|\beta|`, :math:`\mu = d\cdot\hat u` and
     :math:`d_\perp = d - \mu\hat u`, the relativistic velocity addition of the photon's
-    propagation direction :math:`n = -d` (README, "The physics model";
+    propagation direction :math:`n = -d` (docs/physics.md, "The physics model";
     :math:`n_{rest} = [n_\perp/\gamma + (n\cdot\hat u + \beta)\hat u]/(1 + \beta\, n\cdot\hat u)`)
     gives, for the viewing direction,
 
@@ -274,7 +274,8 @@ def doppler_factor(d_obs, beta):
 
     Examples
     --------
-    Public check 2 (README): ahead and behind at β = 0.9, and their product.
+    Public check 2 (docs/physics.md, "Public physics checks"): ahead and behind at β = 0.9, and
+    their product.
 
     >>> ahead, behind = doppler_factor([[0, 0, 1], [0, 0, -1]], [0, 0, 0.9])
     >>> f"{ahead:.5f} {behind:.5f} {ahead * behind:.12f}"
@@ -297,7 +298,7 @@ def doppler_factor_rest(d_rest, beta):
     r"""Doppler factor from the rest-frame direction: :math:`D = 1/(\gamma(1 + \beta\cdot d_{rest}))`.
 
     Equivalent to :func:`doppler_factor` at ``d_obs = rest_to_obs(d_rest, beta)``; with the
-    photon's propagation angle :math:`\theta` in S this is the README's
+    photon's propagation angle :math:`\theta` in S this is docs/physics.md's
     :math:`1/(\gamma(1-\beta\cos\theta))`.  ``1 + mu = |d + u|^2 / 2`` avoids cancellation.
     """
     v = _validate_dirs(d_rest, "d_rest")

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The relativistic lens in numpy: the reference the compositor node group is tested against.
 
-For every output pixel (README, "How it works"):
+For every output pixel (docs/how-it-works.md, "How it works"):
 
 1. ``d_obs``: its viewing direction in the observer's frame (:class:`.camera.CameraModel`);
 2. ``d_rest = obs_to_rest(d_obs, beta)`` (aberration) and ``D = gamma (1 - beta . d_obs)``;

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Doppler colour of RGB content: a plausible spectrum per RGB (README, "The spectral model and where it approximates").
+"""Doppler colour of RGB content: a plausible spectrum per RGB (docs/physics.md, "The spectral model and where it approximates").
 
 Pure numpy; never imports bpy or colour-science.  The table ships as
 ``data/rgb_jakob2019_<space>.npy`` (+ ``.json``), generated from colour-science by

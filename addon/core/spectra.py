@@ -5,7 +5,7 @@ Pure numpy; never imports bpy or colour-science.  The CIE 1931 2° colour matchi
 (CMFs) ship as ``data/cie1931_2deg.csv`` (360–830 nm at 1 nm, generated from colour-science
 by ``tools/gen_cmf_table.py``).
 
-Physics used by the rest of Starbow (README, "The physics model"): with the Doppler factor
+Physics used by the rest of Starbow (docs/physics.md, "The physics model"): with the Doppler factor
 :math:`D` (:math:`\\lambda_{obs} = D \\lambda_{rest}`) the searchlight transformation is
 
 .. math::
@@ -13,7 +13,8 @@ Physics used by the rest of Starbow (README, "The physics model"): with the Dopp
     L_{\\lambda,obs}(\\lambda) = D^{-5} L_{\\lambda,rest}(\\lambda / D),
 
 and Planck's law satisfies :math:`D^{-5} B_\\lambda(\\lambda/D, T) = B_\\lambda(\\lambda, T/D)`,
-so a blackbody at :math:`T` is observed as a blackbody at :math:`T/D` (README, public physics check 6).
+so a blackbody at :math:`T` is observed as a blackbody at :math:`T/D` (docs/physics.md, public
+physics check 6).
 """
 
 from __future__ import annotations
@@ -140,9 +141,10 @@ def planck(wavelength_m, temperature_K) -> np.ndarray:
     ~1e-60 m.  The relative rounding error is a few :math:`x \\epsilon` (1e-13 at x = 500):
     that is the condition number of Planck's law itself.
 
-    Searchlight closure (README, public physics check 6): with :math:`L_{\\lambda,obs}(\\lambda) =
-    D^{-5} L_{\\lambda,rest}(\\lambda / D)`, :math:`D^{-5} B_\\lambda(\\lambda/D, T) =
-    B_\\lambda(\\lambda, T/D)`: Planck(T) seen with Doppler factor D is Planck(T/D).
+    Searchlight closure (docs/physics.md, public physics check 6): with
+    :math:`L_{\\lambda,obs}(\\lambda) = D^{-5} L_{\\lambda,rest}(\\lambda / D)`,
+    :math:`D^{-5} B_\\lambda(\\lambda/D, T) = B_\\lambda(\\lambda, T/D)`: Planck(T) seen with
+    Doppler factor D is Planck(T/D).
 
     Parameters
     ----------

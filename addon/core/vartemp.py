@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""Doppler colour of a continuously varying blackbody temperature (README, "The spectral model and where it approximates").
+"""Doppler colour of a continuously varying blackbody temperature (docs/physics.md, "The spectral model and where it approximates").
 
 Pure numpy; never imports bpy or colour-science.
 
