@@ -48,7 +48,7 @@ HERO = "Sphere 90"  # the one straight ahead in the moving view
 def rest_angle(theta_obs, beta=BETA):
     """The rest-frame angle (deg) to the motion of the light seen at ``theta_obs`` (deg).
 
-    Aberration of viewing directions (DESIGN.md): cos θ_rest = (cos θ_obs − β)/(1 − β cos θ_obs).
+    Aberration of viewing directions (docs/physics.md): cos θ_rest = (cos θ_obs − β)/(1 − β cos θ_obs).
     """
     c = math.cos(math.radians(theta_obs))
     return math.degrees(math.acos((c - beta) / (1.0 - beta * c)))

@@ -18,7 +18,7 @@ Everything is compared with the physics, not with the numpy lens:
   ``optics.doppler_factor`` of the pixel's ray (u'v' from colour-science);
 * its luminance against Y(Planck(T/D)) / Y(Planck(T)) (the searchlight);
 * effects: 'geometry' is the plain aberrated sky, 'doppler' is 'all' × D⁵;
-* DESIGN checks 2 (the direction of motion is a fixed point), 4 (the D = 1 ring keeps the rest
+* public physics checks (docs/physics.md) 2 (the direction of motion is a fixed point), 4 (the D = 1 ring keeps the rest
   colour, at 51.19° for β = 0.9) and 8 (brightness and blueness rise monotonically toward the
   motion along an image line through it).
 

@@ -41,7 +41,7 @@ def _blackbody_content(table: lut.DopplerLUT, j: int, scale: float = 1.0) -> np.
 
 # --- d_range --------------------------------------------------------------------------------------
 def test_d_range_values():
-    d_min, d_max = lut.d_range(0.9)  # DESIGN check 2: γ(1-β) = 0.2294, γ(1+β) = 4.359
+    d_min, d_max = lut.d_range(0.9)  # public check 2: γ(1-β) = 0.2294, γ(1+β) = 4.359
     assert d_min * lut.D_MARGIN == pytest.approx(0.22941573, rel=1e-7)
     assert d_max / lut.D_MARGIN == pytest.approx(4.35889894, rel=1e-7)
     assert d_min * d_max == pytest.approx(1.0, rel=1e-15)
@@ -113,7 +113,7 @@ def test_grid_and_shapes():
         assert not a.flags.writeable
 
 
-# --- identity at D = 1 (DESIGN check 1) -----------------------------------------------------------
+# --- identity at D = 1 (public physics check 1) --------------------------------------------------
 @pytest.mark.parametrize("space", colorspaces.WORKING_SPACES)
 def test_identity_at_d1_exact(space):
     temps = (1000.0, 1500.0, 1900.0, 2500.0, 6500.0, 40000.0)

@@ -1,4 +1,5 @@
-"""The optics core against DESIGN.md's public physics checks, plus round trips and errors."""
+"""The optics core against the public physics checks (docs/physics.md), plus round trips and
+errors."""
 
 import math
 import warnings
@@ -28,7 +29,7 @@ def random_dirs(rng, n):
     return unit(rng.normal(size=(n, 3)))
 
 
-# --- DESIGN.md public checks -----------------------------------------------------------------
+# --- the public checks (docs/physics.md) -----------------------------------------------------
 
 def test_check1_beta_zero_is_bit_exact_identity():
     rng = np.random.default_rng(1)
@@ -74,8 +75,9 @@ def test_check3_aberration_angles_and_rapidity():
 
 def test_check4_transverse_doppler_and_unit_ring():
     side = np.array([0.0, 1.0, 0.0])
-    # DESIGN.md says "D = 1/gamma at 90 degrees in the observer's frame".  By the seed's own
-    # definition D = gamma (1 - beta . d_obs) that holds at 90 degrees in the *rest* frame S; at
+    # Check 4 is often stated as "D = 1/gamma at 90 degrees in the observer's frame" (the note
+    # under docs/physics.md's table of checks).  By the seed's own definition
+    # D = gamma (1 - beta . d_obs) that holds at 90 degrees in the *rest* frame S; at
     # 90 degrees in the observer's frame D = gamma (redshift).  Both are checked here.
     assert optics.doppler_factor_rest(side, B09) == pytest.approx(0.4358898943540674, rel=1e-13)
     assert optics.doppler_factor(optics.rest_to_obs(side, B09), B09) == pytest.approx(

@@ -195,7 +195,7 @@ def test_stefan_boltzmann(t):
     assert np.pi * integral == pytest.approx(SIGMA_SI * t**4, rel=1e-6)
 
 
-# --- DESIGN check 6 -------------------------------------------------------------------------------
+# --- public physics check 6 (docs/physics.md) -------------------------------------------------
 @pytest.mark.parametrize("d", [0.0070711, 0.2294, 0.4359, 1.0, 2.2942, 4.359, 141.42])
 @pytest.mark.parametrize("t", [1000.0, 5772.0, 40000.0])
 def test_check6_planck_closure(t, d):

@@ -89,7 +89,7 @@ def camera_directions(ob):
 
 
 def rest_direction_and_d(d_obs, beta):
-    """Aberration and Doppler factor, written out (DESIGN, conventions): photons travel along
+    """Aberration and Doppler factor, written out (docs/physics.md, "The physics model"): photons travel along
     n = −d; n_rest = [n⊥/γ + (n·û + β) û] / (1 + β n·û); D = γ (1 − β·d_obs)."""
     beta = np.asarray(beta, dtype=np.float64)
     b = np.linalg.norm(beta)
