@@ -42,7 +42,7 @@ def _blackbody_content(table: lut.DopplerLUT, j: int, scale: float = 1.0) -> np.
 
 # --- d_range --------------------------------------------------------------------------------------
 def test_d_range_values():
-    d_min, d_max = lut.d_range(0.9)  # DESIGN check 2: γ(1-β) = 0.2294, γ(1+β) = 4.359
+    d_min, d_max = lut.d_range(0.9)  # public check 2: γ(1-β) = 0.2294, γ(1+β) = 4.359
     assert d_min * lut.D_MARGIN == pytest.approx(0.22941573, rel=1e-7)
     assert d_max / lut.D_MARGIN == pytest.approx(4.35889894, rel=1e-7)
     assert d_min * d_max == pytest.approx(1.0, rel=1e-15)
@@ -114,7 +114,7 @@ def test_grid_and_shapes():
         assert not a.flags.writeable
 
 
-# --- identity at D = 1 (DESIGN check 1) -----------------------------------------------------------
+# --- identity at D = 1 (public physics check 1) --------------------------------------------------
 @pytest.mark.parametrize("space", colorspaces.WORKING_SPACES)
 def test_identity_at_d1_exact(space):
     temps = (1000.0, 1500.0, 1900.0, 2500.0, 6500.0, 40000.0)
@@ -200,7 +200,8 @@ def test_flagging_matches_measured_conditioning(space):
     decided here from an independent Planck → RGB (the closest call is 0.009 from the floor:
     ACEScg at 1500 K, 0.059)."""
     t = (1000.0, 1500.0, 1900.0, 2100.0, 2200.0, 6500.0)
-    want = [(_reference_rest_rgb_over_y(x, space) <= 0.05).tolist() for x in t]  # ε, README
+    # ε: the luminance-ratio rule of docs/physics.md, "Approximate" (2)
+    want = [(_reference_rest_rgb_over_y(x, space) <= 0.05).tolist() for x in t]
     assert _lut(t, space, 17).flagged.tolist() == want
     assert any(any(row) for row in want) and not all(all(row) for row in want)
     rest = colorspaces.planck_rgb(1900.0)

@@ -177,8 +177,8 @@ SIZES = {
 FLY_QUICK_STEP = 12  # --quick renders every 12th frame: 1, 13, ..., 73
 
 #: How each gallery image is rendered: the method the speed/accuracy study recommends for it
-#: (README, "Speed against accuracy": with Cycles prefer ``--method direct``, the most accurate
-#: variant on the tunnel, 16 spp ΔE2000 0.29 against 0.40 adaptive and 1.18 for the full capture
+#: (docs/accuracy-and-speed.md, "Speed against accuracy": with Cycles prefer ``--method
+#: direct``, the most accurate variant on the tunnel, 16 spp ΔE2000 0.29 against 0.40 adaptive and 1.18 for the full capture
 #: at face 512, and tied with adaptive on Penrose–Terrell at a third of its time).  Every scene
 #: here is Cycles, so every image is direct: it resamples nothing, so it is as sharp where
 #: D > 1 (magnified: the Penrose–Terrell spheres at 67.5°–135°, the 360° view's rear half, the
@@ -240,7 +240,10 @@ def _build(name, size, out_dir, blend_name, quick, **kw):
     res, face, samples = image_size(size, quick)
     blend = out_dir / blend_name
     module = load_scene_module(name)
-    scene = module.build(str(blend), resolution=res, samples=samples, **kw)
+    from ..blender.quiet import quiet_blender  # Blender glue: bpy, started above
+
+    with quiet_blender():  # Blender's 'Info: Saved as …' lines
+        scene = module.build(str(blend), resolution=res, samples=samples, **kw)
     _file_backed(blend)
     return module, scene, blend, res, face
 

@@ -56,6 +56,7 @@ from ..core.settings import SUPPORTED_ENGINES as ENGINES
 from . import compat, scene_analysis, scene_state, varying
 from .basis_split import (EeveeBasisRenders, close_light_groups, eevee_mixed, separate_varying,
                           setup_aovs, setup_lightgroups, split_eevee)
+from .quiet import quiet_blender
 from .scene_analysis import DEFAULT_TEMPERATURE, VARYING, basis_name
 
 __all__ = [
@@ -146,7 +147,8 @@ def render_still(scene, vl, path):
     """Render ``scene``'s view layer ``vl`` into the file ``path`` (its render settings'
     format); RuntimeError when Blender does not finish or writes nothing."""
     scene.render.filepath = path
-    result = bpy.ops.render.render(write_still=True, scene=scene.name, layer=vl.name)
+    with quiet_blender(stderr=True):  # Eevee's headless OpenGL start-up noise (quiet.py)
+        result = bpy.ops.render.render(write_still=True, scene=scene.name, layer=vl.name)
     if "FINISHED" not in result or not os.path.isfile(path):
         raise RuntimeError(f"Starbow: rendering {os.path.basename(path)} failed ({result})")
 

@@ -319,7 +319,7 @@ def write_composite(scene, tree, output, overlay_text=None):
                 set_image_format(changes, r.image_settings, media_type="IMAGE", file_format="PNG",
                                  color_depth="8", color_mode="RGB")
             t0 = time.perf_counter()
-            with quiet_blender():
+            with quiet_blender(stderr=True):  # headless OpenGL start-up noise (quiet.py)
                 res = bpy.ops.render.render(scene=scene.name)
             t1 = time.perf_counter()
             if "FINISHED" not in res:

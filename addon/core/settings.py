@@ -42,7 +42,8 @@ METHODS = ("cubemap", "direct")
 CAPTURES = ("auto", "adaptive", "full")
 EFFECTS = ("geometry", "doppler", "all")
 INTERPOLATIONS = ("Nearest", "Bilinear", "Bicubic", "Anisotropic")
-#: Doppler colour of RGB content (README, "The spectral model"); as :data:`.rgb_model.MODELS`.
+#: Doppler colour of RGB content (docs/physics.md, "The spectral model and where it
+#: approximates"); as :data:`.rgb_model.MODELS`.
 RGB_MODELS = ("tint", "spectral")
 #: The files a relativistic frame can be written as.
 OUTPUT_EXTS = (".png", ".exr")
