@@ -422,3 +422,27 @@ def image_pass_outputs(node) -> list:
     """
     return [o.name for o in node.outputs
             if o.enabled and not (o.name == "Alpha" and o.bl_idname == "NodeSocketFloat")]
+
+
+def set_modifier_input(modifier, name, value) -> None:
+    """Set the input ``name`` (the node group's socket name) of a Geometry Nodes modifier.
+
+    5.0 and 5.2 keep the values as ID properties of the modifier, keyed by the socket's
+    identifier (``modifier["Socket_2"] = value``); 5.3 has typed RNA,
+    ``modifier.properties.inputs.Socket_2.value`` (the ID-property access is gone).
+
+    Raises
+    ------
+    KeyError
+        The modifier's group has no input of that name.
+    """
+    items = modifier.node_group.interface.items_tree
+    ident = next((it.identifier for it in items if it.item_type == "SOCKET"
+                  and it.in_out == "INPUT" and it.name == name), None)
+    if ident is None:
+        raise KeyError(f"the group {modifier.node_group.name!r} has no input {name!r}")
+    props = getattr(modifier, "properties", None)
+    if props is not None and hasattr(props, "inputs"):
+        getattr(props.inputs, ident).value = value
+    else:
+        modifier[ident] = value

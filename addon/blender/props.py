@@ -151,12 +151,15 @@ def unregister():
         bpy.utils.unregister_class(c)
 
 
-def evaluate_velocity(scene, cam, frame=None, *, differentiate=True):
+def evaluate_velocity(scene, cam, frame=None, *, differentiate=True, light_speed=None):
     """The world-frame β of ``cam`` at ``frame`` (default: the current frame).
 
     ``MOTION`` differentiates the camera's world position over ±half a frame (which changes
     the scene's frame and back); with ``differentiate=False`` (inside a panel's draw, where
-    changing frames is not allowed) it reports the baked ``motion_velocity`` instead.
+    changing frames is not allowed) it reports the baked ``motion_velocity`` instead.  Any
+    object's Starbow velocity is evaluated the same way; ``light_speed`` (scene units per
+    second) replaces its own *Speed of Light* (a moving object's *Object Motion* uses the
+    scene camera's).
     """
     s = cam.starbow
     if frame is not None and frame != scene.frame_current:
@@ -176,4 +179,4 @@ def evaluate_velocity(scene, cam, frame=None, *, differentiate=True):
         cam_v = tuple((p1 - p0) * fps)
     return vel.evaluate(s.velocity_mode, velocity=tuple(s.velocity), speed=s.speed,
                         view_direction=tuple(view), camera_velocity=cam_v,
-                        light_speed=s.light_speed)
+                        light_speed=s.light_speed if light_speed is None else light_speed)
