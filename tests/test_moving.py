@@ -250,3 +250,27 @@ def test_check_object_velocity_refuses_bad_values(beta, match):
 
 def test_check_object_velocity_accepts_the_limit():
     assert moving.check_object_velocity((0.9999, 0, 0)).tolist() == [0.9999, 0, 0]
+
+
+# -- the radiance map's motion channel -------------------------------------------------------
+
+def test_radiance_map_round_trips_the_motion_channel(tmp_path):
+    from starbow.addon.core.radiance_map import RadianceMap
+
+    rng = np.random.default_rng(3)
+    c = rng.random((8, 16, 3)).astype(np.float32)
+    ld = (rng.random((8, 16)) - 0.5).astype(np.float32)
+    rmap = RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
+                       observer=(0, 0, 0), face_size=4, log_doppler=ld)
+    assert rmap.log_doppler.shape == (8, 16, 1)
+    rmap.save(tmp_path / "m.exr")
+    back = RadianceMap.load(tmp_path / "m.exr")
+    assert np.array_equal(back.log_doppler[..., 0], ld)
+    still = RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
+                        observer=(0, 0, 0), face_size=4)
+    still.save(tmp_path / "s.exr")
+    assert RadianceMap.load(tmp_path / "s.exr").log_doppler is None
+    assert "starbow/moving" not in still.attributes()
+    with pytest.raises(ValueError, match="log_doppler"):
+        RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
+                    observer=(0, 0, 0), face_size=4, log_doppler=ld[:4])

@@ -25,6 +25,8 @@ OpenColorIO config             reference XYZ-E         reference ACES2065-1 (sam
                                (OCIO 2.4)              processors, see ``core.colorspaces``)
 ``bpy.data.colorspace``        ``working_space``       5.3 adds ``ocio_config_path``
 Cycles ``sampling_pattern``    ``TABULATED_SOBOL``     ``AUTOMATIC``
+Geometry Nodes modifier        ID properties           ``modifier.properties.inputs``
+inputs                         ``modifier[ident]``     ``.<ident>.value`` (typed RNA)
 bundled Python                 ``lib/python3.11``      ``lib/python3.13``
 =============================  ======================  ======================================
 
@@ -427,8 +429,8 @@ def image_pass_outputs(node) -> list:
 def set_modifier_input(modifier, name, value) -> None:
     """Set the input ``name`` (the node group's socket name) of a Geometry Nodes modifier.
 
-    5.0 and 5.2 keep the values as ID properties of the modifier, keyed by the socket's
-    identifier (``modifier["Socket_2"] = value``); 5.3 has typed RNA,
+    5.0 keeps the values as ID properties of the modifier, keyed by the socket's identifier
+    (``modifier["Socket_2"] = value``); 5.2 and 5.3 have typed RNA,
     ``modifier.properties.inputs.Socket_2.value`` (the ID-property access is gone).
 
     Raises

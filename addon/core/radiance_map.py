@@ -19,7 +19,10 @@ Channels use Blender's multilayer naming ``<layer>.<pass>.<channel>`` with the l
   kelvin);
 * optional, for emitters whose Blackbody temperature is driven (:mod:`.vartemp`):
   ``Starbow.Varying.R/G/B``, their light seen directly, and ``Starbow.VaryingLogT.V``,
-  ``Y(c) ln T`` of it (T in K).  ``combined = Σ_j c_j + varying``.
+  ``Y(c) ln T`` of it (T in K).  ``combined = Σ_j c_j + varying``;
+* optional, for objects that move (:mod:`.moving`): ``Starbow.MotionLogD.V``, the
+  coverage-weighted ln D_e of the moving objects seen directly (0 elsewhere; the emitter's
+  Doppler factor, which multiplies the observer's along each ray).
 
 Header attributes (all written, all checked by :meth:`RadianceMap.load`):
 
@@ -38,6 +41,8 @@ Header attributes (all written, all checked by :meth:`RadianceMap.load`):
 ``starbow/warnings``                stringvector what the capture could not separate
                                                  (optional; ``info['warnings']``)
 ``starbow/varying``                 int          1 when the Varying passes are present
+                                                 (optional)
+``starbow/moving``                  int          1 when the MotionLogD pass is present
                                                  (optional)
 ==================================  ===========  =============================================
 
@@ -112,6 +117,9 @@ class RadianceMap:
         ``(colour, weighted)``: the ``(H, W, 3)`` light of emitters with a driven Blackbody
         temperature seen directly, and ``(H, W, 1)`` ``Y(colour) · ln T`` (:mod:`.vartemp`).
         Part of the sum: ``combined = Σ_j c_j + colour``.
+    log_doppler : numpy.ndarray, optional
+        ``(H, W, 1)``: ln D_e of the moving objects seen directly, weighted by their coverage
+        of each pixel (:mod:`.moving`); None for a scene where nothing moves.
     """
 
     temperatures: tuple
@@ -127,6 +135,7 @@ class RadianceMap:
     version: str = STARBOW_VERSION
     info: dict = field(default_factory=dict)
     varying: tuple = None
+    log_doppler: np.ndarray = None
 
     def __post_init__(self):
         temps = tuple(float(round(float(t))) for t in self.temperatures)
@@ -152,6 +161,11 @@ class RadianceMap:
             if colour.shape != shape:
                 raise ValueError(f"varying colour has shape {colour.shape}, expected {shape}")
             self.varying = (colour, weighted)
+        if self.log_doppler is not None:
+            ld = np.ascontiguousarray(self.log_doppler, dtype=np.float32)
+            if ld.size != shape[0] * shape[1]:
+                raise ValueError(f"log_doppler has shape {ld.shape}, expected {shape[:2]}")
+            self.log_doppler = ld.reshape(shape[:2] + (1,))
         self.default_temperature = float(round(float(self.default_temperature)))
         self.observer = tuple(float(x) for x in self.observer)
         if len(self.observer) != 3:
@@ -207,6 +221,8 @@ class RadianceMap:
         }
         if self.varying is not None:
             out["starbow/varying"] = 1
+        if self.log_doppler is not None:
+            out["starbow/moving"] = 1
         warnings = [str(w) for w in self.info.get("warnings", ())]
         if warnings:
             out["starbow/warnings"] = exr.Attribute("stringvector", warnings)
@@ -224,6 +240,8 @@ class RadianceMap:
         if self.varying is not None:
             passes[f"{LAYER}.Varying"] = self.varying[0]
             passes[f"{LAYER}.VaryingLogT"] = self.varying[1]
+        if self.log_doppler is not None:
+            passes[f"{LAYER}.MotionLogD"] = self.log_doppler
         attrs = self.attributes()
         for k, v in (attributes or {}).items():
             if k in attrs:
@@ -271,6 +289,7 @@ class RadianceMap:
             varying = None
             if attrs.get("starbow/varying"):
                 varying = (passes[f"{LAYER}.Varying"][..., :3], passes[f"{LAYER}.VaryingLogT"])
+            log_doppler = passes[f"{LAYER}.MotionLogD"] if attrs.get("starbow/moving") else None
         except KeyError as exc:
             raise ValueError(f"{path}: Starbow radiance map without the pass {exc.args[0]!r}") \
                 from None
@@ -283,6 +302,7 @@ class RadianceMap:
                        method=attrs.get("starbow/method", "cube"),
                        residual=attrs.get("starbow/residual", 0.0),
                        version=attrs.get("starbow/version", "unknown"), varying=varying,
+                       log_doppler=log_doppler,
                        info={"path": path, "attributes": extra,
                              "warnings": list(attrs.get("starbow/warnings", []))})
         except ValueError as exc:

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
-"""The Starbow panel in the camera's Object Data properties."""
+"""The Starbow panels: *Starbow Relativity* in the camera's Object Data properties, *Starbow
+Motion* in every other object's Object properties (its own velocity)."""
 
 import bpy
 
@@ -88,4 +89,52 @@ class STARBOW_PT_camera(bpy.types.Panel):
                            "settings)", icon="INFO")
 
 
-CLASSES = (STARBOW_PT_camera,)
+class STARBOW_PT_object_motion(bpy.types.Panel):
+    """An object's own velocity (``obj.starbow.velocity``): docs/physics.md, "Objects that
+    move"."""
+
+    bl_label = "Starbow Motion"
+    bl_idname = "STARBOW_PT_object_motion"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "object"
+
+    @classmethod
+    def poll(cls, context):
+        ob = context.object
+        return ob is not None and hasattr(ob, "starbow") and ob != context.scene.camera
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.use_property_decorate = True
+        ob = context.object
+        s = ob.starbow
+        row = layout.row(align=True)
+        row.prop_enum(s, "velocity_mode", "WORLD", text="World Vector")
+        row.prop_enum(s, "velocity_mode", "MOTION", text="Object Motion")
+        cam = context.scene.camera
+        light_speed = cam.starbow.light_speed if cam is not None and hasattr(
+            cam, "starbow") else s.light_speed
+        if s.velocity_mode == "MOTION":
+            layout.label(text=f"β = own motion / the camera's Speed of Light "
+                              f"({light_speed:g} units/s)", icon="INFO")
+        else:
+            layout.prop(s, "velocity")
+        try:
+            v = props.evaluate_velocity(context.scene, ob, differentiate=False,
+                                        light_speed=light_speed)
+        except StarbowError as e:
+            layout.label(text=str(e), icon="ERROR")
+            return
+        box = layout.box()
+        if s.velocity_mode == "MOTION":
+            box.label(text="|β| and γ are computed from the motion when rendering")
+        else:
+            box.label(text=f"|β| = {v.speed:.6f}   γ = {v.gamma:.4f}")
+        if v.limited:
+            box.label(text=f"Above the limit |β| = {props.LIMIT}: a render refuses it "
+                           "(keyed values are limited)", icon="ERROR")
+
+
+CLASSES = (STARBOW_PT_camera, STARBOW_PT_object_motion)
