@@ -68,6 +68,7 @@ __all__ = [
     "log_emitter_doppler",
     "chord_error",
     "refinement_level",
+    "lut_reach",
     "MAX_LEVEL",
 ]
 
@@ -327,3 +328,31 @@ def refinement_level(points, edges, origin, beta, observer, pixel_angle, toleran
         return 0, err0
     level = min(int(max_level), max(0, math.ceil(math.log(err0 / tolerance, 4.0))))
     return level, err0 / 4.0 ** level
+
+
+def lut_reach(object_speed, observer_limit=BETA_LIMIT, base_size=2049):
+    """``(beta_max, size)`` of a Doppler LUT that covers ``D = D_obs D_e`` when objects move
+    with speeds up to ``object_speed``, at the node density of the usual table.
+
+    The two factors multiply, so their logarithms add: the range ``|ln D| <= artanh(β_obs) +
+    artanh(β_e)`` (rapidities add) is that of one boost at ``tanh`` of the sum.  The size keeps
+    the usual table's nodes per unit of ln D (``base_size`` over the observer's range; odd, so
+    that D = 1 stays a node).
+
+    Examples
+    --------
+    >>> lut_reach(0.0)
+    (0.9999, 2049)
+    >>> beta, size = lut_reach(0.9)
+    >>> round(beta, 8), size
+    (0.99999474, 2659)
+    """
+    s = float(object_speed)
+    if not 0.0 <= s <= BETA_LIMIT:
+        raise ValueError(f"object speed must be in [0, {BETA_LIMIT}], got {object_speed!r}")
+    if s == 0.0:
+        return float(observer_limit), int(base_size)
+    base = math.atanh(observer_limit)
+    reach = base + math.atanh(s)
+    size = 2 * math.ceil((base_size - 1) / 2 * reach / base) + 1
+    return math.tanh(reach), int(size)
