@@ -39,14 +39,15 @@ from __future__ import annotations
 
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
-from .panels import RGB_INPUTS, look_and_camera_sockets, lut_panel, rgb_panel, varying_panel
+from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
+                     motion_panel, rgb_panel, varying_panel)
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
     build_lut_position_group,
     build_lut_row_group,
 )
-from .terms import spectral_step, varying_temperature_term
+from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -80,7 +81,7 @@ def _doppler_spec(map_names, rgb=False):
 
 
 def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True,
-                        rgb_basis=None, varying=False):
+                        rgb_basis=None, varying=False, moving=False):
     """Build (or rebuild in place) the compositor node group "Starbow Doppler".
 
     Parameters
@@ -101,6 +102,10 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     varying : bool
         Add the *Varying Temperature* panel (:func:`.panels.varying_panel`), images of
         the output's size like the basis channels.
+    moving : bool
+        Add the *Moving Objects* panel (:func:`.panels.motion_panel`): the image of ln D_e
+        of objects that move (the direct render's AOV); each pixel's D becomes
+        ``D_obs · D_e``.
 
     Returns
     -------
@@ -120,7 +125,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     if n_basis < 1:
         raise ValueError(f"the Doppler group needs at least one basis, got {n_basis}")
     names = basis_socket_names(n_basis, basis_names)
-    if set(_DOPPLER_INPUTS + RGB_INPUTS) & set(names):
+    if set(_DOPPLER_INPUTS + RGB_INPUTS + MOTION_INPUTS) & set(names):
         raise ValueError(f"basis names clash with the group's own inputs: {names}")
     if isinstance(cross_terms, bool):
         cross = [cross_terms] * n_basis
@@ -135,7 +140,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     row_tree = build_lut_row_group()
 
     spec = _doppler_spec(names, rgb=rgb_basis is not None) + (
-        [varying_panel()] if varying else [])
+        [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -152,6 +157,9 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.set(ab.inputs["Beta"], gi["Beta"])
     dop = ab.outputs["Doppler Factor"]
     g.end_frame()
+    if moving:
+        gim = g.group_input("Group Input Motion", 0, -1.0)
+        dop = emitter_doppler_factor(g, dop, gim["Motion Log D"], 1, -1.0)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
     gil = g.group_input("Group Input LUT", 0, 1.2)

@@ -81,7 +81,8 @@ import numpy as np
 from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
-from .panels import RGB_INPUTS, look_and_camera_sockets, lut_panel, rgb_panel, varying_panel
+from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
+                     motion_panel, rgb_panel, varying_panel)
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
@@ -89,7 +90,7 @@ from .subgroups import (
     build_lut_position_group,
     build_lut_row_group,
 )
-from .terms import spectral_step, varying_temperature_term
+from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -236,7 +237,7 @@ def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
 
 
 def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True,
-                     rgb_basis=None, varying=False):
+                     rgb_basis=None, varying=False, moving=False):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
     Parameters
@@ -261,6 +262,11 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         Add the *Varying Temperature* panel (:func:`.panels.varying_panel`): the map of
         light with a driven Blackbody temperature, shifted by each pixel's own temperature
         (:func:`.terms.varying_temperature_term`).
+    moving : bool
+        Add the *Moving Objects* panel (:func:`.panels.motion_panel`): the map of ln D_e of
+        objects that move, sampled like the basis maps; every pixel's D becomes
+        ``D_obs · D_e`` (:func:`.terms.emitter_doppler_factor`).  Without it the group is
+        exactly the static one.
 
     Returns
     -------
@@ -300,7 +306,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     if n_basis < 1:
         raise ValueError(f"the lens needs at least one basis, got {n_basis}")
     map_names = basis_socket_names(n_basis, basis_names)
-    if set(_LENS_INPUTS + RGB_INPUTS) & set(map_names):
+    if set(_LENS_INPUTS + RGB_INPUTS + MOTION_INPUTS) & set(map_names):
         raise ValueError(f"basis names clash with the lens's own inputs: {map_names}")
     if isinstance(cross_terms, bool):
         cross = [cross_terms] * n_basis
@@ -316,7 +322,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     row_tree = build_lut_row_group()
 
     spec = _lens_spec(map_names, rgb=rgb_basis is not None) + (
-        [varying_panel()] if varying else [])
+        [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -334,6 +340,11 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     dop = ab.outputs["Doppler Factor"]
     g.end_frame()
     uv = _map_lookup(g, ab.outputs["Direction"], aberration_tree, uv_tree, 3, -1.6)
+    if moving:
+        gim = g.group_input("Group Input Motion", 0, -2.6)
+        log_d_e = g.map_uv("Sample Motion Log D", gim["Motion Log D"], uv, gim["Interpolation"],
+                           "Repeat", "Extend", 1, -2.6, label="Motion Log D (Repeat × Extend)")
+        dop = emitter_doppler_factor(g, dop, log_d_e, 2, -2.6)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
     gil = g.group_input("Group Input LUT", 0, 1.2)

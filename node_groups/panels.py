@@ -158,3 +158,24 @@ def varying_panel():
         sock("INPUT", "Planck log T max", "NodeSocketFloat", default=15.6,
              description="ln T' at the centre of the table's last texel"),
     ], closed=True)
+
+
+#: Inputs of the *Moving Objects* panel (:func:`motion_panel`).
+MOTION_INPUTS = ("Motion Log D",)
+
+
+def motion_panel():
+    """The *Moving Objects* panel: the emitter's Doppler factor of objects that move.
+
+    Returns
+    -------
+    tuple
+        An interface spec panel holding ``Motion Log D`` (colour; its first channel is
+        ``ln D_e``, the moving objects' own Doppler factor weighted by their coverage of the
+        pixel, 0 where nothing moves: :mod:`starbow.addon.core.moving`).  Along each ray the
+        factors multiply, ``D = D_obs · D_e`` (:func:`.terms.emitter_doppler_factor`).
+    """
+    return panel("Moving Objects", [
+        sock("INPUT", "Motion Log D", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+             description="ln D_e of moving objects seen directly, first channel (Non-Color)"),
+    ], closed=True)

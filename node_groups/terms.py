@@ -426,3 +426,34 @@ def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col
                    scale=rho, col=col + 16, row=row + 0.4, label="term_var = ρ [...]")
     g.end_frame()
     return colour, term
+
+
+# ---------------------------------------------------------------------------------------------
+# Moving objects: the emitter's Doppler factor
+# ---------------------------------------------------------------------------------------------
+def emitter_doppler_factor(g, doppler, log_d_e, col, row):
+    """``D = D_obs · exp(ln D_e)``: the observer's Doppler factor times the moving objects' own
+    (:mod:`starbow.addon.core.moving`, step 3; the two multiply along a ray).
+
+    Parameters
+    ----------
+    g : Graph
+    doppler : bpy.types.NodeSocket
+        The pixel's D_obs.
+    log_d_e : bpy.types.NodeSocket
+        A colour whose first channel is ``ln D_e`` (0: at rest, D = D_obs exactly).
+    col, row : float
+
+    Returns
+    -------
+    bpy.types.NodeSocket
+        The pixel's total D.
+    """
+    g.frame("Frame Motion", "Moving objects: D = D_obs · exp(ln D_e)", col, row)
+    ld, _, _ = g.separate("Motion Log D XYZ", log_d_e, col, row, label="ln D_e")
+    total = g.math("Total Doppler Factor", "MULTIPLY", doppler,
+                   g.math("Emitter Doppler Factor", "EXPONENT", ld, col=col + 1, row=row,
+                          label="D_e"),
+                   col=col + 2, row=row, label="D = D_obs · D_e")
+    g.end_frame()
+    return total

@@ -133,7 +133,7 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
         return tiles[0].width, tiles[0].height
 
     session = capture.CaptureSession(scene, vl, engine, frame, samples, default_temperature,
-                               configure, t_start)
+                                     configure, t_start, beta=plan.beta)
     timings = session.timings
     try:
         cam = session.cam_data
@@ -158,6 +158,7 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
                        varying=session.varying_result,
+                       log_doppler=session.log_doppler_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=max(1, plan.map.height // 2), frame=frame, engine=engine,
                        method="adaptive", residual=residual,

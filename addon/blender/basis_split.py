@@ -157,6 +157,8 @@ def _add_part(changes, scene, ob, ob_eval, mesh, name):
     part.matrix_world = ob_eval.matrix_world.copy()
     for attr in _PART_SETTINGS:
         setattr(part, attr, getattr(ob, attr))
+    for key in ob.keys():  # its custom properties (materials' Object attributes read them)
+        part[key] = ob[key]
     scene.collection.objects.link(part)
     return part
 

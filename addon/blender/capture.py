@@ -53,7 +53,7 @@ import numpy as np
 from ..core import colorspaces, exr, sphere
 from ..core.radiance_map import RadianceMap
 from ..core.settings import SUPPORTED_ENGINES as ENGINES
-from . import compat, scene_analysis, scene_state, varying
+from . import camera_bridge, compat, moving, scene_analysis, scene_state, varying
 from .basis_split import (EeveeBasisRenders, close_light_groups, eevee_mixed, separate_varying,
                           setup_aovs, setup_lightgroups, split_eevee)
 from .quiet import quiet_blender
@@ -171,7 +171,7 @@ def read_passes(path, vl, names):
 
 def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
                          method="cube", default_temperature=DEFAULT_TEMPERATURE,
-                         view_layer=None, progress=None):
+                         view_layer=None, progress=None, beta=(0.0, 0.0, 0.0)):
     """Render the radiance map seen from the scene camera's position at ``frame``.
 
     Parameters
@@ -195,6 +195,9 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
         used one.
     progress : callable, optional
         ``progress(fraction, message)`` after each render.
+    beta : sequence of float
+        The observer's velocity the map is for; it only sets how finely moving objects are
+        refined (:func:`.moving.view_pixel_angle`).
 
     Returns
     -------
@@ -230,7 +233,7 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
         return 4 * n, 2 * n
 
     session = CaptureSession(scene, vl, engine, frame, samples, default_temperature, configure,
-                       t_start)
+                             t_start, beta=beta)
     timings = session.timings
     try:
         if method == "cube":
@@ -252,6 +255,7 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
                        varying=session.varying_result,
+                       log_doppler=session.log_doppler_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=n, frame=frame, engine=engine, method=method,
                        residual=residual,
@@ -273,7 +277,7 @@ class CaptureSession:
     """
 
     def __init__(self, scene, vl, engine, frame, samples, default_temperature, configure,
-                 t_start=None):
+                 t_start=None, beta=(0.0, 0.0, 0.0)):
         t_start = time.perf_counter() if t_start is None else t_start
         self.scene, self.vl, self.engine, self.frame = scene, vl, engine, int(frame)
         self.timings = dict(setup=0.0, render=0.0, read=0.0, stitch=0.0, split=0.0)
@@ -286,6 +290,8 @@ class CaptureSession:
         self.eevee_renders = None  # EeveeBasisRenders when an Eevee material mixes bases
         self.varying = None  # VaryingCapture when some Blackbody temperature is driven
         self.varying_result = None  # (direct colour, Y·lnT) after split(keep_varying=True)
+        self.motion = None  # MotionCapture when some object moves (:mod:`.moving`)
+        self.log_doppler_result = None  # (H, W, 1) ln D_e of moving objects, after split()
         try:
             old_frame, old_sub = scene.frame_current, scene.frame_subframe
             changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
@@ -293,6 +299,10 @@ class CaptureSession:
             plan = self.plan = scene_analysis.analyse_scene(
                 scene, view_layer=vl, default_temperature=default_temperature, engine=engine)
             warnings += list(plan.warnings)
+            movers, lines = moving.moving_objects(scene, vl, frame)
+            warnings += lines
+            pixel_angle = moving.view_pixel_angle(camera_bridge.camera_model(scene, scene.camera),
+                                                  beta) if movers else None
             default = self.default = plan.default_temperature
             if engine == "CYCLES":
                 temps = list(plan.constant_temperatures) or [default]
@@ -333,6 +343,9 @@ class CaptureSession:
                 longest_path=len(os.path.join(self.tmpdir, "x" * NAME_MAX + ".exr")),
                 persistent_data=USE_PERSISTENT_DATA)
             changes.set(vl, "use_pass_combined", True)
+            if movers:  # before the basis split: its temporary parts copy the moved geometry
+                self.motion = moving.MotionCapture(changes, scene, vl, movers, self.observer,
+                                                   pixel_angle, warnings)
 
             if engine == "CYCLES":
                 lg_pass, self.basis_renders = setup_lightgroups(changes, scene, vl, plan,
@@ -380,11 +393,15 @@ class CaptureSession:
         renders = self.basis_renders
         count = 1 if renders is None else renders.count
         names = self.names + (renders.names if count > 1 else [])
-        img = None
+        img = log_d = None
         for r in range(count):
             if count > 1:
                 renders.apply(r)
-            part = self._render_passes(path, names)
+            if r == 0 and self.motion is not None:
+                part = self._render_passes(path, names + [self.motion.aov_name])
+                part, log_d = part[..., :-1], part[..., -1:].copy()
+            else:
+                part = self._render_passes(path, names)
             if img is None:
                 img = part[..., :3 * len(self.names)].copy()
             if count > 1:
@@ -395,6 +412,8 @@ class CaptureSession:
             img = self._render_eevee_mixed(path, img)
         if self.varying is not None and self.engine == "CYCLES":
             img = self._render_varying_direct(path, img)
+        if log_d is not None:  # the last channel, whatever the passes before it
+            img = np.concatenate([img, log_d], axis=-1)
         return img
 
     def _render_passes(self, path, names, extra_timing=None):
@@ -461,6 +480,9 @@ class CaptureSession:
         says so).  Call it once per session.
         """
         t0 = time.perf_counter()
+        if self.motion is not None:
+            self.log_doppler_result = np.ascontiguousarray(stack[..., -1:], dtype=np.float32)
+            stack = stack[..., :-1]
         combined = stack[..., 0:3]
         temps = self.temps
         var = self.varying
@@ -619,15 +641,15 @@ def capture_steps(scene, *, frame=None, face_size, margin=1, engine=None, sample
                 combined, basis, residual = session.split(stack, keep_varying=True)
                 timings["split"] = session.timings["split"]
                 result = (session.temps, session.default, session.warnings, session.plan,
-                          session.varying_result)
+                          session.varying_result, session.log_doppler_result)
         finally:
             session.close()
         if result is None:
             yield k + 1
-    temps, default, warnings, plan, varying_result = result
+    temps, default, warnings, plan, varying_result, log_doppler = result
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=temps, basis=basis, combined=combined,
-                       varying=varying_result,
+                       varying=varying_result, log_doppler=log_doppler,
                        default_temperature=default, observer=observer, face_size=n,
                        frame=frame, engine=engine, method="cube", residual=residual,
                        info=dict(timings=timings, warnings=warnings, plan=plan,

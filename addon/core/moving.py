@@ -54,6 +54,7 @@ import math
 
 import numpy as np
 
+from . import optics
 from .errors import StarbowError
 from .velocity import BETA_LIMIT
 
@@ -69,6 +70,7 @@ __all__ = [
     "chord_error",
     "refinement_level",
     "lut_reach",
+    "view_pixel_angle",
     "MAX_LEVEL",
 ]
 
@@ -356,3 +358,43 @@ def lut_reach(object_speed, observer_limit=BETA_LIMIT, base_size=2049):
     reach = base + math.atanh(s)
     size = 2 * math.ceil((base_size - 1) / 2 * reach / base) + 1
     return math.tanh(reach), int(size)
+
+
+def view_pixel_angle(camera, beta=(0.0, 0.0, 0.0)):
+    """The smallest angle one output pixel spans in the scene's frame S over the view (radians):
+    the angle a flat face may stray by before it shows (:func:`refinement_level`).
+
+    An output pixel spans ``fov/W`` in the observer's frame at the view's centre (perspective;
+    ``2π/W`` equirectangular); the aberration magnifies the rest-frame sky by the Doppler factor
+    D (the local scale of the aberration map), so in S it spans that over D, smallest where D is
+    largest.  The largest D is found on a grid of at most 32 columns of the view's rays.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    beta : sequence of float
+        The observer's velocity.
+
+    Examples
+    --------
+    >>> from starbow.addon.core.camera import CameraModel
+    >>> cam = CameraModel(width=64, height=48, lens=18.0, sensor_width=36.0)
+    >>> view_pixel_angle(cam) * 64  # the centre pixel: the plane's width 2 tan 45° over W
+    2.0
+    >>> view_pixel_angle(cam, (0.9, 0, 0)) < view_pixel_angle(cam) / 2  # magnified abeam
+    True
+    """
+    from dataclasses import replace  # noqa: PLC0415 - only here
+
+    w = camera.width
+    if camera.projection == "EQUIRECT":
+        delta = 2.0 * math.pi / w
+    else:
+        sx, _, ox, _ = camera.plane_params()
+        delta = abs(float(sx))  # plane units per pixel at z = -1: the centre pixel's angle
+    if not any(beta):
+        return delta
+    cw = min(w, 32)
+    coarse = replace(camera, width=cw, height=max(1, round(camera.height * cw / w)))
+    d_max = float(np.max(optics.doppler_factor(coarse.world_directions(), beta)))
+    return delta / max(d_max, 1e-12)
