@@ -170,12 +170,13 @@ def motion_panel():
     Returns
     -------
     tuple
-        An interface spec panel holding ``Motion Log D`` (colour; its first channel is
-        ``ln D_e``, the moving objects' own Doppler factor weighted by their coverage of the
-        pixel, 0 where nothing moves: :mod:`starbow.addon.core.moving`).  Along each ray the
-        factors multiply, ``D = D_obs · D_e`` (:func:`.terms.emitter_doppler_factor`).
+        An interface spec panel holding ``Motion Log D`` (colour: R is ``ln D_e``, the moving
+        objects' own Doppler factor, weighted by their coverage of the pixel, G that coverage;
+        0 where nothing moves: :mod:`starbow.addon.core.moving`).  Along each ray the factors
+        multiply, ``D = D_obs · exp(R/G)`` (:func:`.terms.emitter_doppler_factor`).
     """
     return panel("Moving Objects", [
         sock("INPUT", "Motion Log D", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
-             description="ln D_e of moving objects seen directly, first channel (Non-Color)"),
+             description="Moving objects seen directly: R ln D_e × coverage, G coverage "
+                         "(Non-Color)"),
     ], closed=True)

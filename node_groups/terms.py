@@ -432,8 +432,11 @@ def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col
 # Moving objects: the emitter's Doppler factor
 # ---------------------------------------------------------------------------------------------
 def emitter_doppler_factor(g, doppler, log_d_e, col, row):
-    """``D = D_obs · exp(ln D_e)``: the observer's Doppler factor times the moving objects' own
-    (:mod:`starbow.addon.core.moving`, step 3; the two multiply along a ray).
+    """``D = D_obs · exp(R / max(G, 1e-4))``: the observer's Doppler factor times the moving
+    objects' own (:mod:`starbow.addon.core.moving`, step 3; the two multiply along a ray), R
+    their coverage-weighted ``ln D_e`` and G their coverage: the mean ``ln D_e`` of what moves
+    in the pixel, applied to all of the pixel's light (exact where moving objects cover it, or
+    where what they leave uncovered is dark; docs/physics.md, "Objects that move").
 
     Parameters
     ----------
@@ -441,7 +444,8 @@ def emitter_doppler_factor(g, doppler, log_d_e, col, row):
     doppler : bpy.types.NodeSocket
         The pixel's D_obs.
     log_d_e : bpy.types.NodeSocket
-        A colour whose first channel is ``ln D_e`` (0: at rest, D = D_obs exactly).
+        A colour (R, G) = (``ln D_e`` × coverage, coverage); (0, 0): at rest, D = D_obs
+        exactly.
     col, row : float
 
     Returns
@@ -450,10 +454,14 @@ def emitter_doppler_factor(g, doppler, log_d_e, col, row):
         The pixel's total D.
     """
     g.frame("Frame Motion", "Moving objects: D = D_obs · exp(ln D_e)", col, row)
-    ld, _, _ = g.separate("Motion Log D XYZ", log_d_e, col, row, label="ln D_e")
+    weighted, cover, _ = g.separate("Motion Log D XYZ", log_d_e, col, row,
+                                    label="(ln D_e × coverage, coverage)")
+    ld = g.math("Motion Log D Mean", "DIVIDE", weighted,
+                g.math("Motion Coverage Floor", "MAXIMUM", cover, 1e-4, col=col + 1,
+                       row=row + 0.4), col=col + 1, row=row, label="mean ln D_e")
     total = g.math("Total Doppler Factor", "MULTIPLY", doppler,
-                   g.math("Emitter Doppler Factor", "EXPONENT", ld, col=col + 1, row=row,
+                   g.math("Emitter Doppler Factor", "EXPONENT", ld, col=col + 2, row=row,
                           label="D_e"),
-                   col=col + 2, row=row, label="D = D_obs · D_e")
+                   col=col + 3, row=row, label="D = D_obs · D_e")
     g.end_frame()
     return total

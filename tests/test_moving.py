@@ -259,13 +259,13 @@ def test_radiance_map_round_trips_the_motion_channel(tmp_path):
 
     rng = np.random.default_rng(3)
     c = rng.random((8, 16, 3)).astype(np.float32)
-    ld = (rng.random((8, 16)) - 0.5).astype(np.float32)
+    ld = (rng.random((8, 16, 2)) - 0.5).astype(np.float32)
     rmap = RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
                        observer=(0, 0, 0), face_size=4, log_doppler=ld)
-    assert rmap.log_doppler.shape == (8, 16, 1)
+    assert rmap.log_doppler.shape == (8, 16, 2)
     rmap.save(tmp_path / "m.exr")
     back = RadianceMap.load(tmp_path / "m.exr")
-    assert np.array_equal(back.log_doppler[..., 0], ld)
+    assert np.array_equal(back.log_doppler, ld)
     still = RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
                         observer=(0, 0, 0), face_size=4)
     still.save(tmp_path / "s.exr")

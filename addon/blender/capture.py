@@ -51,6 +51,7 @@ import mathutils
 import numpy as np
 
 from ..core import colorspaces, exr, sphere
+from ..core.moving import view_pixel_angle
 from ..core.radiance_map import RadianceMap
 from ..core.settings import SUPPORTED_ENGINES as ENGINES
 from . import camera_bridge, compat, moving, scene_analysis, scene_state, varying
@@ -291,7 +292,7 @@ class CaptureSession:
         self.varying = None  # VaryingCapture when some Blackbody temperature is driven
         self.varying_result = None  # (direct colour, Y·lnT) after split(keep_varying=True)
         self.motion = None  # MotionCapture when some object moves (:mod:`.moving`)
-        self.log_doppler_result = None  # (H, W, 1) ln D_e of moving objects, after split()
+        self.log_doppler_result = None  # (H, W, 2) moving objects' ln D_e·mask, mask (split)
         try:
             old_frame, old_sub = scene.frame_current, scene.frame_subframe
             changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
@@ -301,8 +302,8 @@ class CaptureSession:
             warnings += list(plan.warnings)
             movers, lines = moving.moving_objects(scene, vl, frame)
             warnings += lines
-            pixel_angle = moving.view_pixel_angle(camera_bridge.camera_model(scene, scene.camera),
-                                                  beta) if movers else None
+            pixel_angle = view_pixel_angle(camera_bridge.camera_model(scene, scene.camera),
+                                           beta) if movers else None
             default = self.default = plan.default_temperature
             if engine == "CYCLES":
                 temps = list(plan.constant_temperatures) or [default]
@@ -398,8 +399,8 @@ class CaptureSession:
             if count > 1:
                 renders.apply(r)
             if r == 0 and self.motion is not None:
-                part = self._render_passes(path, names + [self.motion.aov_name])
-                part, log_d = part[..., :-1], part[..., -1:].copy()
+                part = self._render_passes(path, names + self.motion.aov_names)
+                part, log_d = part[..., :-2], part[..., -2:].copy()
             else:
                 part = self._render_passes(path, names)
             if img is None:
@@ -412,7 +413,7 @@ class CaptureSession:
             img = self._render_eevee_mixed(path, img)
         if self.varying is not None and self.engine == "CYCLES":
             img = self._render_varying_direct(path, img)
-        if log_d is not None:  # the last channel, whatever the passes before it
+        if log_d is not None:  # the last two channels, whatever the passes before them
             img = np.concatenate([img, log_d], axis=-1)
         return img
 
@@ -481,8 +482,8 @@ class CaptureSession:
         """
         t0 = time.perf_counter()
         if self.motion is not None:
-            self.log_doppler_result = np.ascontiguousarray(stack[..., -1:], dtype=np.float32)
-            stack = stack[..., :-1]
+            self.log_doppler_result = np.ascontiguousarray(stack[..., -2:], dtype=np.float32)
+            stack = stack[..., :-2]
         combined = stack[..., 0:3]
         temps = self.temps
         var = self.varying

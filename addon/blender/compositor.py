@@ -31,7 +31,7 @@ from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
 __all__ = ["Compositor", "KeptLens", "lens_compositor", "rgb_basis", "feed_rgb_table",
-           "feed_varying", "feed_planck_table", "write_composite"]
+           "feed_varying", "feed_planck_table", "feed_log_doppler", "write_composite"]
 
 
 class Compositor:
@@ -164,6 +164,14 @@ def feed_varying(comp, varying, prefix):
     feed_planck_table(comp, f"{prefix} Planck Table")
 
 
+def feed_log_doppler(comp, log_doppler, prefix):
+    """Feed the *Moving Objects* panel: the ``(H, W, 2)`` (ln D_e·coverage, coverage) of
+    moving objects (:mod:`.moving`), as the image ``<prefix> Motion Log D`` (R, G; B = 0)."""
+    ld = np.asarray(log_doppler, dtype=np.float32)
+    comp.feed_array("Motion Log D", f"{prefix} Motion Log D",
+                    np.concatenate([ld[..., :2], np.zeros_like(ld[..., :1])], axis=-1))
+
+
 @dataclass(frozen=True)
 class KeptLens:
     """A lens compositor that stays in the file (Set Up Relativistic Compositor's), for
@@ -191,10 +199,11 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
     names = rmap.names()
     basis = rgb_basis(rgb)
     varying = getattr(rmap, "varying", None)
+    log_doppler = getattr(rmap, "log_doppler", None)
     group_name = {} if kept is None else {"name": kept.group_name}
     comp = Compositor(name, lambda: lens.build_lens_group(
         len(names), **group_name, basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
-        rgb_basis=basis, varying=varying is not None),
+        rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None),
         node_name=None if kept is None else kept.node_name)
     suffix = "" if kept is None else f" ({kept.scene_name})"
     pack = kept is not None
@@ -224,6 +233,10 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
                 _link_pass(comp, src, name, socket, kept.map_path)
             feed_planck_table(comp, f"Starbow Planck Table ({kept.scene_name})", pack=True,
                               label="Starbow Planck Table")
+        if log_doppler is not None and kept is None:
+            feed_log_doppler(comp, log_doppler, "Starbow Map")
+        elif log_doppler is not None:
+            _link_pass(comp, src, "MotionLogD", "Motion Log D", kept.map_path)
     except BaseException:
         comp.remove()
         raise

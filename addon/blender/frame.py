@@ -14,12 +14,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..core import lut as lut_mod
+from ..core import moving as core_moving
 from ..core import optics
 from ..core import rgb_model
 from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.settings import FrameSettings, check_engine, engine_id
-from . import camera_bridge, compat
+from . import camera_bridge, compat, moving, scene_state
 from .props import evaluate_velocity
 from .scene_analysis import DEFAULT_TEMPERATURE
 
@@ -184,6 +185,7 @@ class FrameContext:
     interpolation: str
     overlay: str | None  # the text to print on the frame, if any
     rgb_model: str = rgb_model.DEFAULT_MODEL  # 'tint' | 'spectral' (asked for; rgb_choice)
+    movers: tuple = ()  # the objects that move at this frame (:func:`.moving.moving_objects`)
 
 
 def frame_context(scene, frame, settings):
@@ -198,13 +200,15 @@ def frame_context(scene, frame, settings):
     overlay = settings.overlay
     if overlay is None:
         overlay = bool(getattr(starbow_settings(cam), "show_overlay", False))
+    # checked here, before anything renders; the capture reports the warnings
+    movers, _ = moving.moving_objects(scene, scene_state.pick_view_layer(scene), frame)
     return FrameContext(
         scene=scene, frame=frame, camera_object=cam, camera=model, velocity=v,
         effects=_effective(settings, cam, "effects", "all"),
         exposure=float(_effective(settings, cam, "exposure", 0.0)),
         interpolation=_effective(settings, cam, "interpolation", "Bicubic"),
         overlay=overlay_text(scene, frame, v) if overlay else None,
-        rgb_model=resolve_rgb_model(cam, settings))
+        rgb_model=resolve_rgb_model(cam, settings), movers=tuple(movers))
 
 
 def resolve_rgb_model(cam, settings):
@@ -288,10 +292,19 @@ def rgb_choice(model, temperatures, default_temperature, space=None):
 working_space = compat.working_space
 
 
-def build_lut(temperatures):
-    """The Doppler–searchlight LUT of the bases ``temperatures`` in the file's working space."""
+def build_lut(temperatures, movers=()):
+    """The Doppler–searchlight LUT of the bases ``temperatures`` in the file's working space.
+
+    With ``movers`` (:class:`.moving.Mover`) its ln D range reaches the product of the
+    observer's and the fastest object's Doppler factors, at the usual node density
+    (:func:`..core.moving.lut_reach`).
+    """
+    reach = {}
+    if movers:
+        beta_max, size = core_moving.lut_reach(max(m.speed for m in movers))
+        reach = dict(beta_max=beta_max, size=size)
     try:
-        return lut_mod.build_lut(temperatures, working_space=working_space())
+        return lut_mod.build_lut(temperatures, working_space=working_space(), **reach)
     except ValueError as e:
         raise StarbowError(str(e)) from None
 

@@ -13,13 +13,15 @@ world-frame β (docs/physics.md, "Objects that move"; the physics is
   its rest shape subdivided ``level`` times (:func:`..core.moving.refinement_level` on the
   evaluated mesh, a face budget permitting), contracted along β and moved to where its light
   left it.
-* **Colour**: every material of a moving object writes the value AOV :data:`LOG_DOPPLER_AOV`
-  at the first camera hit: ``ln D_e = ln γ_e + ln(1 − β_e·I)``, ``I`` the shading point's
-  *Incoming* vector (the photon's direction toward the camera, in S), β_e and ln γ_e read from
-  temporary object properties (so a material shared with objects at rest writes 0 for those).
-  An object without a material gets a temporary grey diffuse one (Blender's default look) for
-  the same reason.  The pixel filter averages the AOV over the pixel, so an antialiased edge
-  carries its moving coverage's share of ``ln D_e`` (the rest of the pixel 0).
+* **Colour**: every material of a moving object writes two value AOVs at the first camera
+  hit: :data:`LOG_DOPPLER_AOV` = ``ln D_e = ln γ_e + ln(1 − β_e·I)``, ``I`` the shading
+  point's *Incoming* vector (the photon's direction toward the camera, in S), and
+  :data:`MASK_AOV` = 1, with β_e and ln γ_e read from temporary object properties (so a
+  material shared with objects at rest writes 0 for those).  An object without a material gets
+  a temporary grey diffuse one (Blender's default look) for the same reason.  The pixel filter
+  averages both over the pixel, so their ratio is the mean ``ln D_e`` of the moving objects in
+  the pixel, antialiased edges included; the map keeps both (and resampling averages them
+  alike), the lens divides (:func:`...node_groups.terms.emitter_doppler_factor`).
 
 What cannot be moved is named in a warning and shown as it is at the frame's time, unshifted:
 linked objects and materials, objects that take no modifiers (metaballs, empties that instance
@@ -43,11 +45,14 @@ from ..core.errors import StarbowError
 from . import compat, scene_state
 from .props import evaluate_velocity
 
-__all__ = ["Mover", "moving_objects", "MotionCapture", "LOG_DOPPLER_AOV", "BETA_PROP",
+__all__ = ["Mover", "moving_objects", "MotionCapture", "LOG_DOPPLER_AOV", "MASK_AOV",
+           "BETA_PROP",
            "LOG_GAMMA_PROP", "FACE_BUDGET", "MOVABLE_TYPES"]
 
 #: The value AOV holding ln D_e (coverage-weighted) of moving objects seen directly.
 LOG_DOPPLER_AOV = "starbow_lnDe"
+#: The value AOV holding the moving objects' coverage of each pixel (1 written on them).
+MASK_AOV = "starbow_mmask"
 #: Temporary object properties read by the materials' AOV nodes.
 BETA_PROP = "starbow_motion_beta"
 LOG_GAMMA_PROP = "starbow_motion_log_gamma"
@@ -115,7 +120,7 @@ def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
         (not keyed): one line naming the object.  A keyed value that overshoots is limited to
         the limit like the camera's, with a warning.
     """
-    if frame is not None and frame != scene.frame_current:
+    if frame is not None:  # evaluates the animation, even at the current frame
         scene.frame_set(frame)
     cam = scene.camera
     if light_speed is None:
@@ -190,8 +195,9 @@ class MotionCapture:
 
     Attributes
     ----------
-    aov_name : str
-        The view layer's AOV holding ``ln D_e`` (:data:`LOG_DOPPLER_AOV` unless taken).
+    aov_names : list of str
+        The view layer's AOVs holding ``ln D_e`` and the coverage (:data:`LOG_DOPPLER_AOV`,
+        :data:`MASK_AOV`, unless those names are taken).
     levels : dict
         ``{object name: subdivision level}`` of the moved objects.
     moved, shifted : list of str
@@ -203,7 +209,7 @@ class MotionCapture:
         self.observer = tuple(float(x) for x in observer)
         self.levels, self.moved, self.shifted = {}, [], []
         self.errors_px = {}
-        self.aov_name = self._add_aov()
+        self.aov_names = [self._add_aov(LOG_DOPPLER_AOV), self._add_aov(MASK_AOV)]
         group = motion_group.build_motion_group(
             scene_state.unique_name(set(bpy.data.node_groups.keys()), _NODE_PREFIX))
         changes.push(lambda: bpy.data.node_groups.remove(group))
@@ -256,9 +262,9 @@ class MotionCapture:
                             "it is at the frame's time, without its own Doppler shift")
 
     # -- set-up pieces -------------------------------------------------------------------------
-    def _add_aov(self):
+    def _add_aov(self, wanted):
         vl = self.vl
-        name = scene_state.unique_name({a.name for a in vl.aovs}, LOG_DOPPLER_AOV)
+        name = scene_state.unique_name({a.name for a in vl.aovs}, wanted)
         aov = vl.aovs.add()
         aov.name, aov.type = name, "VALUE"
         name = aov.name
@@ -380,8 +386,11 @@ class MotionCapture:
         nt.links.new(log.outputs[0], add.inputs[0])
         nt.links.new(log_g.outputs["Fac"], add.inputs[1])
         aov = new("ShaderNodeOutputAOV")
-        aov.aov_name = self.aov_name
+        aov.aov_name = self.aov_names[0]
         nt.links.new(add.outputs[0], aov.inputs["Value"])
+        mask = new("ShaderNodeOutputAOV")
+        mask.aov_name = self.aov_names[1]
+        mask.inputs["Value"].default_value = 1.0
 
         def remove(nt=nt, names=tuple(nodes)):
             for name in names:

@@ -20,9 +20,10 @@ Channels use Blender's multilayer naming ``<layer>.<pass>.<channel>`` with the l
 * optional, for emitters whose Blackbody temperature is driven (:mod:`.vartemp`):
   ``Starbow.Varying.R/G/B``, their light seen directly, and ``Starbow.VaryingLogT.V``,
   ``Y(c) ln T`` of it (T in K).  ``combined = Σ_j c_j + varying``;
-* optional, for objects that move (:mod:`.moving`): ``Starbow.MotionLogD.V``, the
-  coverage-weighted ln D_e of the moving objects seen directly (0 elsewhere; the emitter's
-  Doppler factor, which multiplies the observer's along each ray).
+* optional, for objects that move (:mod:`.moving`): ``Starbow.MotionLogD.X/Y``, the moving
+  objects seen directly: ``X`` their ln D_e weighted by their coverage of the pixel, ``Y`` that
+  coverage (0 where nothing moves), so that ``X/Y`` is their mean ln D_e (the emitter's Doppler
+  factor, which multiplies the observer's along each ray).
 
 Header attributes (all written, all checked by :meth:`RadianceMap.load`):
 
@@ -118,8 +119,9 @@ class RadianceMap:
         temperature seen directly, and ``(H, W, 1)`` ``Y(colour) · ln T`` (:mod:`.vartemp`).
         Part of the sum: ``combined = Σ_j c_j + colour``.
     log_doppler : numpy.ndarray, optional
-        ``(H, W, 1)``: ln D_e of the moving objects seen directly, weighted by their coverage
-        of each pixel (:mod:`.moving`); None for a scene where nothing moves.
+        ``(H, W, 2)``: the moving objects seen directly: their ln D_e weighted by their
+        coverage of each pixel, and that coverage (:mod:`.moving`); None for a scene where
+        nothing moves.
     """
 
     temperatures: tuple
@@ -163,9 +165,10 @@ class RadianceMap:
             self.varying = (colour, weighted)
         if self.log_doppler is not None:
             ld = np.ascontiguousarray(self.log_doppler, dtype=np.float32)
-            if ld.size != shape[0] * shape[1]:
-                raise ValueError(f"log_doppler has shape {ld.shape}, expected {shape[:2]}")
-            self.log_doppler = ld.reshape(shape[:2] + (1,))
+            if ld.shape != shape[:2] + (2,):
+                raise ValueError(f"log_doppler has shape {ld.shape}, expected "
+                                 f"{shape[:2] + (2,)}")
+            self.log_doppler = ld
         self.default_temperature = float(round(float(self.default_temperature)))
         self.observer = tuple(float(x) for x in self.observer)
         if len(self.observer) != 3:
