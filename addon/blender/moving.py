@@ -122,10 +122,12 @@ def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
     """
     if frame is not None:  # evaluates the animation, even at the current frame
         scene.frame_set(frame)
+    movers, warnings = [], []
+    if not hasattr(bpy.types.Object, "starbow"):  # the add-on's properties are not registered
+        return movers, warnings
     cam = scene.camera
     if light_speed is None:
         light_speed = float(cam.starbow.light_speed) if cam is not None else 10.0
-    movers, warnings = [], []
     view_layer.update()  # objects linked since the last update are listed only after it
     for ob in view_layer.objects:
         if ob == cam or ob.hide_render or getattr(ob, "starbow", None) is None:
