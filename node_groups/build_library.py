@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """Build Starbow's node-group asset library, ``node_groups/starbow_nodes.blend``.
 
-The file holds the "Starbow Lens" compositor group for 1 to 4 basis maps and the sub-groups it
-is made of, each marked as an asset, so that they can be dragged from an asset library or
+The file holds the "Starbow Lens" compositor group for 1 to 4 basis maps and the building
+blocks it is made of (:mod:`.subgroups`, as groups of their own), each marked as an asset, so that they can be dragged from an asset library or
 appended without the add-on.  The add-on itself builds its groups with
 :func:`starbow.node_groups.lens.build_lens_group`; ``tests/test_lens_nodes.py`` checks that
 this file still matches that code.
@@ -39,14 +39,17 @@ LENS_BASES = (1, 2, 3, 4)
 _SUB_GROUPS = (
     (subgroups.CAMERA_RAY_GROUP_NAME,
      "Canvas pixel → unit viewing direction in world axes (perspective or equirectangular "
-     "camera)"),
+     "camera)", subgroups.build_camera_ray_group),
     (subgroups.ABERRATION_GROUP_NAME,
      "Relativistic aberration: observer-frame direction → rest-frame direction, and the "
-     "Doppler factor D"),
-    (subgroups.EQUIRECT_UV_GROUP_NAME, "World direction → equirectangular Map UV coordinates"),
+     "Doppler factor D", subgroups.build_aberration_group),
+    (subgroups.EQUIRECT_UV_GROUP_NAME, "World direction → equirectangular Map UV coordinates",
+     subgroups.build_equirect_uv_group),
     (subgroups.LUT_POSITION_GROUP_NAME,
-     "Doppler factor → texture u on a Starbow LUT's ln D grid"),
-    (subgroups.LUT_ROW_GROUP_NAME, "One row of a Starbow LUT image, linear in ln D"),
+     "Doppler factor → texture u on a Starbow LUT's ln D grid",
+     subgroups.build_lut_position_group),
+    (subgroups.LUT_ROW_GROUP_NAME, "One row of a Starbow LUT image, linear in ln D",
+     subgroups.build_lut_row_group),
 )
 
 
@@ -57,14 +60,14 @@ def lens_asset_name(n_basis):
 
 def asset_names():
     """Names of every group in the library (all are assets)."""
-    return [lens_asset_name(n) for n in LENS_BASES] + [name for name, _ in _SUB_GROUPS]
+    return [lens_asset_name(n) for n in LENS_BASES] + [name for name, _, _ in _SUB_GROUPS]
 
 
 def build_groups():
     """Build the library's groups in the current file; returns them, marked as assets."""
     groups = [lens.build_lens_group(n, name=lens_asset_name(n)) for n in LENS_BASES]
-    groups += [bpy.data.node_groups[name] for name, _ in _SUB_GROUPS]
-    descriptions = dict(_SUB_GROUPS)
+    groups += [build() for _, _, build in _SUB_GROUPS]
+    descriptions = {name: text for name, text, _ in _SUB_GROUPS}
     for g in groups:
         if g.asset_data is None:
             g.asset_mark()

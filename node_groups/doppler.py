@@ -39,14 +39,10 @@ from __future__ import annotations
 
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
+from .images import lut_layout
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
                      motion_panel, rgb_panel, varying_panel)
-from .subgroups import (
-    build_aberration_group,
-    build_camera_ray_group,
-    build_lut_position_group,
-    build_lut_row_group,
-)
+from .subgroups import PackedRows, aberration, camera_ray, lut_position, lut_uv
 from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
@@ -134,11 +130,6 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         if len(cross) != n_basis:
             raise ValueError(f"cross_terms needs one flag per basis ({n_basis}), got {cross}")
 
-    ray_tree = build_camera_ray_group()
-    aberration_tree = build_aberration_group()
-    pos_tree = build_lut_position_group()
-    row_tree = build_lut_row_group()
-
     spec = _doppler_spec(names, rgb=rgb_basis is not None) + (
         [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
     tree = reset_tree(name)
@@ -146,41 +137,43 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g = Graph(tree)
 
     # -- the pixel's observer-frame ray and its Doppler factor --------------------------------
-    g.frame("Frame Rays", "Pixel → observer ray d_obs → D = γ (1 − β·d_obs)", 0, 0)
-    gi = g.group_input("Group Input Camera", 0, 0)
-    ray = g.group("Camera Ray", ray_tree, 1, 0)
-    g.set(ray.inputs["Canvas"], gi[names[0]])
-    for key in ("Projection", "Rotation", "Scale X", "Scale Y", "Offset X", "Offset Y"):
-        g.set(ray.inputs[key], gi[key])
-    ab = g.group("Doppler Factor", aberration_tree, 2, 0, label="Aberration (D only)")
-    g.set(ab.inputs["Direction"], ray.outputs["Direction"])
-    g.set(ab.inputs["Beta"], gi["Beta"])
-    dop = ab.outputs["Doppler Factor"]
+    g.frame("Frame Rays", "Pixel → observer ray d_obs → D = γ (1 − β·d_obs)", -22, -5)
+    gi = g.group_input("Group Input Camera", -22, -5)
+    inp = {key: gi[key] for key in ("Projection", "Rotation", "Scale X", "Scale Y", "Offset X",
+                                    "Offset Y")}
+    inp["Canvas"] = gi[names[0]]
+    with g.scope("Camera Ray", -21, -5):
+        d_obs = camera_ray(g, inp)
+    with g.scope("Doppler Factor", -11, -5):
+        _, dop = aberration(g, d_obs, gi["Beta"], with_direction=False)
     g.end_frame()
     if moving:
-        gim = g.group_input("Group Input Motion", 0, -1.0)
-        dop = emitter_doppler_factor(g, dop, gim["Motion Log D"], 1, -1.0)
+        gim = g.group_input("Group Input Motion", -6, -3.2)
+        dop = emitter_doppler_factor(g, dop, gim["Motion Log D"], -5, -3.2)
 
-    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
-    gil = g.group_input("Group Input LUT", 0, 1.2)
-    pos = g.group("LUT Position", pos_tree, 2, 1.2)
-    g.set(pos.inputs["LUT"], gil["LUT"])
-    g.set(pos.inputs["Doppler Factor"], dop)
-    g.set(pos.inputs["Log D Min"], gil["LUT log D min"])
-    g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
+    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", -9, 1.2)
+    gil = g.group_input("Group Input LUT", -9, 1.2)
+    with g.scope("LUT Position", -8, 1.2):
+        u, log_d, ln_d = lut_position(g, gil["LUT"], dop, gil["LUT log D min"],
+                                      gil["LUT log D max"])
+    row_uv = lut_uv(g, u, "LUT Row UV", 0, 1.2)
     g.end_frame()
+
+    lut_rows = PackedRows(g, gil["LUT"], row_uv, lut_layout(2 * n_basis), "LUT", 5, 0.6)
+
+    def row_value(index, col, r, label):
+        return lut_rows.value(index, label)
 
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
     def varying_term():
         giv = g.group_input("Group Input Varying Maps", 5, 0.6)
-        return varying_temperature_term(
-            g, pos_tree, row_tree, giv["Varying"], giv["Varying Log T"], pos.outputs["Log D"],
-            7, -4.0)
+        return varying_temperature_term(g, giv["Varying"], giv["Varying Log T"], log_d,
+                                        7, -4.0)
 
-    img = spectral_step(g, n_basis, cross, row_tree, pos,
+    img = spectral_step(g, n_basis, cross, row_value, log_d,
                         lambda j, gim, r0: gim[names[j]],
                         lambda j: f"{names[j]}: c_j ⊙ R_j(D)",
-                        rgb_basis=rgb_basis, doppler=dop,
+                        rgb_basis=rgb_basis, log_doppler=ln_d,
                         extra=varying_term if varying else None)
 
     go = g.group_output("Group Output", 15, 2.6)

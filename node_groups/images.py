@@ -4,8 +4,10 @@
 :func:`new_float_image` turns a numpy array (top row first, as everywhere in Starbow's cores)
 into a float Non-Color ``bpy.types.Image`` (Blender's pixels run bottom-up);
 :func:`new_canvas_image` makes the blank image whose size sets a lens's output size;
-:func:`new_lut_image` stores a :class:`~starbow.addon.core.lut.DopplerLUT` in the row layout the
-"Starbow LUT Row" group (:func:`.subgroups.build_lut_row_group`) reads; :func:`new_rgb_table_image`
+:func:`new_lut_image` and :func:`new_planck_table_image` store a
+:class:`~starbow.addon.core.lut.DopplerLUT` and a :class:`~starbow.addon.core.vartemp.PlanckTable`
+with their rows packed four values to a texel (:func:`pack_rows`), as
+:class:`.subgroups.PackedRows` reads them; :func:`new_rgb_table_image`
 stores the spectral RGB model's :class:`~starbow.addon.core.rgb_model.RGBTable` as the tile atlas
 :func:`.terms.rgb_spectral_term` reads (:func:`rgb_table_atlas`).
 """
@@ -18,7 +20,12 @@ import numpy as np
 __all__ = [
     "new_float_image",
     "new_canvas_image",
+    "lut_layout",
+    "PLANCK_LAYOUT",
+    "pack_rows",
+    "new_table_image",
     "new_lut_image",
+    "new_planck_table_image",
     "rgb_table_atlas",
     "new_rgb_table_image",
 ]
@@ -85,12 +92,78 @@ def new_canvas_image(width, height, name="Starbow Canvas"):
     return img
 
 
-def new_lut_image(lut, name="Starbow LUT", *, pack=True):
-    """The LUT as a float image for the lens's ``LUT`` input (:meth:`DopplerLUT.to_image_rows`).
+def lut_layout(n_rows):
+    """The packing of a :class:`~starbow.addon.core.lut.DopplerLUT` image (:func:`pack_rows`):
+    every row of :meth:`DopplerLUT.to_image_rows` (ratios, then cross terms) with its three
+    colour channels, in order."""
+    return tuple((r, 3) for r in range(int(n_rows)))
 
-    ``to_image_rows`` is already in Blender's bottom-up row order: row ``r`` of it is image
-    row ``r`` from the bottom, the row :func:`.subgroups.build_lut_row_group` samples for
-    ``Row = r``.
+
+#: The packing of a :class:`~starbow.addon.core.vartemp.PlanckTable` image: x̂ (row 0), then
+#: ℓ = ln Y (row 2; one channel), then the flag m (row 1), so that x̂ and ℓ, which the
+#: varying-temperature term reads at both temperatures, share one texel.
+PLANCK_LAYOUT = ((0, 3), (2, 1), (1, 3))
+
+
+def pack_rows(rows, layout):
+    """Pack table rows into as few RGBA image rows as their channels fill.
+
+    The channels the ``layout`` names (``(row, channels)`` pairs: the first ``channels`` of
+    ``rows[row]``) are laid end to end per texel column, four to an image row: channel ``k``
+    of that sequence is channel ``k % 4`` of image row ``k // 4``; channels left over are 0.
+    A group then reads four table values with one Map UV where it read three (or one):
+    :class:`.subgroups.PackedRows`.
+
+    Parameters
+    ----------
+    rows : array_like
+        ``(R, size, C)`` table rows (Blender's bottom-up order), C ≥ the channels used.
+    layout : sequence of (int, int)
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(ceil(Σ channels / 4), size, 4)`` float32, row 0 at the bottom.
+
+    Examples
+    --------
+    >>> rows = np.arange(2 * 3 * 4, dtype=np.float32).reshape(2, 3, 4)
+    >>> p = pack_rows(rows, ((0, 3), (1, 3)))
+    >>> p.shape
+    (2, 3, 4)
+    >>> p[:, 0].tolist()  # column 0: row 0's r, g, b, then row 1's r | g, b and two zeros
+    [[0.0, 1.0, 2.0, 12.0], [13.0, 14.0, 0.0, 0.0]]
+    """
+    rows = np.asarray(rows, dtype=np.float32)
+    total = sum(int(ch) for _, ch in layout)
+    if rows.ndim != 3 or total < 1:
+        raise ValueError(f"rows must be (rows, size, channels) and the layout non-empty, got "
+                         f"{rows.shape} and {layout}")
+    flat = np.zeros((rows.shape[1], -(-total // 4) * 4), dtype=np.float32)
+    k = 0
+    for r, ch in layout:
+        flat[:, k:k + ch] = rows[r, :, :ch]
+        k += ch
+    return np.ascontiguousarray(flat.reshape(rows.shape[1], -1, 4).transpose(1, 0, 2))
+
+
+def new_table_image(name, rows, layout, *, pack=False):
+    """A float image of table rows packed by :func:`pack_rows` (alpha is data: the image's
+    alpha mode is *Channel Packed*)."""
+    rows = np.asarray(rows, dtype=np.float32)
+    if rows.ndim != 3 or rows.shape[-1] != 4 or rows.shape[1] < 2:
+        raise ValueError(f"table image rows must be (rows, size >= 2, 4), got {rows.shape}")
+    img = new_float_image(name, pack_rows(rows, layout)[::-1])
+    img.alpha_mode = "CHANNEL_PACKED"
+    if pack:
+        img.pack()
+    return img
+
+
+def new_lut_image(lut, name="Starbow LUT", *, pack=True):
+    """The LUT as a float image for the groups' ``LUT`` input: the rows of
+    :meth:`DopplerLUT.to_image_rows` (already in Blender's bottom-up order) packed by
+    :func:`pack_rows` with :func:`lut_layout` (four values per texel).
 
     Parameters
     ----------
@@ -111,9 +184,14 @@ def new_lut_image(lut, name="Starbow LUT", *, pack=True):
         The LUT's image rows are not ``(rows, size >= 2, 4)``.
     """
     rows = np.asarray(lut.to_image_rows(), dtype=np.float32)
-    if rows.ndim != 3 or rows.shape[-1] != 4 or rows.shape[1] < 2:
-        raise ValueError(f"LUT image rows must be (rows, size >= 2, 4), got {rows.shape}")
-    return new_float_image(name, rows[::-1], pack=pack)
+    return new_table_image(name, rows, lut_layout(len(rows)), pack=pack)
+
+
+def new_planck_table_image(table, name="Starbow Planck Table", *, pack=False):
+    """The per-pixel temperature table (:class:`~starbow.addon.core.vartemp.PlanckTable`)
+    as a float image for the *Varying Temperature* panel's ``Planck Table`` input: the rows
+    of :meth:`PlanckTable.to_image_rows` packed by :data:`PLANCK_LAYOUT`."""
+    return new_table_image(name, table.to_image_rows(), PLANCK_LAYOUT, pack=pack)
 
 
 def rgb_table_atlas(table, columns=None):

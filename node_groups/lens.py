@@ -55,12 +55,12 @@ Precision: float32 throughout; against the float64 numpy lens the composite agre
 both angles (no ``asin`` near the poles), ``1/γ = √((1 − β)(1 + β))``, and ``β = 0`` is the
 identity bit for bit (D = 1, the LUT's centre node read exactly).
 
-The *Map* panel (Map Beta, Map Rotation, Map Projection, Map Scale, Map Offset) says what
-frame and parametrisation the radiance maps are in.  Its defaults (β_c = 0, no rotation,
-equirectangular, identity window) are the full capture's world-aligned rest-frame map, for
-which the lens is what it always was; the adaptive capture (:mod:`starbow.addon.core.
-capture_plan`) stores its map in the frame of an observer moving with β_c = β, on the output's
-own pixel grid, and fills the panel with :func:`map_inputs`.
+The *Map* panel (Map Frame, Map Beta, Map Rotation, Map Projection, Map Scale, Map Offset)
+says what frame and parametrisation the radiance maps are in.  Its defaults (Map Frame Rest,
+no rotation, equirectangular, identity window) are the full capture's world-aligned rest-frame
+map, for which the lens is what it always was; the adaptive capture (:mod:`starbow.addon.core.
+capture_plan`) stores its map in the frame of an observer moving with β_c = β (Map Frame
+Moving), on the output's own pixel grid, and fills the panel with :func:`map_inputs`.
 
 Interface conventions: see :func:`build_lens_group` and :func:`lens_inputs`.
 
@@ -83,13 +83,9 @@ from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
                      motion_panel, rgb_panel, varying_panel)
-from .subgroups import (
-    build_aberration_group,
-    build_camera_ray_group,
-    build_equirect_uv_group,
-    build_lut_position_group,
-    build_lut_row_group,
-)
+from .images import lut_layout
+from .subgroups import (PackedRows, aberration, camera_ray, equirect_uv, euler_rows, lut_position,
+                        lut_uv, rotate_by_rows)
 from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
@@ -144,8 +140,8 @@ def basis_socket_names(n_basis, basis_names=None):
 
 #: Inputs of the lens besides the basis maps.
 _LENS_INPUTS = ("Canvas", "Interpolation", "Exposure", "Effects", "Beta", "Projection",
-                "Rotation", "Scale X", "Scale Y", "Offset X", "Offset Y", "Map Beta",
-                "Map Rotation", "Map Projection", "Map Scale", "Map Offset", "LUT",
+                "Rotation", "Scale X", "Scale Y", "Offset X", "Offset Y", "Map Frame",
+                "Map Beta", "Map Rotation", "Map Projection", "Map Scale", "Map Offset", "LUT",
                 "LUT log D min", "LUT log D max", "LUT Luminance")
 
 
@@ -165,10 +161,14 @@ def _lens_spec(map_names, rgb=False):
              description="How the radiance maps are sampled"),
         *look_and_camera_sockets(s),
         panel("Map", [
+            sock("INPUT", "Map Frame", "NodeSocketMenu", default="Rest",
+                 description="Rest: the maps are in the scene's rest frame (a full capture; "
+                             "Map Beta is not used). Moving: in the frame moving with Map "
+                             "Beta (an adaptive capture)"),
             sock("INPUT", "Map Beta", "NodeSocketVector", subtype="XYZ",
                  default=(0.0, 0.0, 0.0),
-                 description="Velocity over c of the frame the maps are stored in (0: the "
-                             "rest frame, a full capture; the frame's β: an adaptive one)"),
+                 description="Velocity over c of the frame the maps are stored in, with Map "
+                             "Frame Moving (the frame's β: an adaptive capture)"),
             sock("INPUT", "Map Rotation", "NodeSocketVector", subtype="EULER",
                  default=(0.0, 0.0, 0.0),
                  description="The map frame's world rotation, Euler XYZ"),
@@ -186,52 +186,57 @@ def _lens_spec(map_names, rgb=False):
     ]
 
 
-def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
+def _map_lookup(g, d_rest, col, row):
     """The *Map* stage: rest-frame direction → Map UV of the radiance maps (see module doc).
 
-    ``d_map = aberrate(d_rest, −Map Beta)`` (the rest → map-frame aberration; exactly the
-    direction for Map Beta = 0), rotated into the map frame (inverse of Map Rotation), then
-    Equirectangular (Starbow Equirect UV) or Perspective (``(x, y)/(−z)``, UV.z = 1 in front
-    of the plane, 0 behind: Map UV's mask), then the window ``(a·s_u + o_u, b·s_v + o_v)``.
+    Map Frame Rest: ``d_map = d_rest``; Moving: ``d_map = aberrate(d_rest, −Map Beta)`` (the
+    rest → map-frame aberration; the Menu Switch leaves the branch not chosen unevaluated, so
+    a full capture's map pays nothing for it), rotated into the map frame (inverse of Map
+    Rotation), then
+    Equirectangular (:func:`.subgroups.equirect_uv`) or Perspective (``(x, y)/(−z)``, UV.z = 1
+    in front of the plane, 0 behind: Map UV's mask), then the window ``(a·s_u + o_u, b·s_v +
+    o_v)``.
     """
     g.frame("Frame Map", "d_rest → map frame (Map Beta, Map Rotation) → projection → window",
             col, row)
     gi = g.group_input("Group Input Map", col, row)
     minus = g.vmath("Minus Map Beta", "SCALE", gi["Map Beta"], scale=-1.0, col=col + 1,
                     row=row + 0.6, label="−β_c")
-    mab = g.group("Map Aberration", aberration_tree, col + 2, row, label="rest → map frame")
-    g.set(mab.inputs["Direction"], d_rest)
-    g.set(mab.inputs["Beta"], minus)
-    rot = g.node("ShaderNodeVectorRotate", "World To Map", col + 3, row,
-                 label="world → map axes", rotation_type="EULER_XYZ", invert=True)
-    g.set(rot.inputs["Vector"], mab.outputs["Direction"])
-    g.set(rot.inputs["Rotation"], gi["Map Rotation"])
-    equi = g.group("Map Equirect UV", uv_tree, col + 4, row - 0.5)
-    g.set(equi.inputs["Direction"], rot.outputs[0])
-    px, py, pz = g.separate("Map XYZ", rot.outputs[0], col + 4, row + 0.5)
+    with g.scope("Map Aberration", col + 2, row):
+        d_moving, _ = aberration(g, d_rest, minus)
+    frame_sw = g.menu_switch("Map Frame Switch", "VECTOR", ("Rest", "Moving"), col + 10, row,
+                             label="Map Frame")
+    g.set(frame_sw.inputs["Menu"], gi["Map Frame"])
+    g.set(frame_sw.inputs["Rest"], d_rest)
+    g.set(frame_sw.inputs["Moving"], d_moving)
+    rows = euler_rows(g, gi["Map Rotation"], "Map", invert=True, col=col + 11, row=row + 1.2)
+    local = rotate_by_rows(g, frame_sw.outputs[0], rows, "World To Map", col + 12, row)
+    with g.scope("Map Equirect UV", col + 14, row - 1.5):
+        equi = equirect_uv(g, local)
+    px, py, pz = g.separate("Map XYZ", local, col + 14, row + 0.5)
     depth = g.math("Map Depth", "MAXIMUM", g.math("Map Minus Z", "MULTIPLY", pz, -1.0,
-                                                  col=col + 5, row=row + 0.9, label="−z"),
-                   1e-6, col=col + 6, row=row + 0.9, label="max(−z, 1e-6)")
-    front = g.math("Map In Front", "LESS_THAN", pz, 0.0, col=col + 6, row=row + 1.4,
+                                                  col=col + 15, row=row + 0.9, label="−z"),
+                   1e-6, col=col + 16, row=row + 0.9, label="max(−z, 1e-6)")
+    front = g.math("Map In Front", "LESS_THAN", pz, 0.0, col=col + 16, row=row + 1.4,
                    label="z < 0 (mask)")
-    persp = g.combine("Map Plane", g.math("Map Plane X", "DIVIDE", px, depth, col=col + 7,
+    persp = g.combine("Map Plane", g.math("Map Plane X", "DIVIDE", px, depth, col=col + 17,
                                           row=row + 0.3, label="x/(−z)"),
-                      g.math("Map Plane Y", "DIVIDE", py, depth, col=col + 7, row=row + 0.8,
+                      g.math("Map Plane Y", "DIVIDE", py, depth, col=col + 17, row=row + 0.8,
                              label="y/(−z)"),
-                      front, col + 8, row + 0.6, label="(x, y)/(−z), mask")
+                      front, col + 18, row + 0.6, label="(x, y)/(−z), mask")
     sw = g.menu_switch("Map Projection Switch", "VECTOR", ("Equirectangular", "Perspective"),
-                       col + 9, row, label="Map Projection")
+                       col + 21, row, label="Map Projection")
     g.set(sw.inputs["Menu"], gi["Map Projection"])
-    g.set(sw.inputs["Equirectangular"], equi.outputs["UV"])
+    g.set(sw.inputs["Equirectangular"], equi)
     g.set(sw.inputs["Perspective"], persp)
-    a, b, mask = g.separate("Map Coordinates", sw.outputs[0], col + 10, row)
-    su, sv, _ = g.separate("Map Scale XYZ", gi["Map Scale"], col + 10, row + 0.6)
-    ou, ov, _ = g.separate("Map Offset XYZ", gi["Map Offset"], col + 10, row + 1.2)
-    uv = g.combine("Map UV", g.math("Window U", "MULTIPLY_ADD", a, su, ou, col=col + 11,
+    a, b, mask = g.separate("Map Coordinates", sw.outputs[0], col + 22, row)
+    su, sv, _ = g.separate("Map Scale XYZ", gi["Map Scale"], col + 22, row + 0.6)
+    ou, ov, _ = g.separate("Map Offset XYZ", gi["Map Offset"], col + 22, row + 1.2)
+    uv = g.combine("Map UV", g.math("Window U", "MULTIPLY_ADD", a, su, ou, col=col + 23,
                                     row=row, label="a·s_u + o_u"),
-                   g.math("Window V", "MULTIPLY_ADD", b, sv, ov, col=col + 11, row=row + 0.5,
+                   g.math("Window V", "MULTIPLY_ADD", b, sv, ov, col=col + 23, row=row + 0.5,
                           label="b·s_v + o_v"),
-                   mask, col + 12, row + 0.3, label="(u, v, mask)")
+                   mask, col + 24, row + 0.3, label="(u, v, mask)")
     g.end_frame()
     return uv
 
@@ -289,7 +294,8 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     Panel *Camera*: ``Projection`` (menu: Perspective / Equirectangular), ``Rotation``
         (Euler XYZ, radians, the camera's world rotation), ``Scale X``, ``Scale Y``,
         ``Offset X``, ``Offset Y`` (:meth:`CameraModel.plane_params`, in canvas pixels).
-    Panel *Map*: ``Map Beta`` (the maps' frame velocity β_c), ``Map Rotation`` (Euler XYZ,
+    Panel *Map*: ``Map Frame`` (menu: Rest / Moving), ``Map Beta`` (the maps' frame velocity
+        β_c, with Moving), ``Map Rotation`` (Euler XYZ,
         the map frame's world rotation), ``Map Projection`` (menu: Equirectangular /
         Perspective), ``Map Scale``, ``Map Offset`` (the window); defaults: a world-aligned
         rest-frame equirectangular map (:func:`map_inputs`).
@@ -315,12 +321,6 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         if len(cross) != n_basis:
             raise ValueError(f"cross_terms needs one flag per basis ({n_basis}), got {cross}")
 
-    ray_tree = build_camera_ray_group()
-    aberration_tree = build_aberration_group()
-    uv_tree = build_equirect_uv_group()
-    pos_tree = build_lut_position_group()
-    row_tree = build_lut_row_group()
-
     spec = _lens_spec(map_names, rgb=rgb_basis is not None) + (
         [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
     tree = reset_tree(name)
@@ -328,32 +328,32 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     g = Graph(tree)
 
     # -- rays -------------------------------------------------------------------------------
-    g.frame("Frame Rays", "Pixel → observer ray → rest-frame ray; Doppler factor D", 0, 0)
-    gi = g.group_input("Group Input Camera", 0, 0)
-    ray = g.group("Camera Ray", ray_tree, 1, 0)
-    for key in ("Canvas", "Projection", "Rotation", "Scale X", "Scale Y", "Offset X",
-                "Offset Y"):
-        g.set(ray.inputs[key], gi[key])
-    ab = g.group("Aberration", aberration_tree, 2, 0)
-    g.set(ab.inputs["Direction"], ray.outputs["Direction"])
-    g.set(ab.inputs["Beta"], gi["Beta"])
-    dop = ab.outputs["Doppler Factor"]
+    g.frame("Frame Rays", "Pixel → observer ray → rest-frame ray; Doppler factor D", -22, -5)
+    gi = g.group_input("Group Input Camera", -22, -5)
+    with g.scope("Camera Ray", -21, -5):
+        d_obs = camera_ray(g, gi)
+    with g.scope("Aberration", -11, -5):
+        d_rest, dop = aberration(g, d_obs, gi["Beta"])
     g.end_frame()
-    uv = _map_lookup(g, ab.outputs["Direction"], aberration_tree, uv_tree, 3, -1.6)
+    uv = _map_lookup(g, d_rest, -22, -1.6)
     if moving:
-        gim = g.group_input("Group Input Motion", 0, -2.6)
+        gim = g.group_input("Group Input Motion", -6, -3.2)
         log_d_e = g.map_uv("Sample Motion Log D", gim["Motion Log D"], uv, gim["Interpolation"],
-                           "Repeat", "Extend", 1, -2.6, label="Motion Log D (Repeat × Extend)")
-        dop = emitter_doppler_factor(g, dop, log_d_e, 2, -2.6)
+                           "Repeat", "Extend", -5, -3.2, label="Motion Log D (Repeat × Extend)")
+        dop = emitter_doppler_factor(g, dop, log_d_e, -4, -3.2)
 
-    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
-    gil = g.group_input("Group Input LUT", 0, 1.2)
-    pos = g.group("LUT Position", pos_tree, 2, 1.2)
-    g.set(pos.inputs["LUT"], gil["LUT"])
-    g.set(pos.inputs["Doppler Factor"], dop)
-    g.set(pos.inputs["Log D Min"], gil["LUT log D min"])
-    g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
+    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", -9, 1.2)
+    gil = g.group_input("Group Input LUT", -9, 1.2)
+    with g.scope("LUT Position", -8, 1.2):
+        u, log_d, ln_d = lut_position(g, gil["LUT"], dop, gil["LUT log D min"],
+                                      gil["LUT log D max"])
+    row_uv = lut_uv(g, u, "LUT Row UV", 0, 1.2)
     g.end_frame()
+
+    lut_rows = PackedRows(g, gil["LUT"], row_uv, lut_layout(2 * n_basis), "LUT", 5, 0.6)
+
+    def row_value(index, col, r, label):
+        return lut_rows.value(index, label)
 
     # -- per basis, effects and exposure ----------------------------------------------------
     def sample(j, gim, r0):
@@ -367,12 +367,11 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
                      "Extend", 6, 0.6, label="Varying (Repeat × Extend)")
         a = g.map_uv("Sample Varying Log T", giv["Varying Log T"], uv, giv["Interpolation"],
                      "Repeat", "Extend", 6, 1.0, label="Varying Log T (Repeat × Extend)")
-        return varying_temperature_term(
-            g, pos_tree, row_tree, c, a, pos.outputs["Log D"], 7, -4.0)
+        return varying_temperature_term(g, c, a, log_d, 7, -4.0)
 
-    img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
+    img = spectral_step(g, n_basis, cross, row_value, log_d, sample,
                         lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",
-                        rgb_basis=rgb_basis, doppler=dop,
+                        rgb_basis=rgb_basis, log_doppler=ln_d,
                         extra=varying_term if varying else None)
 
     go = g.group_output("Group Output", 15, 2.6)
@@ -503,15 +502,16 @@ def map_inputs(observer_map=None):
     """The *Map* panel's values for an :class:`~starbow.addon.core.capture_plan.ObserverMap`.
 
     ``None`` gives the defaults: a full capture's world-aligned rest-frame equirectangular map
-    (Map Beta 0, no rotation, identity window).
+    (Map Frame Rest, Map Beta 0, no rotation, identity window); a map gives Map Frame Moving
+    and its β_c.
     """
     if observer_map is None:
-        return {"Map Beta": (0.0, 0.0, 0.0), "Map Rotation": (0.0, 0.0, 0.0),
-                "Map Projection": "Equirectangular", "Map Scale": (1.0, 1.0, 1.0),
-                "Map Offset": (0.0, 0.0, 0.0)}
+        return {"Map Frame": "Rest", "Map Beta": (0.0, 0.0, 0.0),
+                "Map Rotation": (0.0, 0.0, 0.0), "Map Projection": "Equirectangular",
+                "Map Scale": (1.0, 1.0, 1.0), "Map Offset": (0.0, 0.0, 0.0)}
     v = observer_map.lens_values()
     b = optics.validate_beta(v["Map Beta"], name="map beta")
-    return {"Map Beta": tuple(float(x) for x in b),
+    return {"Map Frame": "Moving", "Map Beta": tuple(float(x) for x in b),
             "Map Rotation": rotation_to_euler_xyz(v["Map Rotation"]),
             "Map Projection": MAP_PROJECTIONS[observer_map.projection],
             "Map Scale": tuple(float(x) for x in v["Map Scale"]),

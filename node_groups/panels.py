@@ -68,14 +68,14 @@ def lut_panel():
     -------
     tuple
         An interface spec panel (:func:`.toolkit.panel`): ``LUT`` (the image of
-        :meth:`DopplerLUT.to_image_rows`), ``LUT log D min``, ``LUT log D max`` and
+        :func:`.images.new_lut_image`), ``LUT log D min``, ``LUT log D max`` and
         ``LUT Luminance``.
     """
     return (
         panel("Doppler LUT", [
             sock("INPUT", "LUT", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
-                 description="Float image of DopplerLUT.to_image_rows(): row j = ratio "
-                             "R_j, row n + j = cross term Q_j"),
+                 description="Float image of DopplerLUT.to_image_rows() (ratios R_j, cross "
+                             "terms Q_j), packed four values to a texel (new_lut_image)"),
             sock("INPUT", "LUT log D min", "NodeSocketFloat", default=-4.0,
                  description="ln D at the centre of the LUT's first texel"),
             sock("INPUT", "LUT log D max", "NodeSocketFloat", default=4.0,
@@ -142,7 +142,7 @@ def varying_panel():
     -------
     tuple
         An interface spec panel: ``Varying`` (colour c), ``Varying Log T`` (``Y(c) ln T`` in
-        its first channel), ``Planck Table`` (the image of :meth:`PlanckTable.to_image_rows`),
+        its first channel), ``Planck Table`` (:func:`.images.new_planck_table_image`),
         ``Planck log T min`` / ``max`` (``table.log_t_min``, ``table.log_t_max``).
     """
     return panel("Varying Temperature", [
@@ -152,7 +152,8 @@ def varying_panel():
         sock("INPUT", "Varying Log T", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
              description="Y(c)·ln T of that light in the first channel (T in K)"),
         sock("INPUT", "Planck Table", "NodeSocketColor", default=(1.0, 1.0, 1.0, 1.0),
-             description="Float image of PlanckTable.to_image_rows(): rows x̂, flag, ln Y"),
+             description="Float image of PlanckTable.to_image_rows() (x̂, flag, ln Y), "
+                         "packed (new_planck_table_image)"),
         sock("INPUT", "Planck log T min", "NodeSocketFloat", default=1.9,
              description="ln T' at the centre of the table's first texel"),
         sock("INPUT", "Planck log T max", "NodeSocketFloat", default=15.6,

@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 
 from ..addon.core import lut as lut_mod
+from .images import PLANCK_LAYOUT
+from .subgroups import PackedRows, lut_position, lut_uv
 
 __all__ = [
     "rgb_spectral_term",
@@ -23,7 +25,7 @@ __all__ = [
 ]
 
 
-def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
+def rgb_spectral_term(g, c, ratio, cross_row, log_d, col, row):
     r"""The spectral model's term :math:`S\, \rho_Y(D)\, \Delta(k, D)` of one pixel
     (:func:`starbow.addon.core.rgb_model.spectral_term`), built into ``g``.
 
@@ -39,6 +41,7 @@ def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
     :math:`u_D` (:meth:`RGBTable.lookup`).  Sample coordinates are texel centres inside a
     tile's replicated border, so a tile never bleeds into its neighbour.  At D = 1,
     :math:`u_D = c_m` exactly and the centre tile is exactly 0: the term is exactly 0.
+    Everything of the table's axes alone is one value per frame.
 
     Parameters
     ----------
@@ -49,8 +52,8 @@ def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
         The default basis's colour :math:`c_j`.
     ratio, cross_row : bpy.types.NodeSocket or None
         :math:`R_j(D)` and :math:`Q_j(D)` (None: the basis has no cross term).
-    doppler : bpy.types.NodeSocket
-        The pixel's Doppler factor D (unclamped).
+    log_d : bpy.types.NodeSocket
+        The pixel's ln D (unclamped: :func:`.subgroups.lut_position`'s before its clamp).
     col, row : float
         Grid position of the block.
 
@@ -83,16 +86,14 @@ def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
     last = g.math("RGB Chroma Last", "SUBTRACT", n, 1.0, col=col + 1, row=row + 1.5,
                   label="n − 1")
 
-    def chroma_index(name, qc, r):
+    def chroma(name, qc, r):
         k = g.math(f"RGB k_{name}", "DIVIDE", qc, s_floor, col=col + 5, row=r, label=f"k_{name}")
-        kc = g.math(f"RGB k_{name} Clamped", "MINIMUM",
-                    g.math(f"RGB k_{name} At Least 0", "MAXIMUM", k, 0.0, col=col + 6, row=r),
-                    1.0, col=col + 7, row=r, label=f"k_{name} in [0, 1]")
-        return g.math(f"RGB Index {name}", "MULTIPLY", kc, last, col=col + 8, row=r,
-                      label=f"k_{name}·(n − 1)")
+        return g.math(f"RGB k_{name} Clamped", "MINIMUM",
+                      g.math(f"RGB k_{name} At Least 0", "MAXIMUM", k, 0.0, col=col + 6, row=r),
+                      1.0, col=col + 7, row=r, label=f"k_{name} in [0, 1]")
 
-    x = chroma_index("r", qr, row)
-    y = chroma_index("g", qg, row + 0.5)
+    kx = chroma("r", qr, row)
+    ky = chroma("g", qg, row + 0.5)
 
     # -- the D position on the table's tanh axis ------------------------------------------
     n_d = gi["RGB D Nodes"]
@@ -100,17 +101,14 @@ def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
                     g.math("RGB D Last", "SUBTRACT", n_d, 1.0, col=col + 1, row=row + 2.5,
                            label="n_D − 1"),
                     0.5, col=col + 2, row=row + 2.5, label="c_m = (n_D − 1)/2")
-    ln_d = g.math("RGB Log D", "LOGARITHM",
-                  g.math("RGB D Floor", "MAXIMUM", doppler, 1e-30, col=col + 1, row=row + 2,
-                         label="max(D, 1e-30)"),
-                  math.e, col=col + 2, row=row + 2, label="ln D")
+    ln_d = log_d
     t = g.math("RGB t", "TANH", g.math("RGB Log D Over Warp", "DIVIDE", ln_d, gi["RGB Warp"],
                                        col=col + 3, row=row + 2, label="ln D / a"),
                col=col + 4, row=row + 2, label="t = tanh(ln D / a)")
-    u_d = g.math("RGB D Position", "MULTIPLY_ADD",
-                 g.math("RGB t Ratio", "DIVIDE", t, gi["RGB t max"], col=col + 5, row=row + 2,
-                        label="t / t_max"),
-                 centre, centre, col=col + 6, row=row + 2, label="u_D = c_m + c_m t/t_max")
+    u_d = g.math("RGB D Position", "MULTIPLY_ADD", t,
+                 g.math("RGB t Scale", "DIVIDE", centre, gi["RGB t max"], col=col + 5,
+                        row=row + 2.5, label="c_m / t_max"),
+                 centre, col=col + 6, row=row + 2, label="u_D = c_m + c_m t/t_max")
     u_last = g.math("RGB D Last Index", "SUBTRACT", n_d, 1.0, col=col + 6, row=row + 2.5)
     u_dc = g.math("RGB D Position Clamped", "MINIMUM",
                   g.math("RGB D Position At Least 0", "MAXIMUM", u_d, 0.0, col=col + 7,
@@ -133,12 +131,14 @@ def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
                                   row + 3, label="W, H")
     stride = g.math("RGB Tile Stride", "ADD", n, 2.0, col=col + 2, row=row + 3.5,
                     label="n + 2 (with the border)")
+    px = g.math("RGB Texel X", "MULTIPLY_ADD", kx, last, 1.5, col=col + 9, row=row,
+                label="x + 1 + ½, x = k_r (n − 1)")
+    py = g.math("RGB Texel Y", "MULTIPLY_ADD", ky, last, 1.5, col=col + 9, row=row + 0.5,
+                label="y + 1 + ½, y = k_g (n − 1)")
     tiles_x = g.math("RGB Tile Columns", "FLOOR",
                      g.math("RGB Width In Tiles", "DIVIDE", width, stride, col=col + 3,
                             row=row + 3.5),
                      col=col + 4, row=row + 3.5, label="tile columns ⌊W/(n + 2)⌋")
-    px = g.math("RGB Texel X", "ADD", x, 1.5, col=col + 9, row=row, label="x + 1 + ½")
-    py = g.math("RGB Texel Y", "ADD", y, 1.5, col=col + 9, row=row + 0.5, label="y + 1 + ½")
 
     def tile_sample(tag, m, c0):
         ty = g.math(f"RGB Tile Row {tag}", "FLOOR",
@@ -192,8 +192,8 @@ def rgb_spectral_term(g, c, ratio, cross_row, doppler, col, row):
     return term
 
 
-def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=None,
-                  doppler=None, extra=None):
+def spectral_step(g, n_basis, cross, row_value, log_d, sample, caption, rgb_basis=None,
+                  log_doppler=None, extra=None):
     """Build the per-pixel spectral step shared by the lens and the direct method's group.
 
     Per basis j: ``c_j ⊙ R_j(D)``, plus ``(w·c_j) Q_j(D)`` where ``cross[j]`` (the LUT's rows
@@ -203,17 +203,17 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
     Parameters
     ----------
     g : Graph
-        The group being built; it needs the group inputs ``LUT``, ``LUT Luminance``,
-        ``Effects`` and ``Exposure`` (:func:`.panels.look_and_camera_sockets`,
-        :func:`.panels.lut_panel`).
+        The group being built; it needs the group inputs ``LUT Luminance``, ``Effects`` and
+        ``Exposure`` (:func:`.panels.look_and_camera_sockets`, :func:`.panels.lut_panel`).
     n_basis : int
         Number of basis channels.
     cross : sequence of bool
         Per basis: add the cross term.
-    row_tree : bpy.types.CompositorNodeTree
-        The "Starbow LUT Row" group (:func:`.subgroups.build_lut_row_group`).
-    pos : bpy.types.Node
-        The "Starbow LUT Position" group node giving ``U`` and ``Log D`` of each pixel's D.
+    row_value : callable
+        ``row_value(index, col, row, label)`` → the pixel's value of LUT row ``index`` (a
+        colour socket; :func:`.subgroups.lut_row` at the pixel's LUT position).
+    log_d : bpy.types.NodeSocket
+        The pixel's ln D clamped to the LUT's range (:func:`.subgroups.lut_position`).
     sample : callable
         ``sample(j, group_input, row)`` → basis j's colour socket (``group_input``: the
         outputs of a Group Input node placed for basis j, ``row``: its grid row).
@@ -223,8 +223,9 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
         Index of the default basis (RGB content at the RGB table's temperature): its term
         gets the *RGB Model* switch, Tint (the term as above) or Spectral (plus
         :func:`rgb_spectral_term`).  The group then needs the inputs of :func:`.panels.rgb_panel`.
-    doppler : bpy.types.NodeSocket, optional
-        The pixel's Doppler factor; needed with ``rgb_basis``.
+    log_doppler : bpy.types.NodeSocket, optional
+        The pixel's ln D, unclamped (:func:`.subgroups.lut_position`); needed with
+        ``rgb_basis``.
     extra : callable, optional
         ``extra()`` → ``(c, term)``: one more colour and its shifted term, added to the sums
         after the bases (:func:`varying_temperature_term`).
@@ -236,17 +237,12 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
     """
     if rgb_basis is not None:
         rgb_basis = int(rgb_basis)
-        if not 0 <= rgb_basis < n_basis or doppler is None:
+        if not 0 <= rgb_basis < n_basis or log_doppler is None:
             raise ValueError(f"the RGB model needs a basis index in [0, {n_basis}) and the "
                              f"Doppler factor, got {rgb_basis}")
 
-    def lut_row(gim, j, row, col, r):
-        n = g.group(f"LUT Row {row}", row_tree, col, r,
-                    label=f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
-        g.set(n.inputs["LUT"], gim["LUT"])
-        n.inputs["Row"].default_value = row
-        g.set(n.inputs["U"], pos.outputs["U"])
-        return n.outputs["Value"]
+    def lut_row(j, row, col, r):
+        return row_value(row, col, r, f"{'R' if row < n_basis else 'Q'}_{j} (LUT row {row})")
 
     sum_geom = sum_lut = None
     for j in range(n_basis):
@@ -255,11 +251,11 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
                 4, r0)
         gim = g.group_input(f"Group Input Basis {j}", 4, r0)
         c = sample(j, gim, r0)
-        ratio = lut_row(gim, j, j, 5, r0 + 0.8)
+        ratio = lut_row(j, j, 5, r0 + 0.8)
         term = g.vmath(f"Shifted {j}", "MULTIPLY", c, ratio, col=6, row=r0 + 0.4,
                        label="c_j ⊙ R_j")
         if cross[j]:
-            q = lut_row(gim, j, n_basis + j, 6, r0 + 1.2)
+            q = lut_row(j, n_basis + j, 6, r0 + 1.2)
             y = g.vmath(f"Luminance {j}", "DOT_PRODUCT", c, gim["LUT Luminance"], col=6,
                         row=r0 + 0.9, label="w·c_j", out=1)
             term = g.vmath(f"Term {j}", "ADD", term,
@@ -268,7 +264,8 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
                            col=8, row=r0 + 0.6, label="term j")
         g.end_frame()
         if j == rgb_basis:
-            term = _rgb_switch(g, j, term, c, ratio, q if cross[j] else None, doppler, n_basis)
+            term = _rgb_switch(g, j, term, c, ratio, q if cross[j] else None, log_doppler,
+                               n_basis)
         if j == 0:
             sum_geom, sum_lut = c, term
         else:
@@ -287,7 +284,7 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
     rout = 2.6
     g.frame("Frame Effects", "Effects and exposure", 10, rout)
     d5 = g.math("D To The Fifth", "EXPONENT",
-                g.math("Five Log D", "MULTIPLY", pos.outputs["Log D"], 5.0, col=10,
+                g.math("Five Log D", "MULTIPLY", log_d, 5.0, col=10,
                        row=rout + 1.2, label="5 ln D"),
                 col=11, row=rout + 1.2, label="D⁵ (undoes the searchlight)")
     doppler_only = g.vmath("Doppler Only", "SCALE", sum_lut, scale=d5, col=12,
@@ -307,11 +304,11 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
     return img
 
 
-def _rgb_switch(g, j, term, c, ratio, cross_row, doppler, n_basis):
+def _rgb_switch(g, j, term, c, ratio, cross_row, log_doppler, n_basis):
     """Basis j's term under the *RGB Model* menu: Tint (``term``) or Spectral (plus the term
     of :func:`rgb_spectral_term`)."""
     r0 = 2.6 + 1.8 * n_basis
-    spec = rgb_spectral_term(g, c, ratio, cross_row, doppler, 0, r0)
+    spec = rgb_spectral_term(g, c, ratio, cross_row, log_doppler, 0, r0)
     spectral = g.vmath("RGB Spectral Sum", "ADD", term, spec, col=14, row=r0 + 4.3,
                        label="term j + spectral term")
     sw = g.menu_switch("RGB Model Switch", "VECTOR", ("Tint", "Spectral"), 15, r0 + 4.3,
@@ -326,15 +323,15 @@ def _rgb_switch(g, j, term, c, ratio, cross_row, doppler, n_basis):
 # ---------------------------------------------------------------------------------------------
 # Driven Blackbody temperatures (the varying-temperature term)
 # ---------------------------------------------------------------------------------------------
-def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col, row,
+def varying_temperature_term(g, colour, weighted, log_d, col, row,
                              log_t_range=(math.log(lut_mod.T_MIN), math.log(lut_mod.T_MAX)),
                              channel_floor=lut_mod.CHANNEL_FLOOR):
     """Per pixel, :meth:`PlanckTable.apply` (``effects='all'``) of the varying light.
 
     ``ln T = A / max(Y(c), 1e-30)`` clamped to ``log_t_range`` (the rest temperatures),
-    ``T' = exp(ln T − ln D)``; both are looked up in the table (the "Starbow LUT Position"
-    group with the table's ln T' range as its Log D range, then "Starbow LUT Row" rows 0 x̂,
-    1 flag m, 2 ℓ), and
+    ``T' = exp(ln T − ln D)``; both are looked up in the table (:func:`.subgroups.
+    lut_position` with the table's ln T' range as its Log D range, then rows 0 x̂, 1 flag m,
+    2 ℓ of the packed image, :data:`.images.PLANCK_LAYOUT`: two reads at T, one at T'), and
 
     ``c' = e^{ℓ(T') − ℓ(T)} [(1 − m) ⊙ c ⊙ x̂(T') / max(x̂(T), ε/2) + m ⊙ (c + Y(c)(x̂(T') − x̂(T)))]``.
 
@@ -343,8 +340,6 @@ def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col
     g : Graph
         The group being built; it needs the inputs of :func:`.panels.varying_panel` and
         ``LUT Luminance``.
-    pos_tree, row_tree : bpy.types.CompositorNodeTree
-        "Starbow LUT Position" and "Starbow LUT Row".
     colour, weighted : bpy.types.NodeSocket
         c and the sampled ``Y(c) ln T`` (first channel).
     log_d : bpy.types.NodeSocket
@@ -378,29 +373,20 @@ def varying_temperature_term(g, pos_tree, row_tree, colour, weighted, log_d, col
                           row=row + 0.6, label="ln T − ln D"),
                    col=col + 7, row=row + 0.6, label="T' = T / D")
 
-    def position(name, t, r):
-        n = g.group(name, pos_tree, col + 8, r, label=name)
-        g.set(n.inputs["LUT"], gi["Planck Table"])
-        g.set(n.inputs["Doppler Factor"], t)
-        g.set(n.inputs["Log D Min"], gi["Planck log T min"])
-        g.set(n.inputs["Log D Max"], gi["Planck log T max"])
-        return n.outputs["U"]
+    def table(name, t, r):
+        with g.scope(name, col + 8, r):
+            u, _, _ = lut_position(g, gi["Planck Table"], t, gi["Planck log T min"],
+                                   gi["Planck log T max"])
+            uv = lut_uv(g, u, "Row UV", 8, 0)
+        return PackedRows(g, gi["Planck Table"], uv, PLANCK_LAYOUT, name, col + 9, r)
 
-    def table_row(name, u, k, r):
-        n = g.group(name, row_tree, col + 9, r, label=f"{name} (table row {k})")
-        g.set(n.inputs["LUT"], gi["Planck Table"])
-        n.inputs["Row"].default_value = k
-        g.set(n.inputs["U"], u)
-        return n.outputs["Value"]
-
-    u0 = position("Varying Position T", t_rest, row)
-    u1 = position("Varying Position T Observed", t_obs, row + 1.2)
-    x0 = table_row("x(T)", u0, 0, row)
-    m0 = table_row("m(T)", u0, 1, row + 0.4)
-    l0, _, _ = g.separate("l(T) XYZ", table_row("l(T)", u0, 2, row + 0.8), col + 10, row + 0.8)
-    x1 = table_row("x(T')", u1, 0, row + 1.2)
-    l1, _, _ = g.separate("l(T') XYZ", table_row("l(T')", u1, 2, row + 1.6), col + 10,
-                          row + 1.6)
+    at_t = table("Varying Table T", t_rest, row)
+    at_t_obs = table("Varying Table T Observed", t_obs, row + 1.2)
+    x0 = at_t.value(0, "x̂(T)")
+    m0 = at_t.value(1, "m(T)")
+    l0 = at_t.value(2)
+    x1 = at_t_obs.value(0, "x̂(T')")
+    l1 = at_t_obs.value(2)
     rho = g.math("Varying Rho", "EXPONENT", g.math("Varying Log Rho", "SUBTRACT", l1, l0,
                                                    col=col + 11, row=row + 1.2),
                  col=col + 12, row=row + 1.2, label="ρ = Y(T')/Y(T)")

@@ -21,6 +21,8 @@ A builder reads::
 
 from __future__ import annotations
 
+from contextlib import contextmanager
+
 import bpy
 
 __all__ = [
@@ -47,9 +49,10 @@ class Graph:
     -----
     Positions are given in grid cells (``col`` to the right, ``row`` downwards; fractions are
     fine), :attr:`COL` × :attr:`ROW` units each.  Between :meth:`frame` and :meth:`end_frame`
-    every new node is parented to that frame.  Input arguments called ``a``, ``b``, ``x``,
-    ``value`` ... take either a socket (linked) or a constant (set as the default); see
-    :meth:`set`.
+    every new node is parented to that frame (frames nest).  Inside :meth:`scope` node names
+    get a prefix and positions an offset, so that one building block can be built into a
+    tree several times.  Input arguments called ``a``, ``b``, ``x``, ``value`` ... take
+    either a socket (linked) or a constant (set as the default); see :meth:`set`.
     """
 
     COL = 220.0  # horizontal grid step
@@ -58,21 +61,52 @@ class Graph:
     def __init__(self, tree):
         self.tree = tree
         self._frame = None
+        self._frames = []  # the enclosing frames of the current one
+        self._prefix = ""
+        self._origin = (0.0, 0.0)
+
+    @contextmanager
+    def scope(self, prefix, col=0.0, row=0.0):
+        """Build a block inside: node names start with ``"<prefix>: "``, grid positions are
+        relative to ``(col, row)`` (in the enclosing scope's grid) and the block's frames sit
+        in the current frame."""
+        saved = (self._prefix, self._origin, self._frame, self._frames)
+        self._prefix = f"{self._prefix}{prefix}: "
+        self._origin = (self._origin[0] + col, self._origin[1] + row)
+        self._frames = []
+        try:
+            yield self
+        finally:
+            self._prefix, self._origin, self._frame, self._frames = saved
+
+    def _name(self, name):
+        return f"{self._prefix}{name}"
+
+    def _place(self, n, col, row):
+        loc = ((col + self._origin[0]) * self.COL, -(row + self._origin[1]) * self.ROW)
+        if self._frame is not None:
+            n.parent = self._frame
+        if hasattr(n, "location_absolute"):
+            n.location_absolute = loc
+        else:  # pragma: no cover - older API
+            n.location = loc
 
     # -- nodes ----------------------------------------------------------------------------------
     def frame(self, name, label, col=0.0, row=0.0):
-        """Add a frame node and parent the following nodes to it, up to :meth:`end_frame`."""
+        """Add a frame node and parent the following nodes to it, up to :meth:`end_frame`
+        (inside the current frame, if any)."""
         f = self.tree.nodes.new("NodeFrame")
-        f.name = name
+        f.name = self._name(name)
         f.label = label
         f.label_size = 16
-        f.location = (col * self.COL, -row * self.ROW)
+        self._place(f, col, row)
+        self._frames.append(self._frame)
         self._frame = f
         return f
 
     def end_frame(self):
-        """Stop parenting new nodes to the current frame."""
-        self._frame = None
+        """Stop parenting new nodes to the current frame (back to the enclosing one)."""
+        self._frame = self._frames.pop() if self._frames else None
 
     def node(self, idname, name, col, row, label=None, **props):
         """Add a node of type ``idname`` named ``name`` at grid cell ``(col, row)``.
@@ -95,18 +129,12 @@ class Graph:
         bpy.types.Node
         """
         n = self.tree.nodes.new(idname)
-        n.name = name
+        n.name = self._name(name)
         if label:
             n.label = label
         for key, value in props.items():
             setattr(n, key, value)
-        if self._frame is not None:
-            n.parent = self._frame
-        loc = (col * self.COL, -row * self.ROW)
-        if hasattr(n, "location_absolute"):
-            n.location_absolute = loc
-        else:  # pragma: no cover - older API
-            n.location = loc
+        self._place(n, col, row)
         return n
 
     def set(self, socket, value):

@@ -229,9 +229,9 @@ def test_map_inputs_defaults_are_the_full_capture():
     from starbow.node_groups import lens
 
     v = lens.map_inputs()
-    assert v == {"Map Beta": (0.0, 0.0, 0.0), "Map Rotation": (0.0, 0.0, 0.0),
-                 "Map Projection": "Equirectangular", "Map Scale": (1.0, 1.0, 1.0),
-                 "Map Offset": (0.0, 0.0, 0.0)}
+    assert v == {"Map Frame": "Rest", "Map Beta": (0.0, 0.0, 0.0),
+                 "Map Rotation": (0.0, 0.0, 0.0), "Map Projection": "Equirectangular",
+                 "Map Scale": (1.0, 1.0, 1.0), "Map Offset": (0.0, 0.0, 0.0)}
     g = lens.build_lens_group(1, name="Test Map Defaults")
     try:
         sockets = {i.name: i for i in g.interface.items_tree if i.item_type == "SOCKET"}

@@ -414,16 +414,45 @@ def test_set_lens_inputs_rejects_unknown_names():
 
 
 def test_lut_image_layout(luts):
+    """Four table values to a texel: the R, G, B of to_image_rows()'s rows end to end, so
+    channel k of a texel column's sequence is channel k % 4 of image row k // 4."""
     lut = luts[3]
     img = images.new_lut_image(lut, "Test LUT Image", pack=True)
     try:
         assert img.packed_file is not None and img.is_float
         assert img.colorspace_settings.name == "Non-Color"
-        assert tuple(img.size) == (lut.size, 2 * lut.n_basis)
+        assert img.alpha_mode == "CHANNEL_PACKED"  # alpha is data
+        rows = lut.to_image_rows()
+        n_values = 3 * len(rows)
+        assert tuple(img.size) == (lut.size, -(-n_values // 4))
         px = np.empty(len(img.pixels), dtype=np.float32)
         img.pixels.foreach_get(px)
-        np.testing.assert_array_equal(px.reshape(lut.to_image_rows().shape),
-                                      lut.to_image_rows())
+        px = px.reshape(img.size[1], lut.size, 4)
+        seq = px.transpose(1, 0, 2).reshape(lut.size, -1)  # per texel column, row 0 first
+        np.testing.assert_array_equal(seq[:, :n_values],
+                                      rows[..., :3].transpose(1, 0, 2).reshape(lut.size, -1))
+        assert np.all(seq[:, n_values:] == 0.0)
+    finally:
+        bpy.data.images.remove(img)
+
+
+def test_planck_table_image_layout():
+    """x̂, then ln Y (one channel) in the alpha next to it, then the flag m."""
+    from starbow.addon.core import vartemp
+
+    table = vartemp.build_planck_table("Linear Rec.709")
+    rows = table.to_image_rows()
+    img = images.new_planck_table_image(table, "Test Planck Image")
+    try:
+        assert img.alpha_mode == "CHANNEL_PACKED"
+        assert tuple(img.size) == (rows.shape[1], 2)
+        px = np.empty(len(img.pixels), dtype=np.float32)
+        img.pixels.foreach_get(px)
+        px = px.reshape(2, rows.shape[1], 4)
+        np.testing.assert_array_equal(px[0, :, :3], rows[0, :, :3])  # x̂
+        np.testing.assert_array_equal(px[0, :, 3], rows[2, :, 0])  # ℓ = ln Y
+        np.testing.assert_array_equal(px[1, :, :3], rows[1, :, :3])  # the flag m
+        assert np.all(px[1, :, 3] == 0.0)
     finally:
         bpy.data.images.remove(img)
 

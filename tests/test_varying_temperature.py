@@ -245,7 +245,7 @@ def test_the_lens_group_is_the_numpy_reference(tmp_path, beta):
         comp.link(comp.image(images.new_float_image("v", colour_)), node.inputs["Varying"])
         comp.link(comp.image(images.new_float_image("a", weighted)),
                   node.inputs["Varying Log T"])
-        comp.link(comp.image(images.new_float_image("p", table.to_image_rows()[::-1])),
+        comp.link(comp.image(images.new_planck_table_image(table, "p")),
                   node.inputs["Planck Table"])
         lens.set_lens_inputs(node, {**lens.lens_inputs(camera, beta, lut),
                                     "Planck log T min": table.log_t_min,
@@ -286,7 +286,7 @@ def test_the_doppler_group_is_the_numpy_reference(tmp_path, beta):
         comp.link(comp.image(images.new_float_image("v", colour_)), node.inputs["Varying"])
         comp.link(comp.image(images.new_float_image("a", weighted)),
                   node.inputs["Varying Log T"])
-        comp.link(comp.image(images.new_float_image("p", table.to_image_rows()[::-1])),
+        comp.link(comp.image(images.new_planck_table_image(table, "p")),
                   node.inputs["Planck Table"])
         doppler.set_doppler_inputs(node, {**doppler.doppler_inputs(camera, beta, lut),
                                           "Planck log T min": table.log_t_min,

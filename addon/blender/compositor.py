@@ -146,8 +146,7 @@ def feed_planck_table(comp, name, *, pack=False, label=None):
     """Feed the Planck table of the file's working space (:mod:`..core.vartemp`) to the
     *Varying Temperature* panel's ``Planck Table`` input and set its range; returns the image."""
     table = vartemp.build_planck_table(compat.working_space())
-    # to_image_rows() is in Blender's row order (bottom first); new_float_image takes top first.
-    img = comp.own(node_images.new_float_image(name, table.to_image_rows()[::-1], pack=pack))
+    img = comp.own(node_images.new_planck_table_image(table, name, pack=pack))
     comp.feed("Planck Table", img, label=label)
     set_inputs(comp.node, {"Planck log T min": table.log_t_min,
                            "Planck log T max": table.log_t_max})
