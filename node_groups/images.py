@@ -18,6 +18,8 @@ import bpy
 import numpy as np
 
 __all__ = [
+    "float_pixels",
+    "set_float_pixels",
     "new_float_image",
     "new_canvas_image",
     "lut_layout",
@@ -25,10 +27,54 @@ __all__ = [
     "pack_rows",
     "new_table_image",
     "new_lut_image",
+    "lut_rows",
     "new_planck_table_image",
+    "planck_table_rows",
     "rgb_table_atlas",
     "new_rgb_table_image",
 ]
+
+
+def float_pixels(array, out=None):
+    """``array`` (``(H, W)`` or ``(H, W, C)``, C = 1, 3 or 4, top row first) as the flat RGBA
+    float32 pixels of a Blender image (bottom row first; one channel copied to R, G and B;
+    alpha 1 unless given), written into ``out`` where that is a float32 array of the right
+    size (a buffer kept from frame to frame: no new memory), else into a new one.
+
+    Raises
+    ------
+    ValueError
+        ``array`` has another shape.
+    """
+    a = np.asarray(array)
+    if a.ndim == 2:
+        a = a[..., None]
+    if a.ndim != 3 or a.shape[-1] not in (1, 3, 4):
+        raise ValueError(f"image array must be (H, W, 1|3|4), got shape {a.shape}")
+    h, w, c = a.shape
+    if out is None or out.dtype != np.float32 or out.size != h * w * 4:
+        out = np.empty(h * w * 4, dtype=np.float32)
+    rgba = out.reshape(h, w, 4)
+    flipped = a[::-1]
+    if c == 1:
+        rgba[..., :3] = flipped
+    else:
+        rgba[..., :c] = flipped
+    if c != 4:
+        rgba[..., 3] = 1.0
+    return out
+
+
+def set_float_pixels(img, array, staging=None):
+    """Overwrite the pixels of the float image ``img`` (of ``array``'s size) with ``array``
+    (:func:`float_pixels`); returns the flat buffer used (pass it back as ``staging`` next
+    time).  The compositor reads the new pixels on its next evaluation."""
+    flat = float_pixels(array, staging)
+    if tuple(img.size) != (np.shape(array)[1], np.shape(array)[0]):
+        raise ValueError(f"image {img.name!r} is {tuple(img.size)}, the array "
+                         f"{np.shape(array)[:2][::-1]}")
+    img.pixels.foreach_set(flat)
+    return flat
 
 
 def new_float_image(name, array, *, pack=False):
@@ -41,7 +87,7 @@ def new_float_image(name, array, *, pack=False):
     array : array_like
         ``(H, W)`` or ``(H, W, C)`` with ``C`` = 1, 3 or 4, top row first; one channel is
         copied to R, G and B, and alpha defaults to 1.  Blender stores pixels bottom-up: the
-        rows are flipped here.
+        rows are flipped here (:func:`float_pixels`: one copy).
     pack : bool
         Pack the image into the .blend (as a lossless float OpenEXR).
 
@@ -54,20 +100,12 @@ def new_float_image(name, array, *, pack=False):
     ValueError
         ``array`` has another shape.
     """
-    a = np.asarray(array, dtype=np.float32)
-    if a.ndim == 2:
-        a = a[..., None]
-    if a.ndim != 3 or a.shape[-1] not in (1, 3, 4):
-        raise ValueError(f"image array must be (H, W, 1|3|4), got shape {a.shape}")
-    h, w, c = a.shape
-    rgba = np.ones((h, w, 4), dtype=np.float32)
-    if c == 1:
-        rgba[..., :3] = a
-    else:
-        rgba[..., :c] = a
+    flat = float_pixels(array)
+    a = np.shape(array)
+    h, w = a[0], a[1]
     img = bpy.data.images.new(name, w, h, alpha=True, float_buffer=True)
     img.colorspace_settings.name = "Non-Color"
-    img.pixels.foreach_set(np.ascontiguousarray(rgba[::-1]).ravel())
+    img.pixels.foreach_set(flat)
     if pack:
         img.pack()
     return img
@@ -187,11 +225,22 @@ def new_lut_image(lut, name="Starbow LUT", *, pack=True):
     return new_table_image(name, rows, lut_layout(len(rows)), pack=pack)
 
 
+def lut_rows(lut):
+    """The pixels of :func:`new_lut_image`'s image, ``(rows, size, 4)``, bottom row first."""
+    rows = np.asarray(lut.to_image_rows(), dtype=np.float32)
+    return pack_rows(rows, lut_layout(len(rows)))
+
+
 def new_planck_table_image(table, name="Starbow Planck Table", *, pack=False):
     """The per-pixel temperature table (:class:`~starbow.addon.core.vartemp.PlanckTable`)
     as a float image for the *Varying Temperature* panel's ``Planck Table`` input: the rows
     of :meth:`PlanckTable.to_image_rows` packed by :data:`PLANCK_LAYOUT`."""
     return new_table_image(name, table.to_image_rows(), PLANCK_LAYOUT, pack=pack)
+
+
+def planck_table_rows(table):
+    """The pixels of :func:`new_planck_table_image`'s image, bottom row first."""
+    return pack_rows(table.to_image_rows(), PLANCK_LAYOUT)
 
 
 def rgb_table_atlas(table, columns=None):

@@ -12,8 +12,10 @@ setting it touches restored.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
@@ -31,7 +33,104 @@ from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
 __all__ = ["Compositor", "KeptLens", "lens_compositor", "rgb_basis", "feed_rgb_table",
-           "feed_varying", "feed_planck_table", "feed_log_doppler", "write_composite"]
+           "feed_lut", "feed_varying", "feed_planck_table", "planck_table", "feed_log_doppler",
+           "clear_kept_parts", "write_composite", "tuned_allocator", "PART_TAG", "IDLE_S",
+           "ALLOCATOR_TUNING"]
+
+
+#: Custom property marking the node group and images a compositor keeps for the next frame
+#: (:class:`Compositor`'s ``reuse``); its value tells one set of them from the next.
+PART_TAG = "starbow_frame_part"
+#: Seconds a frame's kept parts stay after the last frame, in the interface (a background
+#: process keeps them until it ends).
+IDLE_S = 30.0
+
+
+class _Parts:
+    """The node group and images that compositors with the same ``reuse`` key share from frame
+    to frame (one key at a time: a new key removes the old key's parts).
+
+    Between frames they have no users (the frame's tree is removed), so a saved file never
+    holds them.  They are found again by name and checked by :data:`PART_TAG`, never through
+    kept references (a file load or an undo frees them).
+    """
+
+    def __init__(self):
+        self.key = None
+        self.token = None
+        self.group = None
+        self.images = {}  # role → image name
+        self.content = {}  # role → the pixels last written (tables: rewritten only on change)
+        self.staging = {}  # role → a flat float32 buffer kept for the next frame's pixels
+        self.last_used = 0.0
+
+    def _alive(self, collection, name):
+        idb = collection.get(name) if name else None
+        return idb if idb is not None and idb.get(PART_TAG) == self.token else None
+
+    def clear(self):
+        """Remove every kept part."""
+        for name in self.images.values():
+            img = self._alive(bpy.data.images, name)
+            if img is not None:
+                bpy.data.images.remove(img)
+        group = self._alive(bpy.data.node_groups, self.group)
+        if group is not None and group.users == 0:
+            bpy.data.node_groups.remove(group)
+        self.__init__()
+
+    def group_for(self, key, build):
+        """The kept group of ``key``, else a new one from ``build()`` (the old key's parts
+        removed)."""
+        group = self._alive(bpy.data.node_groups, self.group) if key == self.key else None
+        if group is None:
+            self.clear()
+            self.key, self.token = key, f"{time.monotonic_ns():x}"
+            group = build()
+            group[PART_TAG] = self.token
+            self.group = group.name
+        return group
+
+    def image(self, role, size, make, fill=None):
+        """The kept image of ``role`` refilled by ``fill(img)`` where it has the ``size``,
+        else a new one from ``make()``."""
+        img = self._alive(bpy.data.images, self.images.get(role))
+        if img is not None and tuple(img.size) == tuple(size):
+            if fill is not None:
+                fill(img)
+            return img
+        if img is not None:
+            bpy.data.images.remove(img)
+        self.content.pop(role, None)
+        self.staging.pop(role, None)
+        img = make()
+        img[PART_TAG] = self.token
+        self.images[role] = img.name
+        return img
+
+    def touch(self):
+        self.last_used = time.monotonic()
+        if not bpy.app.background and not bpy.app.timers.is_registered(_clear_idle_parts):
+            bpy.app.timers.register(_clear_idle_parts, first_interval=IDLE_S)
+
+
+_PARTS = _Parts()
+
+
+def _clear_idle_parts():
+    idle = time.monotonic() - _PARTS.last_used
+    if idle < IDLE_S:
+        return IDLE_S - idle
+    _PARTS.clear()
+    return None
+
+
+def clear_kept_parts():
+    """Remove the node group and images kept for the next frame (:class:`Compositor`'s
+    ``reuse``); the next frame builds them again."""
+    _PARTS.clear()
+    if bpy.app.timers.is_registered(_clear_idle_parts):
+        bpy.app.timers.unregister(_clear_idle_parts)
 
 
 class Compositor:
@@ -44,6 +143,12 @@ class Compositor:
     group : callable
         ``group() -> bpy.types.NodeTree``: builds the group the tree runs.  It is called here,
         so every node group it creates (with its sub-groups) is one this compositor made.
+    reuse : hashable, optional
+        Keep the group and the images fed with :meth:`feed_array` / :meth:`feed_image` for the
+        next compositor with the same key (the frames of one render): that one rewrites the
+        images' pixels instead of making them and builds no group (building a group costs
+        about as much as compositing a 1080p frame, making a 4096 × 2048 map image more).
+        :meth:`remove` then removes only the tree; :func:`clear_kept_parts` the rest.
 
     :meth:`feed` connects an image to one of the group's inputs, :meth:`show` chooses which of
     its outputs the tree outputs, :meth:`write` renders the tree into a file.  Every image and
@@ -51,12 +156,17 @@ class Compositor:
     to the file instead.
     """
 
-    def __init__(self, name, group, *, node_name=None):
+    def __init__(self, name, group, *, node_name=None, reuse=None):
+        self._reuse = reuse
         self._groups_before = set(bpy.data.node_groups.keys())
         self._images = []
         self.tree = None
         try:
-            self.group = group()
+            if reuse is not None:
+                self.group = _PARTS.group_for(reuse, group)
+                self._groups_before = set(bpy.data.node_groups.keys())  # kept: not this one's
+            else:
+                self.group = group()
             tree = self.tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
             tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
             node = self.node = tree.nodes.new("CompositorNodeGroup")
@@ -97,8 +207,43 @@ class Compositor:
         return src
 
     def feed_array(self, socket, name, array):
-        """Feed a float image made from ``array`` (``(H, W, C)``, top row first)."""
-        return self.feed(socket, self.own(node_images.new_float_image(name, array)))
+        """Feed a float image made from ``array`` (``(H, W, C)``, top row first); with
+        ``reuse``, the kept image of that input, its pixels rewritten."""
+        def fill(img):
+            parts = _PARTS
+            parts.staging[socket] = node_images.set_float_pixels(img, array,
+                                                                 parts.staging.get(socket))
+
+        shape = np.shape(array)
+        return self.feed_image(socket, (shape[1], shape[0]),
+                               lambda: node_images.new_float_image(name, array), fill)
+
+    def feed_image(self, socket, size, make, fill=None, *, label=None):
+        """Feed the image ``make()`` makes (of ``size``, ``(width, height)``); with
+        ``reuse``, the kept image of that input refilled by ``fill(img)`` instead."""
+        if self._reuse is None:
+            return self.feed(socket, self.own(make()), label=label)
+        return self.feed(socket, _PARTS.image(socket, size, make, fill), label=label)
+
+    def feed_table(self, socket, rows, make, *, label=None):
+        """Feed a table image (LUT, RGB table, Planck table): ``rows`` its ``(H, W, 4)``
+        pixels, bottom row first, as ``make()`` makes it; with ``reuse``, the kept one,
+        rewritten only where the pixels changed."""
+        rows = np.ascontiguousarray(rows, dtype=np.float32)
+
+        def fill(img):
+            old = _PARTS.content.get(socket)
+            if old is None or not np.array_equal(old, rows):
+                img.pixels.foreach_set(rows.ravel())
+                _PARTS.content[socket] = rows
+
+        def made():
+            img = make()
+            if self._reuse is not None:
+                _PARTS.content[socket] = rows
+            return img
+
+        return self.feed_image(socket, (rows.shape[1], rows.shape[0]), made, fill, label=label)
 
     def show(self, socket):
         """Output the group's output ``socket`` (e.g. ``'Image'``, ``'Doppler Factor'``)."""
@@ -126,7 +271,10 @@ class Compositor:
         self._groups_before = None
 
     def remove(self):
-        """Delete the tree, the node groups made with it and its images."""
+        """Delete the tree, the node groups made with it and its images (with ``reuse``, only
+        the tree: the group and images stay for the next frame)."""
+        if self._reuse is not None:
+            _PARTS.touch()
         for img in self._images:
             try:
                 bpy.data.images.remove(img)
@@ -142,15 +290,24 @@ class Compositor:
         self._groups_before = None
 
 
+@functools.lru_cache(maxsize=4)
+def planck_table(space):
+    """The per-pixel temperature table of the working space ``space`` (built once per
+    process: it does not change between frames; :func:`..core.vartemp.build_planck_table`)."""
+    return vartemp.build_planck_table(space)
+
+
 def feed_planck_table(comp, name, *, pack=False, label=None):
-    """Feed the Planck table of the file's working space (:mod:`..core.vartemp`) to the
-    *Varying Temperature* panel's ``Planck Table`` input and set its range; returns the image."""
-    table = vartemp.build_planck_table(compat.working_space())
-    img = comp.own(node_images.new_planck_table_image(table, name, pack=pack))
-    comp.feed("Planck Table", img, label=label)
+    """Feed the Planck table of the file's working space (:func:`planck_table`) to the
+    *Varying Temperature* panel's ``Planck Table`` input and set its range; returns the image
+    node."""
+    table = planck_table(compat.working_space())
+    src = comp.feed_table("Planck Table", node_images.planck_table_rows(table),
+                          lambda: node_images.new_planck_table_image(table, name, pack=pack),
+                          label=label)
     set_inputs(comp.node, {"Planck log T min": table.log_t_min,
                            "Planck log T max": table.log_t_max})
-    return img
+    return src
 
 
 def feed_varying(comp, varying, prefix):
@@ -183,7 +340,8 @@ class KeptLens:
     node_name: str
 
 
-def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=None):
+def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=None,
+                    reuse=False):
     """A compositor running the Starbow Lens on ``rmap``'s basis maps.
 
     The inputs that do not change within a frame are set (maps, canvas, LUT image, with
@@ -192,18 +350,26 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
     RGB model) is set per frame with :func:`..node_groups.lens.set_lens_inputs`.
 
     Without ``kept`` it is a frame's, temporary (:meth:`Compositor.remove` it): the maps are
-    images made from ``rmap``'s arrays.  With ``kept`` (:class:`KeptLens`) it is set-up's: one
-    Image node reads every pass of the map file ``kept.map_path``; :meth:`Compositor.keep` it.
+    images made from ``rmap``'s arrays; with ``reuse`` the group and images stay for the next
+    frame of the same kind (:class:`Compositor`'s ``reuse``: the frames of one render).  With
+    ``kept`` (:class:`KeptLens`) it is set-up's: one Image node reads every pass of the map file
+    ``kept.map_path``; :meth:`Compositor.keep` it.
     """
     names = rmap.names()
     basis = rgb_basis(rgb)
     varying = getattr(rmap, "varying", None)
     log_doppler = getattr(rmap, "log_doppler", None)
     group_name = {} if kept is None else {"name": kept.group_name}
+    cross = [bool(c) for c in lut.flagged.any(axis=1)]
+    key = None
+    if reuse and kept is None:
+        group_name = {"name": "Starbow Frame Lens"}
+        key = ("lens", tuple(names), tuple(cross), basis, varying is not None,
+               log_doppler is not None)
     comp = Compositor(name, lambda: lens.build_lens_group(
-        len(names), **group_name, basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
-        rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None),
-        node_name=None if kept is None else kept.node_name)
+        len(names), **group_name, basis_names=names, cross_terms=cross, rgb_basis=basis,
+        varying=varying is not None, moving=log_doppler is not None),
+        node_name=None if kept is None else kept.node_name, reuse=key)
     suffix = "" if kept is None else f" ({kept.scene_name})"
     pack = kept is not None
 
@@ -221,10 +387,9 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
         else:
             src = _feed_map_file(comp, kept, names)
         w, h = camera_bridge.render_size(scene)
-        canvas = node_images.new_canvas_image(w, h, f"Starbow Canvas{suffix}")
-        comp.feed("Canvas", comp.own(canvas), label=label("Starbow Canvas"))
-        lut_img = node_images.new_lut_image(lut, f"Starbow LUT{suffix}", pack=pack)
-        comp.feed("LUT", comp.own(lut_img), label=label("Starbow LUT"))
+        comp.feed_image("Canvas", (w, h), lambda: node_images.new_canvas_image(
+            w, h, f"Starbow Canvas{suffix}"), label=label("Starbow Canvas"))
+        feed_lut(comp, lut, f"Starbow LUT{suffix}", pack=pack, label=label("Starbow LUT"))
         if varying is not None and kept is None:
             feed_varying(comp, varying, "Starbow Map")
         elif varying is not None:  # the map file's passes, and a packed table
@@ -278,10 +443,74 @@ def rgb_basis(rgb):
 
 
 def feed_rgb_table(comp, table, name="Starbow RGB Table", *, pack=False, label=None):
-    """Feed the spectral RGB model's table image to ``comp``'s ``RGB Table`` input."""
-    img = comp.own(node_images.new_rgb_table_image(table, name, pack=pack))
-    comp.feed("RGB Table", img, label=label)
-    return img
+    """Feed the spectral RGB model's table image to ``comp``'s ``RGB Table`` input; returns
+    the image node."""
+    return comp.feed_table("RGB Table", node_images.rgb_table_atlas(table),
+                           lambda: node_images.new_rgb_table_image(table, name, pack=pack),
+                           label=label)
+
+
+def feed_lut(comp, lut, name="Starbow LUT", *, pack=False, label=None):
+    """Feed the Doppler LUT's image (:func:`..node_groups.images.new_lut_image`) to ``comp``'s
+    ``LUT`` input; returns the image node."""
+    return comp.feed_table("LUT", node_images.lut_rows(lut),
+                           lambda: node_images.new_lut_image(lut, name, pack=pack), label=label)
+
+
+#: Keep the compositor's freed image buffers for reuse while it renders (glibc only; see
+#: :func:`tuned_allocator`).  Benchmarks switch it off to measure without it.
+ALLOCATOR_TUNING = True
+
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _M_MMAP_MAX = -1, -3, -4
+#: glibc's defaults once its dynamic thresholds have grown (the largest mmap threshold, twice
+#: that kept at the heap's top), set back after a render in the interface.
+_MMAP_THRESHOLD = 32 << 20
+_TRIM_THRESHOLD = 64 << 20
+
+
+@functools.lru_cache(maxsize=1)
+def _libc():
+    import ctypes  # lazy: only where the allocator is tuned (glibc)
+    import ctypes.util
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        libc.mallopt.argtypes = (ctypes.c_int, ctypes.c_int)
+        libc.malloc_trim.argtypes = (ctypes.c_size_t,)
+        return libc
+    except (OSError, AttributeError):
+        return None
+
+
+@contextmanager
+def tuned_allocator():
+    """While the compositor renders, keep the image buffers it frees for the ones it makes next.
+
+    A 1080p float RGBA buffer is 32 MiB, glibc's largest mmap threshold: each one the CPU
+    compositor makes is a fresh mapping whose pages fault in (zeroed) one by one and are
+    unmapped again when freed, 15–20 % of a composite's CPU time on this project's machine.
+    Inside, nothing is mapped and nothing freed goes back to the system; afterwards mapping
+    is back on, and in the interface what is free is given back (``malloc_trim``); a
+    background process (the command line, the farm) keeps it for its next frame.  glibc
+    only (elsewhere, and with :data:`ALLOCATOR_TUNING` off, nothing changes).
+    """
+    libc = _libc() if ALLOCATOR_TUNING else None
+    if libc is None:
+        yield
+        return
+    libc.mallopt(_M_MMAP_MAX, 0)
+    libc.mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+    try:
+        yield
+    finally:
+        libc.mallopt(_M_MMAP_MAX, 65536)
+        libc.mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)
+        if not bpy.app.background:
+            libc.mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD)
+            libc.malloc_trim(0)
 
 
 #: The stamp fields turned off for the overlay (only the note, Starbow's text, is shown).
@@ -331,7 +560,7 @@ def write_composite(scene, tree, output, overlay_text=None):
                 set_image_format(changes, r.image_settings, media_type="IMAGE", file_format="PNG",
                                  color_depth="8", color_mode="RGB")
             t0 = time.perf_counter()
-            with quiet_blender(stderr=True):  # headless OpenGL start-up noise (quiet.py)
+            with quiet_blender(stderr=True), tuned_allocator():  # quiet: headless GL noise
                 res = bpy.ops.render.render(scene=scene.name)
             t1 = time.perf_counter()
             if "FINISHED" not in res:

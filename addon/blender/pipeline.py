@@ -148,12 +148,12 @@ def _render_cubemap(ctx, output, settings, progress):
     t0 = time.perf_counter()
     rmap, extra_inputs = capture_map(ctx, settings, progress)
     t1 = time.perf_counter()
-    lut = frame.build_lut(rmap.temperatures, movers=ctx.movers)
+    lut = _frame_lut(rmap.temperatures, ctx.movers)
     rgb = frame.rgb_choice(ctx.rgb_model, rmap.temperatures, rmap.default_temperature)
     t2 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
-    comp = lens_compositor(ctx.scene, rmap, lut, rgb=rgb)
+    comp = lens_compositor(ctx.scene, rmap, lut, rgb=rgb, reuse=True)
     t3 = time.perf_counter()
     try:
         values = lens.lens_inputs(ctx.camera, ctx.velocity.beta, lut, ctx.effects,
@@ -172,6 +172,23 @@ def _render_cubemap(ctx, output, settings, progress):
         warnings.append(black)
     return FrameResult(ctx.frame, ctx.velocity.beta, ctx.velocity.gamma, ctx.velocity.limited,
                        output, timings, warnings, bool(rmap.info.get("cache", {}).get("hit")))
+
+
+#: The LUTs of the last frames (the frames of a render share theirs): key → DopplerLUT.
+_LUTS = {}
+
+
+def _frame_lut(temperatures, movers):
+    """:func:`.frame.build_lut`, remembered for the next frames with the same bases, working
+    space and fastest mover (a LUT depends on nothing else)."""
+    key = (tuple(float(t) for t in temperatures), frame.working_space(),
+           max((m.speed for m in movers), default=None))
+    lut = _LUTS.get(key)
+    if lut is None:
+        if len(_LUTS) >= 4:
+            _LUTS.clear()
+        lut = _LUTS[key] = frame.build_lut(temperatures, movers=movers)
+    return lut
 
 
 def load_map(path):
