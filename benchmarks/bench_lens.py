@@ -9,18 +9,25 @@ How the composite is timed without the write: ``bpy.ops.render.render()`` of a c
 scene (no Render Layers node, so Blender skips the scene render) evaluates the compositor and
 keeps the result in memory; ``write_still`` is off.  The write is then timed with
 ``Render Result.save_render()``.  The first render of a session (cold: the images are loaded
-into the compositor's cache) is reported apart from the median of the warm ones.
+into the compositor's cache) is reported apart from the median of the warm ones, with the
+process's CPU seconds (both compositor threads).  Renders run inside the allocator tuning
+every Starbow composite gets (``compositor.tuned_allocator``; ``--no-tuning``: without).
+With ``--baseline REV`` the cases of the lens as it was at git revision ``REV`` (its own LUT
+image) run interleaved with this checkout's, round by round, without the tuning (as that
+revision composited; ``--baseline-tuned``: with).
 
-Run:  ``.venv/bin/python benchmarks/bench_lens.py [--runs 7] [--device CPU|GPU] [--json OUT]``
+Run:  ``.venv/bin/python benchmarks/bench_lens.py [--runs 7] [--device CPU|GPU]
+[--baseline REV [--baseline-tuned]] [--no-tuning] [--json OUT]``
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
 import json
 import os
 import platform
-import resource
 import statistics
 import sys
 import tempfile
@@ -30,32 +37,14 @@ import numpy as np
 
 import bpy  # noqa: E402  (after numpy: bpy pins it)
 
-from starbow.addon.blender import compat
-from starbow.addon.core import lut as lut_mod
-from starbow.addon.core import sphere
-from starbow.addon.core.camera import CameraModel
-from starbow.node_groups import images, lens
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _util import cpu_seconds, import_revision  # noqa: E402
 
-
-def tune_malloc(mmap_max=0, trim_threshold=1 << 62):
-    """Keep freed compositor buffers in glibc's heap instead of unmapping them.
-
-    Each compositor buffer of a 1920 × 1080 float RGBA image is ~32 MiB, at glibc's largest
-    mmap threshold: by default every one is a fresh ``mmap`` whose pages fault in (and are
-    zeroed) one by one, and is unmapped again when freed.  ``mallopt(M_MMAP_MAX, 0)`` serves
-    them from the heap instead and a large ``M_TRIM_THRESHOLD`` keeps that memory mapped, so
-    the next frame reuses it.  Returns False where it cannot be applied (not glibc).
-    """
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        ok = libc.mallopt(-4, int(mmap_max)) == 1  # M_MMAP_MAX
-        ok &= libc.mallopt(-1, ctypes.c_int(min(trim_threshold, 2**31 - 1))) == 1  # M_TRIM
-        return bool(ok)
-    except (OSError, AttributeError):
-        return False
+from starbow.addon.blender import compat, compositor  # noqa: E402
+from starbow.addon.core import lut as lut_mod  # noqa: E402
+from starbow.addon.core import sphere  # noqa: E402
+from starbow.addon.core.camera import CameraModel  # noqa: E402
+from starbow.node_groups import images, lens  # noqa: E402
 
 
 def smooth_maps(width, height, n):
@@ -68,14 +57,15 @@ def smooth_maps(width, height, n):
     return out
 
 
-def build_scene(maps, camera, beta, lut, effects, cross_terms=True):
+def build_scene(maps, camera, beta, lut, effects, cross_terms=True, lens_mod=lens,
+                images_mod=images, tag=""):
+    """A compositor-only tree running the lens of ``lens_mod`` (this checkout's or a
+    baseline's, fed its own LUT image layout by ``images_mod``); returns it."""
     scene = bpy.context.scene
-    group = lens.build_lens_group(len(maps), cross_terms=cross_terms)
-    tree = bpy.data.node_groups.get("Bench Compositor")
-    if tree is None:
-        tree = bpy.data.node_groups.new("Bench Compositor", "CompositorNodeTree")
-        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
-    tree.nodes.clear()
+    group = lens_mod.build_lens_group(len(maps), name=f"Bench {tag}Lens {effects} {cross_terms}",
+                                      cross_terms=cross_terms)
+    tree = bpy.data.node_groups.new(f"Bench {tag}Compositor", "CompositorNodeTree")
+    tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
     compat.set_compositor_group(scene, tree)
     node = tree.nodes.new("CompositorNodeGroup")
     node.node_tree = group
@@ -88,34 +78,52 @@ def build_scene(maps, camera, beta, lut, effects, cross_terms=True):
     canvas.image = images.new_canvas_image(camera.width, camera.height, "Bench Canvas")
     tree.links.new(canvas.outputs[0], node.inputs["Canvas"])
     lut_node = tree.nodes.new("CompositorNodeImage")
-    lut_node.image = bpy.data.images.get("Bench LUT") or images.new_lut_image(lut, "Bench LUT")
+    lut_name = f"Bench {tag}LUT"
+    lut_node.image = bpy.data.images.get(lut_name) or images_mod.new_lut_image(lut, lut_name)
     tree.links.new(lut_node.outputs[0], node.inputs["LUT"])
-    lens.set_lens_inputs(node, lens.lens_inputs(camera, beta, lut, effects))
+    lens_mod.set_lens_inputs(node, lens_mod.lens_inputs(camera, beta, lut, effects))
     out = tree.nodes.new("NodeGroupOutput")
     tree.links.new(node.outputs["Image"], out.inputs[0])
     r = scene.render
     r.resolution_x, r.resolution_y, r.resolution_percentage = camera.width, camera.height, 100
-    return scene
+    return tree
 
 
-def _cpu_s():
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+def _render(tuned):
+    with compositor.tuned_allocator() if tuned else contextlib.nullcontext():
+        bpy.ops.render.render()
 
 
-def time_renders(scene, runs):
+def time_renders(scene, runs, tuned=True):
     """Wall and process-CPU seconds of ``runs`` composites (no file written)."""
     wall, cpu = [], []
     for _ in range(runs):
-        c = _cpu_s()
+        c = cpu_seconds()
         t = time.perf_counter()
-        bpy.ops.render.render()
+        _render(tuned)
         wall.append(time.perf_counter() - t)
-        cpu.append(_cpu_s() - c)
+        cpu.append(cpu_seconds() - c)
     return wall, cpu
 
 
-def _baseline(camera, runs):
+def time_interleaved(trees, runs, tuned):
+    """``runs + 1`` rounds of one composite of each tree (the first cold); ``tuned(key)``:
+    inside the allocator tuning.  Wall and CPU seconds per tree."""
+    scene = bpy.context.scene
+    wall = {k: [] for k in trees}
+    cpu = {k: [] for k in trees}
+    for _ in range(runs + 1):
+        for key, tree in trees.items():
+            compat.set_compositor_group(scene, tree)
+            c = cpu_seconds()
+            t = time.perf_counter()
+            _render(tuned(key))
+            wall[key].append(time.perf_counter() - t)
+            cpu[key].append(cpu_seconds() - c)
+    return wall, cpu
+
+
+def _baseline(camera, runs, tuned=True):
     """The fixed cost of a compositor-only render() at this size: canvas → output."""
     scene = bpy.context.scene
     tree = bpy.data.node_groups.new("Bench Baseline", "CompositorNodeTree")
@@ -127,7 +135,7 @@ def _baseline(camera, runs):
     compat.set_compositor_group(scene, tree)
     r = scene.render
     r.resolution_x, r.resolution_y, r.resolution_percentage = camera.width, camera.height, 100
-    wall, cpu = time_renders(scene, runs + 1)
+    wall, cpu = time_renders(scene, runs + 1, tuned)
     return {"median_warm_s": statistics.median(wall[1:]), "min_warm_s": min(wall[1:]),
             "median_cpu_s": statistics.median(cpu[1:]), "runs": runs}
 
@@ -154,19 +162,22 @@ def time_writes(scene, runs, folder):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--device", default="CPU", choices=("CPU", "GPU"))
     ap.add_argument("--width", type=int, default=1920)
     ap.add_argument("--height", type=int, default=1080)
     ap.add_argument("--map-width", type=int, default=4096)
     ap.add_argument("--bases", type=int, default=3)
+    ap.add_argument("--baseline", metavar="REV",
+                    help="also time the lens of this git revision, interleaved")
+    ap.add_argument("--baseline-tuned", action="store_true",
+                    help="composite the baseline inside the allocator tuning too")
+    ap.add_argument("--no-tuning", action="store_true",
+                    help="composite without compositor.tuned_allocator")
     ap.add_argument("--json", help="write the results to this JSON file")
-    ap.add_argument("--mallopt", action="store_true",
-                    help="keep freed buffers in the heap (see tune_malloc)")
     args = ap.parse_args(argv)
 
-    tuned = tune_malloc() if args.mallopt else False
     t0 = time.perf_counter()
     maps = smooth_maps(args.map_width, args.map_width // 2, args.bases)
     temps = [1500.0, 5900.0, 12000.0, 3000.0, 25000.0][: args.bases]
@@ -180,29 +191,52 @@ def main(argv=None):
     results = {
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(),
                     "blender": bpy.app.version_string, "device": args.device,
-                    "mallopt": tuned},
+                    "load_average": os.getloadavg(), "tuning": not args.no_tuning},
         "output": [args.width, args.height],
         "map": [args.map_width, args.map_width // 2],
         "bases": args.bases,
         "lut_size": lut.size,
+        "baseline": args.baseline,
         "setup_s (maps + LUT in numpy)": t_setup,
         "cases": {},
     }
+    base = None
+    if args.baseline:
+        pkg = import_revision(args.baseline).__name__
+        base = (importlib.import_module(f"{pkg}.node_groups.lens"),
+                importlib.import_module(f"{pkg}.node_groups.images"))
+
+    def tuned(key):
+        return not args.no_tuning and (args.baseline_tuned or not key.startswith("base "))
+
     with tempfile.TemporaryDirectory() as folder:
-        results["cases"]["baseline: render() of a canvas-only composite"] = _baseline(camera,
-                                                                                     args.runs)
+        results["cases"]["baseline: render() of a canvas-only composite"] = _baseline(
+            camera, args.runs, not args.no_tuning)
+        trees = {}
         for label, effects, cross in (("all, cross terms on every basis", "all", True),
                                       ("all, cross terms where flagged", "all",
                                        list(lut.flagged.any(axis=1))),
                                       ("geometry only", "geometry", True)):
-            scene = build_scene(maps, camera, beta, lut, effects, cross)
-            wall, cpu = time_renders(scene, args.runs + 1)
-            results["cases"][label] = {"cold_s": wall[0],
-                                       "median_warm_s": statistics.median(wall[1:]),
-                                       "min_warm_s": min(wall[1:]),
-                                       "median_cpu_s": statistics.median(cpu[1:]),
-                                       "runs": len(wall) - 1}
-        results["write"] = time_writes(scene, 3, folder)
+            trees[label] = build_scene(maps, camera, beta, lut, effects, cross)
+            if base is not None:
+                trees[f"base {label}"] = build_scene(maps, camera, beta, lut, effects, cross,
+                                                     *base, tag="base ")
+        wall, cpu = time_interleaved(trees, args.runs, tuned)
+        for key in trees:
+            case = {"cold_s": wall[key][0], "median_warm_s": statistics.median(wall[key][1:]),
+                    "min_warm_s": min(wall[key][1:]),
+                    "median_cpu_s": statistics.median(cpu[key][1:]), "runs": args.runs,
+                    "tuned": tuned(key)}
+            if f"base {key}" in trees:
+                b = f"base {key}"
+                case["ratio_to_baseline"] = case["median_warm_s"] / statistics.median(
+                    wall[b][1:])
+                case["cpu_ratio_to_baseline"] = case["median_cpu_s"] / statistics.median(
+                    cpu[b][1:])
+            results["cases"][key] = case
+        compat.set_compositor_group(bpy.context.scene, trees["geometry only"])
+        _render(not args.no_tuning)
+        results["write"] = time_writes(bpy.context.scene, 3, folder)
     json.dump(results, sys.stdout, indent=2)
     print()
     if args.json:

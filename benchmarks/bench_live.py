@@ -9,12 +9,16 @@
    timed separately.  Per engine (Cycles, Eevee), medians over ``--moves`` frames.
 2. **Playback from a filled cache**: Preview Range fills ``--playback-frames`` frames
    (``--playback-face`` px faces), then every frame is shown as playback shows it: a frame
-   change (the frame-change handler re-points and reloads the map image) plus one
-   compositor-only render (F12 of the Starbow compositor: the scene is not rendered).
-   Frames per second = 1 / the median frame time, at 640×360 and 1920×1080.
+   change (the frame-change handler points the map node at the frame's map image, loaded
+   the first time it is shown) plus one compositor-only render (F12 of the Starbow
+   compositor: the scene is not rendered), three times round the range.  Frames per second
+   = 1 / the median frame time of the second and third rounds (the first, decoding each map
+   file once, is reported apart), at 640×360 and 1920×1080, with the process's CPU seconds a
+   frame (both compositor threads: on a loaded machine the wall time is mostly waiting).
 
 Run:  ``.venv/bin/python benchmarks/bench_live.py [--engines CYCLES BLENDER_EEVEE]
-[--samples 4] [--moves 3] [--face 0] [--playback-frames 8] [--playback-face 256]``
+[--samples 4] [--moves 3] [--face 0] [--playback-frames 8] [--playback-face 256]
+[--skip-moves]``
 (``--face 0``: the preview's automatic face size).
 """
 
@@ -33,7 +37,9 @@ import bpy
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(ROOT, "sample_scenes"))
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import starbow  # noqa: E402
+from _util import cpu_seconds  # noqa: E402
 from starbow.addon.blender import live  # noqa: E402
 
 
@@ -107,15 +113,22 @@ def bench_playback(fly, folder, args):
         scene.frame_set(frames[0])
         assert s.show_cached()
         compositor_frame(scene)  # warm up
-        times = []
-        for _ in range(2):
+        times, cpu, change = [], [], []
+        for _ in range(3):  # the first time round the range decodes each map once
             for f in frames:
+                c0 = cpu_seconds()
                 t0 = time.perf_counter()
                 scene.frame_set(f)  # the handler shows the cached map
+                t1 = time.perf_counter()
                 compositor_frame(scene)
                 times.append(time.perf_counter() - t0)
-        med = statistics.median(times)
-        out[f"{w}x{h}"] = dict(frame_s=med, fps=1.0 / med)
+                change.append(t1 - t0)
+                cpu.append(cpu_seconds() - c0)
+        n = len(frames)
+        med = statistics.median(times[n:])
+        out[f"{w}x{h}"] = dict(frame_s=med, fps=1.0 / med, cpu_s=statistics.median(cpu[n:]),
+                               change_s=statistics.median(change[n:]),
+                               first_round_s=statistics.median(times[:n]))
     cam.starbow.live = False
     return out
 
@@ -129,11 +142,13 @@ def main(argv=None):
     ap.add_argument("--playback-frames", type=int, default=8)
     ap.add_argument("--playback-face", type=int, default=256)
     ap.add_argument("--skip-playback", action="store_true")
+    ap.add_argument("--skip-moves", action="store_true",
+                    help="only the playback part")
     args = ap.parse_args(argv)
     starbow.register()
     fly = load_flythrough()
     with tempfile.TemporaryDirectory(prefix="starbow_bench_live_") as folder:
-        for engine in args.engines:
+        for engine in ([] if args.skip_moves else args.engines):
             r = bench_moves(fly, folder, engine, args)
             print(f"{r['engine']:<14} 640x360 preview, {r['face']}-px faces, {r['samples']} spp: "
                   f"camera move -> updated map median {r['move_to_preview_s']:.2f} s "
@@ -144,8 +159,11 @@ def main(argv=None):
             print(f"Preview Range: {p['frames']} frames of {p['face']}-px faces, 1 spp Cycles, "
                   f"filled in {p['fill_s']:.1f} s", flush=True)
             for k in ("640x360", "1920x1080"):
-                print(f"playback from the cache at {k}: median frame {p[k]['frame_s'] * 1e3:.0f} ms"
-                      f" = {p[k]['fps']:.1f} fps (frame change + compositor-only render)",
+                q = p[k]
+                print(f"playback from the cache at {k}: median frame {q['frame_s'] * 1e3:.0f} ms"
+                      f" = {q['fps']:.1f} fps (frame change {q['change_s'] * 1e3:.0f} ms + "
+                      f"compositor-only render; CPU {q['cpu_s'] * 1e3:.0f} ms a frame; the first "
+                      f"time round, decoding each map: {q['first_round_s'] * 1e3:.0f} ms)",
                       flush=True)
     return 0
 

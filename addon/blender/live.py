@@ -66,6 +66,11 @@ POSITION_DIGITS = 6
 PREVIEW_FACE_MIN, PREVIEW_FACE_MAX = 16, 1024
 MAP_NODE = "Starbow Map"
 FACES = 6
+#: Marks the map images Live loads, one per frame it shows (the value: the scene's name).
+FRAME_IMAGE_TAG = "starbow_live_frame"
+#: Bytes of decoded preview maps a session keeps loaded: frames shown again (playback of a
+#: filled Preview Range) switch the map node to their image instead of decoding the file again.
+FRAME_IMAGE_BUDGET = 768 << 20
 
 #: key -> (map file, basis pass names): every map Live or Preview Range made this session.
 _INDEX = {}
@@ -231,18 +236,91 @@ def _linked_passes(node):
     return {o.name for o in node.outputs if o.is_linked}
 
 
-def _repoint(img, path):
-    if os.path.normcase(os.path.abspath(bpy.path.abspath(img.filepath))) == \
-            os.path.normcase(os.path.abspath(path)):
-        return
-    fp = path
+def _same_file(img, path):
+    return os.path.normcase(os.path.abspath(bpy.path.abspath(img.filepath))) == \
+        os.path.normcase(os.path.abspath(path))
+
+
+def _blend_path(path):
     if bpy.data.filepath:
         try:
-            fp = bpy.path.relpath(path)
+            return bpy.path.relpath(path)
         except ValueError:  # another drive (Windows)
             pass
-    img.filepath = fp
-    img.reload()
+    return path
+
+
+class FrameImages:
+    """The preview maps a session has shown, each a loaded image (newest last), within
+    :data:`FRAME_IMAGE_BUDGET`: showing a frame again points the map node at its image, with
+    no file read (a Blender image decodes its file on first use; a 1024 × 512 map takes
+    longer to decode than to composite at 640 × 360).  Found by name and checked by
+    :data:`FRAME_IMAGE_TAG`, never through kept references."""
+
+    def __init__(self, scene_name):
+        self.scene_name = scene_name
+        self.images = {}  # map path → (image name, bytes)
+        self.original = None  # (tree, image): the tree's own map image, while Live's shows
+
+    def remember(self, tree, img):
+        """Note ``tree``'s own map image ``img`` before the map node shows Live's."""
+        if img.get(FRAME_IMAGE_TAG) is None:
+            self.original = (tree.name, img.name)
+
+    def put_back(self):
+        """Give the map node its tree's own image back (so that removing the tree removes
+        it, and set-up's shows its map again)."""
+        if self.original is None:
+            return
+        tree_name, image_name = self.original
+        self.original = None
+        tree = bpy.data.node_groups.get(tree_name)
+        img = bpy.data.images.get(image_name)
+        node = tree.nodes.get(MAP_NODE) if tree is not None else None
+        if node is not None and img is not None:
+            node.image = img
+
+    def _alive(self, name):
+        img = bpy.data.images.get(name)
+        return img if img is not None and img.get(FRAME_IMAGE_TAG) == self.scene_name else None
+
+    def get(self, path, like, nbytes):
+        """The loaded image of the map file ``path`` (colour settings as ``like``'s; about
+        ``nbytes`` once decoded)."""
+        entry = self.images.pop(path, None)
+        img = self._alive(entry[0]) if entry else None
+        if img is None:
+            img = bpy.data.images.load(path, check_existing=False)
+            img.name = f"Starbow Live Map ({self.scene_name})"
+            img[FRAME_IMAGE_TAG] = self.scene_name
+            try:
+                img.colorspace_settings.name = like.colorspace_settings.name
+            except TypeError:  # pragma: no cover - a configuration without that space
+                pass
+            img.filepath = _blend_path(path)
+            entry = (img.name, int(nbytes))
+        self.images[path] = (img.name, entry[1])
+        self._trim()
+        return img
+
+    def _trim(self):
+        total = sum(b for _, b in self.images.values())
+        for path in list(self.images)[:-1]:  # never the newest (shown now)
+            if total <= FRAME_IMAGE_BUDGET:
+                break
+            name, b = self.images.pop(path)
+            img = self._alive(name)
+            if img is not None and img.users == 0:
+                bpy.data.images.remove(img)
+            total -= b
+
+    def clear(self):
+        """Remove every image (the map node shows another one by then)."""
+        for name, _ in self.images.values():
+            img = self._alive(name)
+            if img is not None:
+                bpy.data.images.remove(img)
+        self.images = {}
 
 
 def _motion_curves(cam):
@@ -277,6 +355,7 @@ class LiveSession:
         self.ui = context is not None and in_ui(context)
         self._context = context
         self.operator = None  # the modal operator running the ticks (the interface)
+        self.frames = FrameImages(scene.name)
 
     # -- what Live changes ------------------------------------------------------------------
     def _prepare(self):
@@ -290,11 +369,12 @@ class LiveSession:
                          if g not in groups and g.users == 0])
         old = scene.render.use_compositing
         ch.push(lambda: setattr(scene.render, "use_compositing", old))
+        ch.push(self.frames.clear)  # last: the map node shows set-up's image again first
         tree = _tree(scene)
         if tree is not None:
             node, img = _map_image(tree)
             setup = dict(path=bpy.path.abspath(tree.get("starbow_map", "")),
-                         filepath=img.filepath if img is not None else None,
+                         image=img.name if img is not None else None,
                          frame=tree.get("starbow_frame"), camera=tree.get("starbow_camera"))
             ch.push(lambda: self._restore_setup(setup))
         else:
@@ -309,6 +389,7 @@ class LiveSession:
         cam = self.cam
         if cam.starbow.velocity_mode == "MOTION" and not _motion_curves(cam):
             self._bake_motion(cam)
+        ch.push(self.frames.put_back)  # first undone: the tree's own map image on its node
         self.prepared = True
 
     def _bake_motion(self, cam):
@@ -345,9 +426,9 @@ class LiveSession:
         tree = _tree(scene)
         if tree is not None and tree.get("starbow_live") is None:
             node, img = _map_image(tree)
-            if img is not None and setup["filepath"] is not None:
-                img.filepath = setup["filepath"]
-                img.reload()
+            original = bpy.data.images.get(setup["image"] or "")
+            if node is not None and original is not None and img != original:
+                node.image = original
             tree["starbow_map"] = setup["path"]
             if setup["frame"] is not None:
                 tree["starbow_frame"] = setup["frame"]
@@ -372,10 +453,16 @@ class LiveSession:
             if img is not None and tree.get("starbow_camera") == cam.name \
                     and _linked_passes(node) == set(names) \
                     and tree.get("starbow_rgb_model") == cam.starbow.rgb_model:
-                _repoint(img, path)
+                if not _same_file(img, path):
+                    self.frames.remember(tree, img)
+                    n = want.face_size  # a full capture's map: 4n × 2n, RGBA float passes
+                    node.image = self.frames.get(path, img, 8 * n * n * 16 * (len(names) + 1))
+                    if _linked_passes(node) != set(names):  # pragma: no cover - other passes
+                        raise StarbowError(f"the preview map {path} lost its passes")
             else:
                 # 1: Live built the first Starbow tree; 2: it replaced set-up's.
                 mark = 1 if tree is None else tree.get("starbow_live", 2)
+                self.frames.put_back()  # the old tree goes with its own image
                 tree = build_compositor(scene, cam, rmap or RadianceMap.load(path), path)
                 tree["starbow_live"] = mark
             tree["starbow_map"] = path
