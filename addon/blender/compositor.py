@@ -34,8 +34,8 @@ from .scene_state import Changes, set_image_format
 
 __all__ = ["Compositor", "KeptLens", "lens_compositor", "rgb_basis", "feed_rgb_table",
            "feed_lut", "feed_varying", "feed_planck_table", "planck_table", "feed_log_doppler",
-           "clear_kept_parts", "write_composite", "tuned_allocator", "PART_TAG", "IDLE_S",
-           "ALLOCATOR_TUNING"]
+           "clear_kept_parts", "write_composite", "tuned_allocator", "free_name", "PART_TAG",
+           "IDLE_S", "ALLOCATOR_TUNING"]
 
 
 #: Custom property marking the node group and images a compositor keeps for the next frame
@@ -359,17 +359,23 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
     basis = rgb_basis(rgb)
     varying = getattr(rmap, "varying", None)
     log_doppler = getattr(rmap, "log_doppler", None)
-    group_name = {} if kept is None else {"name": kept.group_name}
     cross = [bool(c) for c in lut.flagged.any(axis=1)]
     key = None
     if reuse and kept is None:
-        group_name = {"name": "Starbow Frame Lens"}
         key = ("lens", tuple(names), tuple(cross), basis, varying is not None,
                log_doppler is not None)
-    comp = Compositor(name, lambda: lens.build_lens_group(
-        len(names), **group_name, basis_names=names, cross_terms=cross, rgb_basis=basis,
-        varying=varying is not None, moving=log_doppler is not None),
-        node_name=None if kept is None else kept.node_name, reuse=key)
+
+    def build():
+        # A frame's group gets a name no group has (build_lens_group rebuilds one of its name
+        # in place: set-up's, say); set-up names its own.
+        group_name = kept.group_name if kept is not None else free_name(
+            bpy.data.node_groups, "Starbow Frame Lens")
+        return lens.build_lens_group(
+            len(names), name=group_name, basis_names=names, cross_terms=cross,
+            rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None)
+
+    comp = Compositor(name, build, node_name=None if kept is None else kept.node_name,
+                      reuse=key)
     suffix = "" if kept is None else f" ({kept.scene_name})"
     pack = kept is not None
 
@@ -405,6 +411,16 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
         comp.remove()
         raise
     return comp
+
+
+def free_name(collection, base):
+    """``base``, else ``base 2``, ``base 3``…: the first name no item of ``collection`` has."""
+    if base not in collection:
+        return base
+    k = 2
+    while f"{base} {k}" in collection:
+        k += 1
+    return f"{base} {k}"
 
 
 def _feed_map_file(comp, kept, names):

@@ -54,7 +54,7 @@ from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.files import atomic_write, map_file_name, map_file_prefix
 from . import cache, camera_bridge, compat
-from .compositor import KeptLens, lens_compositor
+from .compositor import KeptLens, free_name, lens_compositor
 from .frame import build_lut, rgb_choice
 from .pipeline import bake_current_frame, describe_map
 from .progress import Progress
@@ -369,14 +369,6 @@ def prune_maps(scene, keep=MAPS_KEPT):
             pass
 
 
-def _fresh_name(collection, base):
-    if base not in collection:
-        return base
-    k = 2
-    while f"{base} {k}" in collection:
-        k += 1
-    return f"{base} {k}"
-
 
 def build_compositor(scene, cam, rmap, map_path, warnings=None):
     """Make the "Starbow Compositor" tree of ``scene`` from a baked map; returns the tree.
@@ -400,10 +392,10 @@ def build_compositor(scene, cam, rmap, map_path, warnings=None):
 
     # Fresh names: build_lens_group rebuilds a group of the same name in place, and the old
     # set-up must stay intact until the new one is complete.
-    comp = lens_compositor(scene, rmap, lut, name=_fresh_name(bpy.data.node_groups, TREE_NAME),
+    comp = lens_compositor(scene, rmap, lut, name=free_name(bpy.data.node_groups, TREE_NAME),
                            rgb=rgb, kept=KeptLens(
                                map_path=map_path, scene_name=scene.name, node_name=LENS_NODE,
-                               group_name=_fresh_name(bpy.data.node_groups, LENS_GROUP)))
+                               group_name=free_name(bpy.data.node_groups, LENS_GROUP)))
     try:
         tree, group = comp.tree, comp.group
         tree[TAG] = scene.name
