@@ -56,3 +56,65 @@ def test_a_capture_from_another_call_path_reuses_the_map(tmp_path):
     hits = [through_c_frames(d, lambda: cache.cached_capture(sc, **kw).info["cache"]["hit"])
             for d in range(4)]
     assert hits == [True] * 4
+
+
+def _whole_second(path, seconds):
+    """Give ``path`` a modification time in whole seconds, as FAT, HFS+, ext3 or an unpacked zip
+    or tar archive keep (there a rewrite within the same second keeps the time)."""
+    os.utime(path, ns=(seconds * 10**9, seconds * 10**9))
+
+
+def test_a_map_is_not_reused_after_its_image_is_rewritten_within_the_second(tmp_path):
+    """A texture rewritten with the same size in the same second of a coarse file clock:
+    size and time stay the same, the cache key still changes (the file's hash is in it)."""
+    sc = small_scene()
+    tex = str(tmp_path / "sky.bmp")
+    img = bpy.data.images.new("sky", 4, 4)
+    img.filepath_raw, img.file_format = tex, "BMP"
+    img.pixels = [1.0, 0.0, 0.0, 1.0] * 16
+    img.save()
+    w = bpy.data.worlds.new("sky")
+    sc.world = w
+    env = w.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    env.image = img
+    w.node_tree.links.new(env.outputs["Color"], w.node_tree.nodes["Background"].inputs["Color"])
+    t = os.stat(tex).st_mtime_ns // 10**9 - 10
+    _whole_second(tex, t)
+    kw = dict(face_size=8, cache_dir=str(tmp_path / "cache"))
+    red = cache.cached_capture(sc, **kw)
+    assert not red.info["cache"]["hit"]
+    assert cache.cached_capture(sc, **kw).info["cache"]["hit"]
+    size = os.path.getsize(tex)
+    img.pixels = [0.0, 0.0, 1.0, 1.0] * 16  # blue, the same size on disk
+    img.save()
+    _whole_second(tex, t)
+    assert os.path.getsize(tex) == size
+    blue = cache.cached_capture(sc, **kw)
+    assert not blue.info["cache"]["hit"]
+    r, _, b = blue.combined.reshape(-1, 3).mean(axis=0)
+    assert b > 10 * r  # the new file's colour, not the cached map's
+
+
+def test_a_saved_file_rewritten_within_the_second_is_hashed_again(tmp_path, monkeypatch):
+    """A saved, unmodified .blend is keyed by its content hash, remembered per file: saved
+    again with the same size and time (a coarse file clock), it is hashed again."""
+    import hashlib
+
+    from starbow.addon.blender import compat
+
+    sc = small_scene()
+    blend = str(tmp_path / "shot.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend, compress=False)
+    sc = bpy.context.scene
+    t = os.stat(blend).st_mtime_ns // 10**9 - 10
+    _whole_second(blend, t)
+    monkeypatch.setattr(compat, "file_matches_disk", lambda: True)  # as in Blender's UI
+    first = cache.scene_state_fingerprint()
+    assert first == "file:" + hashlib.sha256(open(blend, "rb").read()).hexdigest()
+    size = os.path.getsize(blend)
+    sc.frame_end += 1
+    bpy.ops.wm.save_as_mainfile(filepath=blend, compress=False)
+    _whole_second(blend, t)
+    assert os.path.getsize(blend) == size
+    again = cache.scene_state_fingerprint()
+    assert again == "file:" + hashlib.sha256(open(blend, "rb").read()).hexdigest() != first

@@ -17,6 +17,7 @@ import os
 import shutil
 import struct
 import tempfile
+import time
 
 import bpy
 
@@ -40,13 +41,26 @@ def _sha256(path):
     return h.hexdigest()
 
 
+#: How long after its last change a file may change again without a new size or time: file
+#: systems keep times to 2 s (FAT), 1 s (HFS+, ext3; zip and tar archives) or a clock tick.
+_TIMESTAMP_SLACK_NS = 2 * 10**9
+
+
 def _file_sha256(path):
-    """SHA-256 of a file, remembered while its size and modification time stay the same."""
+    """SHA-256 of a file, remembered while its size, times and inode stay the same.
+
+    A hash taken within :data:`_TIMESTAMP_SLACK_NS` of the file's last change is not
+    remembered: a rewrite in the same timestamp tick keeps size and times (the next call hashes
+    the file again).
+    """
     st = os.stat(path)
-    memo = (path, st.st_size, st.st_mtime_ns)
-    if memo not in _FILE_HASHES:
-        _FILE_HASHES[memo] = _sha256(path)
-    return _FILE_HASHES[memo]
+    memo = (path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+    digest = _FILE_HASHES.get(memo)
+    if digest is None:
+        digest = _sha256(path)
+        if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) > _TIMESTAMP_SLACK_NS:
+            _FILE_HASHES[memo] = digest
+    return digest
 
 
 #: A snapshot's header: ``BLENDER17-01v0500`` (the .blend format of Blender 5), then blocks of
@@ -240,7 +254,9 @@ def _neutralise_look_settings():
 
 
 def _external_files():
-    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...)."""
+    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...), and
+    the file's SHA-256 where its time is in whole seconds (a file system or an unpacked archive
+    that keeps no finer times: there a rewrite within the second keeps size and time)."""
     out = []
     for coll in (bpy.data.images, bpy.data.libraries, bpy.data.volumes, bpy.data.cache_files,
                  bpy.data.movieclips):
@@ -252,7 +268,10 @@ def _external_files():
             p = bpy.path.abspath(fp, library=lib)
             try:
                 st = os.stat(p)
-                out.append([p, st.st_size, st.st_mtime_ns])
+                entry = [p, st.st_size, st.st_mtime_ns]
+                if st.st_mtime_ns % 10**9 == 0 and os.path.isfile(p):
+                    entry.append(_file_sha256(p))
+                out.append(entry)
             except OSError:
                 out.append([p, None, None])
     return sorted(out, key=lambda e: e[0])
