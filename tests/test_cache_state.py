@@ -5,7 +5,9 @@ another key even when its size and modification time look the same.
 Cycles renders run in this process (one emitter, 8 px faces, 1 sample).
 """
 
+import hashlib
 import os
+import struct
 
 import pytest
 
@@ -14,6 +16,7 @@ bpy = pytest.importorskip("bpy")
 import conftest  # noqa: E402,F401  (sample_scenes/ on sys.path)
 import scene_kit  # noqa: E402
 from starbow.addon.blender import cache  # noqa: E402
+from starbow.addon.core import blendfile  # noqa: E402
 
 
 def small_scene():
@@ -98,8 +101,6 @@ def test_a_map_is_not_reused_after_its_image_is_rewritten_within_the_second(tmp_
 def test_a_saved_file_rewritten_within_the_second_is_hashed_again(tmp_path, monkeypatch):
     """A saved, unmodified .blend is keyed by its content hash, remembered per file: saved
     again with the same size and time (a coarse file clock), it is hashed again."""
-    import hashlib
-
     from starbow.addon.blender import compat
 
     sc = small_scene()
@@ -118,3 +119,66 @@ def test_a_saved_file_rewritten_within_the_second_is_hashed_again(tmp_path, monk
     assert os.path.getsize(blend) == size
     again = cache.scene_state_fingerprint()
     assert again == "file:" + hashlib.sha256(open(blend, "rb").read()).hexdigest() != first
+
+
+# --------------------------------------------------------------------------------------------
+# The snapshot's digest (addon/core/blendfile.py) against the identifiers Blender picks
+# --------------------------------------------------------------------------------------------
+
+BHEAD = struct.Struct("<4siQqq")  # code, SDNA index, address, length, count
+
+
+def _sections(data):
+    """The blocks of a Blender 5 .blend, ``(code, address, start, end)``, grouped by
+    data-block: each one's own block and the DATA blocks after it."""
+    out, pos = [], 17
+    while True:
+        code, _, old, length, _ = BHEAD.unpack_from(data, pos)
+        if code != b"DATA" or not out:
+            out.append([])
+        out[-1].append((code, old, pos, pos + BHEAD.size + length))
+        pos += BHEAD.size + length
+        if code == b"ENDB":
+            return out
+
+
+def _renumber(data, section, old, new):
+    """``data`` with the address ``old`` written as ``new`` throughout ``section`` (its block's
+    header and every pointer in the section's blocks)."""
+    out = bytearray(data)
+    for _, addr, start, end in section:
+        if addr == old:
+            struct.pack_into("<Q", out, start + 8, new)
+        for at in range(start + BHEAD.size, end - 7, 8):
+            if struct.unpack_from("<Q", out, at)[0] == old:
+                struct.pack_into("<Q", out, at, new)
+    return bytes(out)
+
+
+def test_the_digest_resolves_pointers_as_blender_reads_them(tmp_path):
+    """Blender 5 writes a stable identifier for each address, but a freed temporary can hand
+    its identifier to data of the next data-block (measured: a camera's properties took those
+    of a Geometry Nodes modifier, one snapshot in three, as the heap happened to be), so one
+    state gave several snapshots.  The digest hashes what each pointer points to: identifiers
+    renumbered within a data-block, even to another data-block's, leave it unchanged; a changed
+    value does not."""
+    sc = small_scene()
+    bpy.context.object.modifiers.new("wave", "WAVE")
+    snap = str(tmp_path / "state.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=snap, copy=True, compress=False)
+    data = open(snap, "rb").read()
+    sections = _sections(data)
+    obj = next(s for s in sections if s[0][0] == b"OB\0\0" and len(s) > 1)
+    local = obj[1][1]  # the address of the object's first data (its modifier)
+    other = next(b[1] for s in sections if s is not obj for b in s[1:] if b[1])
+    digest = blendfile.content_digest(snap)
+    for new in (other, 0x123456789ABCDEF0):  # another data-block's identifier; a new one
+        path = tmp_path / f"renumbered_{new:x}.blend"
+        path.write_bytes(_renumber(data, obj, local, new))
+        assert path.read_bytes() != data
+        assert blendfile.content_digest(str(path)) == digest
+    # A value, not an identifier: the wave's height.
+    wave = bpy.context.object.modifiers["wave"]
+    wave.height += 0.5
+    bpy.ops.wm.save_as_mainfile(filepath=snap, copy=True, compress=False)
+    assert blendfile.content_digest(snap) != digest

@@ -15,12 +15,12 @@ import hashlib
 import json
 import os
 import shutil
-import struct
 import tempfile
 import time
 
 import bpy
 
+from ..core import blendfile
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from . import capture, compat, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
@@ -63,121 +63,6 @@ def _file_sha256(path):
     return digest
 
 
-#: A snapshot's header: ``BLENDER17-01v0500`` (the .blend format of Blender 5), then blocks of
-#: a 32-byte header (code, SDNA index, old address, length, count) and ``length`` bytes.
-_BLEND_MAGIC = b"BLENDER17-01v"
-_BLEND_HEADER = 17
-_BHEAD = struct.Struct("<4siQqq")
-#: ``FileGlobal``'s fields, from the last ``DNA1`` block read (the same for every snapshot).
-_GLOBAL_LAYOUT = {}
-
-
-def _sdna_structs(dna):
-    """``{struct name: [(field name, offset, size), ...]}`` from a ``DNA1`` block's body (the
-    .blend's own description of its structs: names, types, type lengths, struct fields)."""
-    pos = 8  # "SDNA" "NAME"
-
-    def strings(pos):
-        n, = struct.unpack_from("<i", dna, pos)
-        pos += 4
-        out = []
-        for _ in range(n):
-            end = dna.index(b"\0", pos)
-            out.append(dna[pos:end].decode("latin-1"))
-            pos = end + 1
-        return out, (pos + 3) & ~3
-
-    names, pos = strings(pos)
-    types, pos = strings(pos + 4)  # "TYPE"
-    pos += 4  # "TLEN"
-    tlen = struct.unpack_from(f"<{len(types)}h", dna, pos)
-    pos = (pos + 2 * len(types) + 3) & ~3
-    n, = struct.unpack_from("<i", dna, pos + 4)  # "STRC"
-    pos += 8
-    out = {}
-    for _ in range(n):
-        t, nf = struct.unpack_from("<hh", dna, pos)
-        f = struct.unpack_from(f"<{2 * nf}h", dna, pos + 4)
-        pos += 4 + 4 * nf
-        fields, off = [], 0
-        for ft, fn in zip(f[::2], f[1::2]):
-            name = names[fn]
-            size = 8 if name.startswith(("*", "(*")) else tlen[ft]
-            for dim in name.split("[")[1:]:
-                size *= int(dim.rstrip("]"))
-            fields.append((name, types[ft], off, size))
-            off += size
-        out[types[t]] = fields
-    return out
-
-
-def _clean_struct(body, fields):
-    """``body`` with the bytes no reader looks at zeroed: ``_pad`` fields and what follows the
-    first NUL of each ``char`` array."""
-    body = bytearray(body)
-    for name, ftype, off, size in fields:
-        if name.lstrip("*").startswith("_pad"):
-            body[off:off + size] = bytes(size)
-        elif ftype == "char" and name.count("[") == 1 and not name.startswith("*"):
-            end = body.find(b"\0", off, off + size)
-            if end >= 0:
-                body[end:off + size] = bytes(off + size - end)
-    return bytes(body)
-
-
-def _snapshot_sha256(path):
-    """SHA-256 of a state snapshot (an uncompressed .blend), the same for the same state.
-
-    Blender 5.0 writes the file's global block (``FileGlobal``) from a partly uninitialised
-    struct: the tail of its colour-space name and its padding hold whatever the stack held
-    (addresses that change with the call path and with every allocation), so the plain hash
-    of the same state differed from call to call and the cache missed now and then.  Those
-    bytes are zeroed (the layout is read from the file's own ``DNA1`` block) and the
-    thumbnail (``TEST``) is left out; a file not in the expected format is hashed as it is.
-    """
-    h = hashlib.sha256()
-    glob = dna = None
-    with open(path, "rb") as f:
-        head = f.read(_BLEND_HEADER)
-        if not head.startswith(_BLEND_MAGIC):
-            return _sha256(path)
-        h.update(head)
-        code = None
-        while code != b"ENDB":
-            bh = f.read(_BHEAD.size)
-            if len(bh) < _BHEAD.size:
-                return _sha256(path)
-            code, _sdna, _old, length, _nr = _BHEAD.unpack(bh)
-            if code == b"TEST":
-                f.seek(length, os.SEEK_CUR)
-                continue
-            if code == b"GLOB":
-                glob = (bh, f.read(length))
-                continue
-            h.update(bh)
-            if code == b"DNA1":
-                dna = f.read(length)
-                h.update(dna)
-                continue
-            while length > 0:
-                chunk = f.read(min(length, 1 << 20))
-                if not chunk:
-                    return _sha256(path)
-                h.update(chunk)
-                length -= len(chunk)
-    try:
-        if _GLOBAL_LAYOUT.get("dna") != dna:  # the running Blender's: parsed once
-            _GLOBAL_LAYOUT.update(dna=dna, fields=_sdna_structs(dna).get("FileGlobal"))
-    except (TypeError, struct.error, ValueError, IndexError):
-        _GLOBAL_LAYOUT.update(dna=dna, fields=None)
-    fields = _GLOBAL_LAYOUT["fields"]
-    if glob is None or fields is None or sum(f[3] for f in fields) != len(glob[1]):
-        return _sha256(path)
-    h.update(glob[0])
-    h.update(_clean_struct(glob[1], fields))
-    return h.hexdigest()
-
-
 _STATE = {"file_backed": None}
 
 
@@ -199,10 +84,11 @@ def scene_state_fingerprint():
       opened, :func:`mark_file_backed`): ``'file:'`` + the SHA-256 of the .blend on
       disk; valid across sessions.
     * Otherwise ``'session:'`` + the SHA-256 of a copy of the current state saved to a
-      temporary file (:func:`_snapshot_sha256`: without the bytes Blender leaves
-      uninitialised, so the same state gives the same hash whatever ran before).  Element
-      order in new meshes can differ between Blender sessions, so the same scene built anew
-      may hash differently in another session; any change gives another hash.  (In the
+      temporary file (:func:`..core.blendfile.content_digest`: not the bytes Blender leaves
+      to chance, the pointer identifiers and uninitialised bytes, so the same state gives the
+      same hash whatever ran before).  Element order in new meshes can differ between Blender
+      sessions, so the same scene built anew may hash differently in another session; any
+      change gives another hash.  (In the
       ``bpy`` module and in background mode ``is_dirty`` means nothing: always True in 5.0,
       always False in 5.2 and 5.3; so this is the usual case there.)
 
@@ -225,7 +111,7 @@ def scene_state_fingerprint():
                 setattr(settings, name, value)
         if not os.path.isfile(snap):
             return None
-        return "session:" + _snapshot_sha256(snap)
+        return "session:" + blendfile.content_digest(snap)
 
 
 #: Camera settings that change how a map is looked at, not what it holds: a new β, exposure or
