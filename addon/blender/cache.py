@@ -203,18 +203,23 @@ def scene_is_static(scene):
 
     Conservative: False as soon as any data-block has an action, NLA track or driver — except
     keys on the scene camera's Starbow velocity settings (``starbow.velocity``, ``speed``, …,
-    which change the lens, not the map) —, or the file uses something that changes with time
-    without animation data: simulations and time-dependent modifiers, particle systems, scene-time
-    or simulation nodes, image / movie sequences, volume sequences, Alembic / USD caches, rigid
-    bodies, or Cycles' animated seed.
+    which change the lens, not the map) and the compositor's node trees (a capture renders
+    without the compositor; Set Up Relativistic Compositor drives the lens there) —, or the
+    file uses something that changes with time without animation data: simulations and
+    time-dependent modifiers, particle systems, scene-time or simulation nodes, image / movie
+    sequences, movie clips, volume sequences, Alembic / USD caches, rigid bodies, or Cycles'
+    animated seed.  ``tests/test_cache_static.py`` has a scene for each.
     """
     cam = scene.camera
-    if getattr(scene, "rigidbody_world", None) is not None or len(bpy.data.particles) \
-            or len(bpy.data.cache_files) or len(bpy.data.movieclips):
+    if (getattr(scene, "rigidbody_world", None) is not None
+            or len(bpy.data.cache_files)  # Alembic / USD (Transform Cache constraints too)
+            or len(bpy.data.movieclips)):  # motion tracking (Camera Solver, Follow Track)
         return False
     if scene.render.engine == "CYCLES" and getattr(scene.cycles, "use_animated_seed", False):
         return False
     for idb in _ids():
+        if isinstance(idb, bpy.types.NodeTree) and idb.bl_idname == "CompositorNodeTree":
+            continue  # never runs in a capture
         ad = getattr(idb, "animation_data", None)
         if ad is not None:
             if len(ad.drivers) or len(ad.nla_tracks):
