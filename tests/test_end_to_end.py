@@ -551,7 +551,9 @@ def test_brightness_and_blueness_rise_toward_the_motion(sky, name):
 def test_a_second_velocity_reuses_the_cached_capture(sky):
     sky.frame("rest")
     sky.frame("0.5 side")
-    assert sky.results[("0.5 side", "all")].cache_hit
+    # Whichever of the two this module rendered later (its tests run in any order) reused it.
+    later = max([("rest", "all"), ("0.5 side", "all")], key=list(sky.frames).index)
+    assert sky.results[later].cache_hit
 
 
 # --------------------------------------------------------------------------------------------

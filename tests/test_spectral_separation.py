@@ -268,14 +268,34 @@ def sky_checks(img, d_obs, beta, y_rest, what):
     return done
 
 
+def saved(folder, name):
+    """Save the open file as ``folder/name.blend`` (a copy) for :func:`reopened`."""
+    path = str(folder / f"{name}.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    return path
+
+
+def reopened(path):
+    """The scene of ``path``, opened afresh: a module's scene for each of its tests, whatever
+    an earlier test (in any order) did to ``bpy.data``."""
+    bpy.ops.wm.open_mainfile(filepath=path)
+    return bpy.context.scene
+
+
 @pytest.fixture(scope="module")
-def sky(tmp_path_factory):
+def sky_file(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sky")
     sc, cam = sky_scene()
     sc.frame_set(1)
     ref = ordinary_render(sc, tmp / "ordinary.exr")
     d = camera_directions(cam)
-    return dict(scene=sc, tmp=tmp, ref=ref, d=d, y_rest=sky_rest_luminance(ref, d))
+    return dict(blend=saved(tmp, "sky"), tmp=tmp, ref=ref, d=d,
+                y_rest=sky_rest_luminance(ref, d))
+
+
+@pytest.fixture
+def sky(sky_file):
+    return dict(sky_file, scene=reopened(sky_file["blend"]))
 
 
 @pytest.mark.parametrize("method", ["cubemap", "direct"])

@@ -99,15 +99,20 @@ def scene_fingerprint():
 
 
 @pytest.fixture(scope="module")
-def lava(tmp_path_factory):
+def lava_file(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lava")
     sc, cam = lava_scene()
     sc.frame_set(1)
     ref = sep.ordinary_render(sc, tmp / "ordinary.exr")
     y = sep.rgb_to_xyz(ref)[..., 1]
-    return dict(scene=sc, tmp=tmp, ref=ref, d=sep.camera_directions(cam),
+    return dict(blend=sep.saved(tmp, "lava"), tmp=tmp, ref=ref, d=sep.camera_directions(cam),
                 y_rest=float(np.median(y)), y_spread=float(np.ptp(y) / np.median(y)),
                 before=scene_fingerprint())
+
+
+@pytest.fixture
+def lava(lava_file):
+    return dict(lava_file, scene=sep.reopened(lava_file["blend"]))
 
 
 def test_the_analysis_finds_the_driven_temperature(lava):
