@@ -13,7 +13,10 @@ alike.  Their bytes need not be alike:
   one scene's camera properties took the identifiers of a Geometry Nodes modifier's in about
   one snapshot in three.  A reader resolves a data pointer among the blocks of the same
   data-block first, then among the data-blocks; the digest does the same and hashes what a
-  pointer points to (the block's place in the file), not the identifier.
+  pointer points to (the block's place in the file), not the identifier.  A pointer field
+  (known from the file's ``DNA1`` block) that points to no block reads as NULL, and is hashed
+  so: its identifier counted the pointers met before it, some of them runtime data (measured:
+  a mesh's attribute pointers shifted after a render).
 * **Uninitialised bytes.**  Blender 5.0 writes the global block (``FileGlobal``) from a partly
   uninitialised struct: the tail of its colour-space name and its padding hold stack contents.
   They are zeroed (the layout is read from the file's own ``DNA1`` block).
@@ -60,8 +63,9 @@ def _blocks(data):
 
 
 def _sdna_structs(dna):
-    """``{struct name: [(field name, type name, offset, size), ...]}`` from a ``DNA1`` block's
-    data (the file's own description of its structs)."""
+    """From a ``DNA1`` block's data (the file's own description of its structs): ``{struct
+    name: [(field name, type name, offset, size), ...]}`` and, per struct index, ``(size,
+    offsets of its pointers)`` (those of embedded structs and arrays included)."""
     def strings(pos):
         n, = struct.unpack_from("<i", dna, pos)
         pos += 4
@@ -78,7 +82,7 @@ def _sdna_structs(dna):
     pos = (pos + 4 + 2 * len(types) + 3) & ~3
     n, = struct.unpack_from("<i", dna, pos + 4)  # after "STRC"
     pos += 8
-    out = {}
+    out, order = {}, []
     for _ in range(n):
         t, nf = struct.unpack_from("<hh", dna, pos)
         f = struct.unpack_from(f"<{2 * nf}h", dna, pos + 4)
@@ -92,7 +96,25 @@ def _sdna_structs(dna):
             fields.append((name, types[ft], off, size))
             off += size
         out[types[t]] = fields
-    return out
+        order.append((types[t], tlen[t]))
+    pointers = {}
+
+    def pointers_of(name):
+        if name not in pointers:
+            pointers[name] = []  # (no struct embeds itself)
+            at = []
+            for fname, ftype, off, size in out[name]:
+                if fname.startswith(("*", "(*")):
+                    at += range(off, off + size, 8)
+                elif ftype in out and out[ftype]:
+                    inner = pointers_of(ftype)
+                    step = sum(f[3] for f in out[ftype])
+                    at += [off + k + i for k in range(0, size, step) for i in inner]
+            pointers[name] = at
+        return pointers[name]
+
+    layouts = [(size, np.array(pointers_of(name), np.int64)) for name, size in order]
+    return out, layouts
 
 
 def _clean_struct(body, fields):
@@ -128,15 +150,17 @@ def content_digest(path):
     dna = next((data[s + _BHEAD.size:e] for c, _, _, s, e in blocks or () if c == b"DNA1"), None)
     if dna is not None and _GLOBAL_LAYOUT.get("dna") != dna:  # parsed once per build
         try:
-            _GLOBAL_LAYOUT.update(dna=dna, fields=_sdna_structs(dna).get("FileGlobal"))
-        except (struct.error, ValueError, IndexError):
-            _GLOBAL_LAYOUT.update(dna=dna, fields=None)
+            structs, layouts = _sdna_structs(dna)
+            _GLOBAL_LAYOUT.update(dna=dna, fields=structs.get("FileGlobal"), layouts=layouts)
+        except (struct.error, ValueError, IndexError, KeyError):
+            _GLOBAL_LAYOUT.update(dna=dna, fields=None, layouts=None)
     fields = _GLOBAL_LAYOUT.get("fields") if dna is not None else None
+    layouts = _GLOBAL_LAYOUT.get("layouts")
     if fields is None:
         return hashlib.sha256(data).hexdigest()
     canon = bytearray(data)
-    section, sections, is_id, starts, counts = -1, [], [], [], []
-    for n, (code, _sdna, old, start, end) in enumerate(blocks):
+    section, sections, is_id, offsets, pointer = -1, [], [], [], []
+    for n, (code, sdna, old, start, end) in enumerate(blocks):
         body = start + _BHEAD.size
         if code == b"GLOB":
             if sum(f[3] for f in fields) != end - body:
@@ -148,14 +172,22 @@ def content_digest(path):
             section += 1  # a data-block's block and the DATA blocks after it
         sections.append(section)
         is_id.append(code not in _PLAIN and code not in (b"GLOB", b"TEST", b"DATA"))
-        starts.append(body)
-        counts.append(0 if code in _PLAIN or code == b"TEST" else (end - body) // 8)
         if old:  # the block's address: its place in the file (+ 1: never NULL)
             struct.pack_into("<Q", canon, start + 8, n + 1)
-    # Every 8-byte word of the blocks' data that is some block's address: that block's place.
-    counts = np.array(counts)
-    at = np.repeat(np.array(starts) - 8 * np.concatenate(([0], np.cumsum(counts)[:-1])),
-                   counts) + 8 * np.arange(counts.sum())
+        nr, = struct.unpack_from("<q", data, start + 24)
+        size, inner = layouts[sdna] if 0 < sdna < len(layouts) else (0, None)
+        if code in _PLAIN or code == b"TEST":
+            at = np.zeros(0, np.int64)
+        elif size and nr > 0 and size * nr == end - body:  # structs: their pointer fields
+            at = (body + np.arange(nr, dtype=np.int64)[:, None] * size + inner).ravel()
+        else:  # raw data (arrays, or pointer arrays): every 8-byte word
+            at = body + 8 * np.arange((end - body) // 8, dtype=np.int64)
+        offsets.append(at)
+        pointer.append(np.full(len(at), size > 0 and inner is not None and
+                               size * nr == end - body))
+    counts = np.array([len(a) for a in offsets])
+    at = np.concatenate(offsets)
+    is_pointer = np.concatenate(pointer)
     # The words as uint64, read through 8 views of the file (one per offset modulo 8).
     views = [np.frombuffer(canon, "<u8", (len(canon) - r) // 8, r) for r in range(8)]
     rows = [(at % 8 == r, r) for r in range(8)]
@@ -172,6 +204,9 @@ def content_digest(path):
     shared[1:] |= same
     shared[:-1] |= same
     one = hit & ~shared[i]
+    # A pointer field that is no block's address reads as NULL (Blender's reader finds no data
+    # for it); a word of raw data that is none is data.
+    words[is_pointer & ~hit] = 0
     words[one] = order[i[one]] + 1
     if (hit & shared[i]).any():  # rare: resolve each as Blender's reader does
         owner = np.repeat(np.arange(len(blocks)), counts)
