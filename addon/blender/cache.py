@@ -16,9 +16,11 @@ import json
 import os
 import shutil
 import tempfile
+import time
 
 import bpy
 
+from ..core import blend_digest
 from ..core.files import atomic_write, map_file_name, map_file_prefix
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from . import capture, compat, scene_analysis, scene_state
@@ -40,13 +42,26 @@ def _sha256(path):
     return h.hexdigest()
 
 
+#: How long after its last change a file may change again without a new size or time: file
+#: systems keep times to 2 s (FAT), 1 s (HFS+, ext3; zip and tar archives) or a clock tick.
+_TIMESTAMP_SLACK_NS = 2 * 10**9
+
+
 def _file_sha256(path):
-    """SHA-256 of a file, remembered while its size and modification time stay the same."""
+    """SHA-256 of a file, remembered while its size, times and inode stay the same.
+
+    A hash taken within :data:`_TIMESTAMP_SLACK_NS` of the file's last change is not
+    remembered: a rewrite in the same timestamp tick keeps size and times (the next call hashes
+    the file again).
+    """
     st = os.stat(path)
-    memo = (path, st.st_size, st.st_mtime_ns)
-    if memo not in _FILE_HASHES:
-        _FILE_HASHES[memo] = _sha256(path)
-    return _FILE_HASHES[memo]
+    memo = (path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+    digest = _FILE_HASHES.get(memo)
+    if digest is None:
+        digest = _sha256(path)
+        if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) > _TIMESTAMP_SLACK_NS:
+            _FILE_HASHES[memo] = digest
+    return digest
 
 
 _STATE = {"file_backed": None}
@@ -70,10 +85,13 @@ def scene_state_fingerprint():
       opened, :func:`mark_file_backed`): ``'file:'`` + the SHA-256 of the .blend on
       disk; valid across sessions.
     * Otherwise ``'session:'`` + the SHA-256 of a copy of the current state saved to a
-      temporary file.  Blender writes a few uninitialised bytes, so the same state gives the same
-      hash only within one Blender session; any change gives another hash.  (In the ``bpy``
-      module and in background mode ``is_dirty`` means nothing: always True in 5.0, always
-      False in 5.2 and 5.3; so this is the usual case there.)
+      temporary file (:func:`..core.blend_digest.content_digest`: not the bytes Blender leaves
+      to chance, the pointer identifiers and uninitialised bytes, so the same state gives the
+      same hash whatever ran before).  Element order in new meshes can differ between Blender
+      sessions, so the same scene built anew may hash differently in another session; any
+      change gives another hash.  (In the
+      ``bpy`` module and in background mode ``is_dirty`` means nothing: always True in 5.0,
+      always False in 5.2 and 5.3; so this is the usual case there.)
 
     ``None`` when no snapshot can be saved (then :func:`cached_capture` does not cache).
     """
@@ -94,7 +112,7 @@ def scene_state_fingerprint():
                 setattr(settings, name, value)
         if not os.path.isfile(snap):
             return None
-        return "session:" + _sha256(snap)
+        return "session:" + blend_digest.content_digest(snap)
 
 
 #: Camera settings that change how a map is looked at, not what it holds: a new β, exposure or
@@ -123,7 +141,9 @@ def _neutralise_look_settings():
 
 
 def _external_files():
-    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...)."""
+    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...), and
+    the file's SHA-256 where its time is in whole seconds (a file system or an unpacked archive
+    that keeps no finer times: there a rewrite within the second keeps size and time)."""
     out = []
     for coll in (bpy.data.images, bpy.data.libraries, bpy.data.volumes, bpy.data.cache_files,
                  bpy.data.movieclips):
@@ -135,7 +155,10 @@ def _external_files():
             p = bpy.path.abspath(fp, library=lib)
             try:
                 st = os.stat(p)
-                out.append([p, st.st_size, st.st_mtime_ns])
+                entry = [p, st.st_size, st.st_mtime_ns]
+                if st.st_mtime_ns % 10**9 == 0 and os.path.isfile(p):
+                    entry.append(_file_sha256(p))
+                out.append(entry)
             except OSError:
                 out.append([p, None, None])
     return sorted(out, key=lambda e: e[0])
@@ -181,18 +204,23 @@ def scene_is_static(scene):
 
     Conservative: False as soon as any data-block has an action, NLA track or driver — except
     keys on the scene camera's Starbow velocity settings (``starbow.velocity``, ``speed``, …,
-    which change the lens, not the map) —, or the file uses something that changes with time
-    without animation data: simulations and time-dependent modifiers, particle systems, scene-time
-    or simulation nodes, image / movie sequences, volume sequences, Alembic / USD caches, rigid
-    bodies, or Cycles' animated seed.
+    which change the lens, not the map) and the compositor's node trees (a capture renders
+    without the compositor; Set Up Relativistic Compositor drives the lens there) —, or the
+    file uses something that changes with time without animation data: simulations and
+    time-dependent modifiers, particle systems, scene-time or simulation nodes, image / movie
+    sequences, movie clips, volume sequences, Alembic / USD caches, rigid bodies, or Cycles'
+    animated seed.  ``tests/test_cache_static.py`` has a scene for each.
     """
     cam = scene.camera
-    if getattr(scene, "rigidbody_world", None) is not None or len(bpy.data.particles) \
-            or len(bpy.data.cache_files) or len(bpy.data.movieclips):
+    if (getattr(scene, "rigidbody_world", None) is not None
+            or len(bpy.data.cache_files)  # Alembic / USD (Transform Cache constraints too)
+            or len(bpy.data.movieclips)):  # motion tracking (Camera Solver, Follow Track)
         return False
     if scene.render.engine == "CYCLES" and getattr(scene.cycles, "use_animated_seed", False):
         return False
     for idb in _ids():
+        if isinstance(idb, bpy.types.NodeTree) and idb.bl_idname == "CompositorNodeTree":
+            continue  # never runs in a capture
         ad = getattr(idb, "animation_data", None)
         if ad is not None:
             if len(ad.drivers) or len(ad.nla_tracks):
