@@ -7,18 +7,21 @@ so that its light now reaching the camera left it straight ahead, 6 units away (
 "now" is 6 β_e further on), so the image is centred while the object is far from there.
 """
 
+import json
 import math
 
+import bpy
 import numpy as np
 import pytest
 
-import bpy
-import scene_kit
-from starbow.addon.blender import moving, pipeline
-from starbow.addon.core.errors import StarbowError
-from support import moving_sphere as ms
-from support.images import read_rgb
-from support.references import planck_xyz, rgb_to_xyz, uv
+import support  # noqa: F401  (puts sample_scenes/ on sys.path, also run as a script)
+import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
+from starbow.addon.blender import moving, pipeline  # noqa: E402
+from starbow.addon.core.errors import StarbowError  # noqa: E402
+from support import moving_sphere as ms  # noqa: E402
+from support.images import read_rgb  # noqa: E402
+from support.references import planck_xyz, rgb_to_xyz, uv  # noqa: E402
+from support.run import eevee_job, jobs_main  # noqa: E402
 
 W, H = 96, 64
 LENS, SENSOR = 30.0, 36.0
@@ -45,12 +48,18 @@ def camera_rotation_matrix(cam):
     return np.asarray(cam.matrix_world.to_3x3())
 
 
-def sphere_scene(beta_e, samples=4):
+def sphere_scene(beta_e, samples=4, engine="CYCLES"):
     """Camera at the origin looking along +x; a 6000 K emitting UV sphere of radius 1 whose
     light reaching the camera now left it at (6, 0, 0); world black."""
-    sc = scene_kit.fresh_scene(engine="CYCLES", samples=samples, resolution=(W, H),
-                               adaptive_sampling=False, filter_width=0.01,
-                               factory_settings=True)
+    if engine == "CYCLES":
+        sc = scene_kit.fresh_scene(engine=engine, samples=samples, resolution=(W, H),
+                                   adaptive_sampling=False, filter_width=0.01,
+                                   factory_settings=True)
+    else:
+        sc = scene_kit.fresh_scene(engine=engine, samples=samples, resolution=(W, H),
+                                   factory_settings=True)
+        sc.eevee.use_shadows = False
+        sc.eevee.use_raytracing = False
     cam = scene_kit.add_camera(rotation=(math.pi / 2, 0.0, -math.pi / 2))
     cam.data.lens, cam.data.sensor_width = LENS, SENSOR
     cam.data.sensor_fit = "HORIZONTAL"
@@ -81,6 +90,9 @@ def render(sc, tmp_path, name, method, beta_obs=(0.0, 0.0, 0.0), effects="all"):
     kw = dict(velocity=tuple(beta_obs), effects=effects, exposure=0.0)
     if method == "direct":
         settings = pipeline.FrameSettings(method="direct", **kw)
+    elif method == "adaptive":
+        settings = pipeline.FrameSettings(method="cubemap", capture="adaptive",
+                                          cache_dir=str(tmp_path / "cache"), **kw)
     else:
         settings = pipeline.FrameSettings(method="cubemap", capture="full", face_size=256,
                                           cache_dir=str(tmp_path / "cache"), **kw)
@@ -163,6 +175,20 @@ def seen_mask(img, cover, doppler, y_rest):
     return y > 0.5 * y_full
 
 
+def coverage_estimate(img, cover, doppler, y_rest):
+    """The render's coverage of each pixel: its luminance over a covered pixel's at the
+    reference's D there (outside the reference: at the median covered D), clipped to [0, 1]."""
+    y = rgb_to_xyz(img)[..., 1]
+    y_full = expected_xyz(np.nan_to_num(doppler, nan=1.0), y_rest)[..., 1]
+    y_full = np.where(cover > 0, y_full, np.median(y_full[cover > 0]))
+    return np.clip(y / y_full, 0.0, 1.0)
+
+
+def centroid(w):
+    rows, cols = np.indices(w.shape)
+    return np.array([(rows * w).sum(), (cols * w).sum()]) / w.sum()
+
+
 def outline(cover):
     """Pixels of the reference's outline (covered, with an uncovered 4-neighbour)."""
     c = np.pad(cover > 0.5, 1)
@@ -187,6 +213,50 @@ CASES = {  # name: (beta_e, beta_obs)
 }
 
 
+def check_sphere(case, method, img, cam, centre, y_rest, geometry=None):
+    """The outline and colours of a rendered moving sphere against the reference; returns the
+    figures (pixels off the outline, on it, median Δu'v', median luminance error).
+
+    ``geometry``: for a radiance-map method, the same frame rendered with the effects
+    *Geometry* (no colour change: every covered pixel has the rest luminance), whose outline
+    is measured by coverage."""
+    beta_e, beta_obs = CASES[case]
+    cover, dop = reference(cam, centre, beta_e, beta_obs)
+    area = cover.sum()
+    assert area > 150  # the sphere is well inside the view
+    seen = seen_mask(img, cover, dop, y_rest)
+    wrong = int((seen != (cover > 0.5)).sum())
+    perimeter = int(outline(cover).sum())
+    if method == "direct":
+        # every pixel centre ray is the reference's (the mesh's facets may flip one or two)
+        assert wrong <= 2, f"{case}: {wrong} pixels off the outline ({perimeter} on it)"
+    else:
+        # a radiance map resamples, which softens the outline by about a pixel: its
+        # coverage (the geometry render's luminance over the rest luminance) keeps the area
+        # and the centre
+        est = np.clip(rgb_to_xyz(geometry)[..., 1] / y_rest, 0.0, 1.0)
+        area_err = abs(est.sum() / area - 1)
+        shift = np.hypot(*(centroid(est) - centroid(cover)))
+        assert area_err < 0.04, f"{case}: area off by {area_err:.3f}"
+        assert shift < 0.25, f"{case}: centre off by {shift:.2f} px"
+        assert wrong <= 0.5 * perimeter, f"{case}: {wrong} pixels off ({perimeter} on it)"
+    # colour of the covered pixels: Planck(T / (D_obs D_e)), one exposure
+    full = cover == 1.0
+    xyz = rgb_to_xyz(img[full])
+    ref = expected_xyz(dop[full], y_rest)
+    duv = float(np.nanmedian(np.linalg.norm(uv(xyz) - uv(ref), axis=-1)))
+    dy = float(np.median(np.abs(xyz[..., 1] / ref[..., 1] - 1)))
+    assert duv < 1e-3, f"{case}: median Δu'v' {duv:.4f}"
+    assert dy < 0.01, f"{case}: median luminance error {dy:.3f}"
+    # each part of the geometry is needed: the render is far from the image without the
+    # contraction and from the one without the light's travel time
+    for part in ({"contraction": False}, {"delay": False}):
+        c2, _ = reference(cam, centre, beta_e, beta_obs, **part)
+        off = int((seen != (c2 > 0.5)).sum())
+        assert off > 2 * wrong + 20, f"{case}: the render is {off} px from {part}"
+    return dict(wrong=wrong, perimeter=perimeter, duv=duv, dy=dy)
+
+
 @pytest.mark.parametrize("method", ["direct", "cubemap"])
 @pytest.mark.parametrize("case", list(CASES))
 def test_a_moving_sphere_matches_the_analytic_reference(case, method, tmp_path,
@@ -194,30 +264,57 @@ def test_a_moving_sphere_matches_the_analytic_reference(case, method, tmp_path,
     beta_e, beta_obs = CASES[case]
     sc, cam, ob, centre = sphere_scene(beta_e)
     img, result = render(sc, tmp_path, "ball", method, beta_obs)
-    cover, dop = reference(cam, centre, beta_e, beta_obs)
-    area = cover.sum()
-    assert area > 150  # the sphere is well inside the view
-    seen = seen_mask(img, cover, dop, rest_luminance)
-    wrong = int((seen != (cover > 0.5)).sum())
-    perimeter = int(outline(cover).sum())
-    # direct: every pixel centre ray is the reference's (the mesh's facets may flip one or two);
-    # the radiance map resamples, which moves the outline by a fraction of a pixel
-    allowed = 2 if method == "direct" else 0.35 * perimeter
-    assert wrong <= allowed, f"{case}: {wrong} pixels off the outline ({perimeter} on it)"
-    # colour of the covered pixels: Planck(T / (D_obs D_e)), one exposure
-    full = cover == 1.0
-    xyz = rgb_to_xyz(img[full])
-    ref = expected_xyz(dop[full], rest_luminance)
-    duv = np.linalg.norm(uv(xyz) - uv(ref), axis=-1)
-    dy = np.abs(xyz[..., 1] / ref[..., 1] - 1)
-    assert np.nanmedian(duv) < 1e-3, f"{case}: median Δu'v' {np.nanmedian(duv):.4f}"
-    assert np.median(dy) < 0.01, f"{case}: median luminance error {np.median(dy):.3f}"
-    # each part of the geometry is needed: the render is far from the image without the
-    # contraction and from the one without the light's travel time
-    for part in ({"contraction": False}, {"delay": False}):
-        c2, _ = reference(cam, centre, beta_e, beta_obs, **part)
-        off = int((seen != (c2 > 0.5)).sum())
-        assert off > 2 * wrong + 20, f"{case}: the render is {off} px from {part}"
+    geometry = None
+    if method != "direct":  # from the same (cached) map
+        geometry, again = render(sc, tmp_path, "ball_geometry", method, beta_obs, "geometry")
+        assert again.cache_hit
+    check_sphere(case, method, img, cam, centre, rest_luminance, geometry)
+
+
+@pytest.mark.parametrize("case", ["abeam 0.9", "camera moving too"])
+def test_the_adaptive_capture_shows_moving_objects(case, tmp_path, rest_luminance):
+    beta_e, beta_obs = CASES[case]
+    sc, cam, ob, centre = sphere_scene(beta_e)
+    img, result = render(sc, tmp_path, "ball", "adaptive", beta_obs)
+    geometry, again = render(sc, tmp_path, "ball_geometry", "adaptive", beta_obs, "geometry")
+    assert again.cache_hit
+    check_sphere(case, "adaptive", img, cam, centre, rest_luminance, geometry)
+
+
+def _eevee_job(out_dir):
+    """Subprocess body: the sphere with Eevee (full capture), two cases; figures or failures
+    into ``out.json``."""
+    from pathlib import Path  # only the subprocess writes files by path here
+
+    from starbow.addon import registration
+
+    registration.register()
+    out = Path(out_dir)
+    sc, cam, ob, centre = sphere_scene((0.0, 0.0, 0.0), engine="BLENDER_EEVEE")
+    img, _ = render(sc, out, "rest", "cubemap")
+    y = rgb_to_xyz(img)[..., 1]
+    y_rest = float(np.median(y[y > 0.5 * y.max()]))
+    report = {}
+    for case in ("abeam 0.9", "approaching obliquely 0.7"):
+        beta_e, beta_obs = CASES[case]
+        sc, cam, ob, centre = sphere_scene(beta_e, engine="BLENDER_EEVEE")
+        img, _ = render(sc, out, case.replace(" ", "_"), "cubemap", beta_obs)
+        geometry, _ = render(sc, out, case.replace(" ", "_") + "_geometry", "cubemap",
+                             beta_obs, "geometry")
+        try:
+            report[case] = check_sphere(case, "cubemap", img, cam, centre, y_rest, geometry)
+        except AssertionError as exc:
+            report[case] = {"failure": str(exc)}
+    (out / "out.json").write_text(json.dumps(report))
+
+
+@pytest.mark.eevee
+def test_eevee_shows_moving_objects(tmp_path):
+    eevee_job(__file__, "eevee", tmp_path)
+    report = json.loads((tmp_path / "out.json").read_text())
+    failures = [r["failure"] for r in report.values() if "failure" in r]
+    assert not failures, failures
+    assert len(report) == 2
 
 
 def test_the_transverse_shift_and_the_rest_frame_trap(tmp_path, rest_luminance):
@@ -266,3 +363,39 @@ def test_an_object_faster_than_the_limit_is_one_line(tmp_path):
     with pytest.raises(StarbowError, match=r"^'Ball': \|velocity\| = 1.131 is above the limit"):
         render(sc, tmp_path, "fast", "direct")
     assert not any(tmp_path.glob("fast*"))
+
+
+def test_the_cache_key_holds_every_objects_velocity():
+    from starbow.addon.blender import cache
+
+    sc, cam, ob, centre = sphere_scene((0.0, 0.5, 0.0))
+    args = dict(frame=1, face_size=16, margin=1, engine="CYCLES", samples=1, method="cube",
+                default_temperature=6504.0)
+    k1, text = cache.capture_key(sc, **args)
+    assert '"movers": [["Ball"' in text
+    assert cache.capture_key(sc, **args)[0] == k1
+    ob.starbow.velocity = (0.0, 0.6, 0.0)
+    k2, _ = cache.capture_key(sc, **args)
+    assert k2 != k1
+    # the observer's velocity sets the refinement's pixel angle, with moving objects only
+    assert cache.capture_key(sc, **args, beta=(0.0, 0.0, -0.9))[0] != k2
+    ob.starbow.velocity = (0.0, 0.0, 0.0)
+    k3, text3 = cache.capture_key(sc, **args)
+    assert "movers" not in text3
+    assert cache.capture_key(sc, **args, beta=(0.0, 0.0, -0.9))[0] == k3
+
+
+def test_a_scene_with_a_moving_object_is_not_static():
+    from starbow.addon.blender import cache
+
+    sc, cam, ob, centre = sphere_scene((0.0, 0.0, 0.0))
+    assert cache.scene_is_static(sc)
+    ob.starbow.velocity = (0.0, 0.3, 0.0)
+    assert not cache.scene_is_static(sc)
+    ob.starbow.velocity = (0.0, 0.0, 0.0)
+    ob.starbow.velocity_mode = "MOTION"
+    assert not cache.scene_is_static(sc)
+
+
+if __name__ == "__main__":
+    jobs_main({"eevee": _eevee_job})

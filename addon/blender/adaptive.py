@@ -181,7 +181,8 @@ def cached_adaptive_capture(scene, plan, *, frame=None, engine=None, samples=Non
                                       samples)
     args = dict(frame=frame, face_size=max(2, plan.map.height // 2), margin=1, engine=engine,
                 samples=samples, method="cube", default_temperature=default_temperature,
-                view_layer=view_layer, extra=plan_key(plan))
+                view_layer=view_layer, extra=plan_key(plan),
+                beta=tuple(float(b) for b in plan.beta))
 
     def make():
         return capture_adaptive_map(scene, plan, frame=frame, engine=engine, samples=samples,

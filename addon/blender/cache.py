@@ -20,8 +20,9 @@ import tempfile
 import bpy
 
 from ..core.files import atomic_write, map_file_name, map_file_prefix
+from ..core.moving import view_pixel_angle
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
-from . import capture, compat, scene_analysis, scene_state
+from . import camera_bridge, capture, compat, moving, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
 __all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for",
@@ -184,7 +185,9 @@ def scene_is_static(scene):
     which change the lens, not the map) —, or the file uses something that changes with time
     without animation data: simulations and time-dependent modifiers, particle systems, scene-time
     or simulation nodes, image / movie sequences, volume sequences, Alembic / USD caches, rigid
-    bodies, or Cycles' animated seed.
+    bodies, or Cycles' animated seed; or any object other than the camera moves
+    (``obj.starbow.velocity``, docs/physics.md "Objects that move": where it is seen depends on
+    the time).
     """
     cam = scene.camera
     if getattr(scene, "rigidbody_world", None) is not None or len(bpy.data.particles) \
@@ -204,6 +207,8 @@ def scene_is_static(scene):
         if isinstance(idb, bpy.types.Object):
             if any(m.type in _TIME_MODIFIERS for m in idb.modifiers):
                 return False
+            if idb != cam and _moves(idb):
+                return False
         elif isinstance(idb, bpy.types.NodeTree):
             if any(n.bl_idname in _TIME_NODES for n in idb.nodes):
                 return False
@@ -216,15 +221,25 @@ def scene_is_static(scene):
     return True
 
 
+def _moves(ob):
+    """Whether ``ob`` has a Starbow velocity of its own (a moving object)."""
+    s = getattr(ob, "starbow", None)
+    return s is not None and (s.velocity_mode == "MOTION" or any(s.velocity)
+                              or (s.velocity_mode == "VIEW" and s.speed != 0.0))
+
+
 def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
-                default_temperature, view_layer=None, state=None, extra=None):
+                default_temperature, view_layer=None, state=None, extra=None,
+                beta=(0.0, 0.0, 0.0)):
     """The cache key (hex SHA-256) of a capture, and the JSON it hashes.
 
     It covers the scene state (:func:`scene_state_fingerprint`), the files the scene reads, the
     frame, the observer's position, the basis plan's temperatures, face size, margin, engine,
     sample count, method, default temperature, Starbow's version and map format, and Blender's
     version, and ``extra`` (JSON-able: whatever else a capture depends on, e.g. the adaptive
-    capture's plan).  ``(None, None)`` when the state cannot be fingerprinted.
+    capture's plan); with moving objects (:func:`.moving.moving_objects`) also every one's
+    name and β and the pixel angle their refinement follows (``beta``: the observer's
+    velocity, which sets it).  ``(None, None)`` when the state cannot be fingerprinted.
     """
     engine = capture.check_arguments(scene, face_size, margin, engine, method,
                                      default_temperature, samples)
@@ -235,6 +250,7 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         plan = scene_analysis.analyse_scene(scene, view_layer=vl,
                                             default_temperature=default_temperature,
                                             engine=engine)
+        movers, _ = moving.moving_objects(scene, vl, frame)
     finally:
         scene.frame_set(old_frame, subframe=old_sub)
     # The state is read after the frame round trip, which may itself touch runtime data once.
@@ -263,6 +279,10 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         "format": FORMAT_VERSION,
         "blender": bpy.app.version_string,
     }
+    if movers:  # (no key changes for a scene where nothing moves)
+        desc["movers"] = [[m.name, [round(b, 9) for b in m.beta]] for m in movers]
+        angle = view_pixel_angle(camera_bridge.camera_model(scene, scene.camera), beta)
+        desc["motion_pixel_angle"] = float(f"{angle:.6g}")
     if extra is not None:
         desc["extra"] = extra
     text = json.dumps(desc, sort_keys=True)
@@ -314,7 +334,7 @@ _ALIASES = {}
 
 def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
                    method="cube", default_temperature=DEFAULT_TEMPERATURE, view_layer=None,
-                   cache_dir=None, progress=None):
+                   cache_dir=None, progress=None, beta=(0.0, 0.0, 0.0)):
     """:func:`.capture.capture_radiance_map`, reusing a map cached on disk when nothing changed.
 
     Maps are kept per frame in ``cache_dir`` (default :func:`cache_dir_for`), one file per
@@ -333,7 +353,7 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
     frame = int(scene.frame_current if frame is None else frame)
     args = dict(frame=frame, face_size=face_size, margin=margin, engine=engine,
                 samples=samples, method=method, default_temperature=default_temperature,
-                view_layer=view_layer)
+                view_layer=view_layer, beta=tuple(float(b) for b in beta))
     return cached(scene, args, cache_dir,
                   lambda: capture.capture_radiance_map(scene, progress=progress, **args))
 

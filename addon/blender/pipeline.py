@@ -54,7 +54,7 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
             rmap = cache.cached_capture(
                 scene, frame=frame, face_size=n, engine=engine, samples=samples,
                 method=settings.capture_method, default_temperature=default_t,
-                cache_dir=settings.cache_dir, progress=progress)
+                cache_dir=settings.cache_dir, progress=progress, beta=beta)
     except ValueError as e:
         raise StarbowError(str(e)) from None
     except RuntimeError as e:
