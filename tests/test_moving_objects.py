@@ -17,6 +17,7 @@ import pytest
 import support  # noqa: F401  (puts sample_scenes/ on sys.path, also run as a script)
 import scene_kit  # noqa: E402  (sample_scenes/scene_kit.py)
 from starbow.addon.blender import moving, pipeline  # noqa: E402
+from starbow.addon.core import moving as physics  # noqa: E402
 from starbow.addon.core.errors import StarbowError  # noqa: E402
 from support import moving_sphere as ms  # noqa: E402
 from support.images import read_rgb  # noqa: E402
@@ -93,8 +94,9 @@ def render(sc, tmp_path, name, method, beta_obs=(0.0, 0.0, 0.0), effects="all"):
     elif method == "adaptive":
         settings = pipeline.FrameSettings(method="cubemap", capture="adaptive",
                                           cache_dir=str(tmp_path / "cache"), **kw)
-    else:
-        settings = pipeline.FrameSettings(method="cubemap", capture="full", face_size=256,
+    else:  # "cubemap" or "cubemap-<face size>"
+        face = int(method.split("-")[1]) if "-" in method else 256
+        settings = pipeline.FrameSettings(method="cubemap", capture="full", face_size=face,
                                           cache_dir=str(tmp_path / "cache"), **kw)
     result = pipeline.render_frame(sc, 1, str(path), settings)
     return read_rgb(path), result
@@ -399,3 +401,233 @@ def test_a_scene_with_a_moving_object_is_not_static():
 
 if __name__ == "__main__":
     jobs_main({"eevee": _eevee_job})
+
+
+def _motion_capture(sc, pixel_angle=1e-3):
+    from starbow.addon.blender import scene_state
+
+    vl = sc.view_layers[0]
+    movers, warnings = moving.moving_objects(sc, vl, 1)
+    changes = scene_state.Changes()
+    mc = moving.MotionCapture(changes, sc, vl, movers, (0.0, 0.0, 0.0), pixel_angle, warnings)
+    return mc, changes, warnings
+
+
+def test_what_cannot_be_moved_is_named():
+    sc, cam, ob, centre = sphere_scene((0.0, 0.5, 0.0))
+    meta = bpy.data.objects.new("Blob", bpy.data.metaballs.new("Blob"))
+    lamp = bpy.data.objects.new("Lamp", bpy.data.lights.new("Lamp", "POINT"))
+    coll = bpy.data.collections.new("Fleet")
+    ship = bpy.data.objects.new("Ship", bpy.data.meshes.new("Ship"))
+    coll.objects.link(ship)
+    holder = bpy.data.objects.new("Fleet Holder", None)
+    holder.instance_type, holder.instance_collection = "COLLECTION", coll
+    for o in (meta, lamp, holder):
+        sc.collection.objects.link(o)
+        o.starbow.velocity = (0.0, 0.3, 0.0)
+    mc, changes, warnings = _motion_capture(sc)
+    try:
+        assert mc.moved == ["Ball"]
+        text = " | ".join(warnings)
+        assert "'Blob': a meta object takes no geometry modifier" in text
+        assert "'Lamp': lights are not moved" in text
+        assert "'Fleet Holder': an instancer holds no geometry of its own" in text
+        assert all("shown where it is at the frame's time" in w for w in warnings)
+    finally:
+        changes.restore()
+    assert [m.name for m in ob.modifiers] == []
+
+
+def test_an_instanced_moving_object_is_named():
+    sc, cam, ob, centre = sphere_scene((0.0, 0.5, 0.0))
+    coll = bpy.data.collections.new("Balls")
+    sc.collection.children.link(coll)
+    sc.collection.objects.unlink(ob)
+    coll.objects.link(ob)
+    holder = bpy.data.objects.new("Copy", None)
+    holder.instance_type, holder.instance_collection = "COLLECTION", coll
+    sc.collection.objects.link(holder)
+    mc, changes, warnings = _motion_capture(sc)
+    try:
+        assert mc.moved == []
+        assert any("'Ball': it is instanced" in w for w in warnings), warnings
+    finally:
+        changes.restore()
+
+
+def test_text_and_curves_are_moved_and_everything_is_restored():
+    sc, cam, ob, centre = sphere_scene((0.0, 0.0, 0.0))
+    text = bpy.data.objects.new("Word", bpy.data.curves.new("Word", "FONT"))
+    text.data.body = "Hi"
+    text.location = (6.0, 3.6, 0.0)
+    curve = bpy.data.curves.new("Rail", "CURVE")
+    curve.bevel_depth = 0.05
+    spline = curve.splines.new("POLY")
+    spline.points.add(1)
+    spline.points[0].co, spline.points[1].co = (0, 0, 0, 1), (1, 0, 0, 1)
+    rail = bpy.data.objects.new("Rail", curve)
+    rail.location = (6.0, 3.6, -1.0)
+    for o in (text, rail):
+        sc.collection.objects.link(o)
+        o.starbow.velocity = (0.0, 0.6, 0.0)
+    dg = sc.view_layers[0].depsgraph
+
+    def points(o):
+        dg.update()
+        e = o.evaluated_get(dg)
+        m = e.to_mesh()
+        pts = np.array([tuple(e.matrix_world @ v.co) for v in m.vertices])
+        e.to_mesh_clear()
+        return pts
+
+    def box(o):
+        pts = points(o)
+        return tuple(pts.min(0)), tuple(pts.max(0)), len(pts)
+
+    before = {o.name: box(o) for o in (text, rail)}
+    rest = {o.name: points(o) for o in (text, rail)}
+    keys = set(text.keys())
+    mc, changes, warnings = _motion_capture(sc)
+    try:
+        assert sorted(mc.moved) == ["Rail", "Word"]
+        for o in (text, rail):
+            # where the camera sees its vertices (the subdivision only adds points on its
+            # faces): the bounding box of the rest vertices, mapped
+            seen = physics.seen_positions(rest[o.name], tuple(o.matrix_world.translation),
+                                              (0.0, 0.6, 0.0), (0.0, 0.0, 0.0))
+            lo, hi, _ = box(o)
+            assert np.abs(np.array(lo) - seen.min(0)).max() < 0.02, o.name
+            assert np.abs(np.array(hi) - seen.max(0)).max() < 0.02, o.name
+            assert np.abs(np.array(lo) - before[o.name][0]).max() > 2.0  # far from "now"
+    finally:
+        changes.restore()
+    assert {o.name: box(o) for o in (text, rail)} == before
+    assert set(text.keys()) == keys
+    assert not any(n.name.startswith("Starbow Motion") for n in bpy.data.node_groups)
+
+
+def test_object_motion_takes_beta_from_the_animation():
+    sc, cam, ob, centre = sphere_scene((0.0, 0.0, 0.0))
+    sc.render.fps, sc.render.fps_base = 24, 1.0
+    cam.starbow.light_speed = 48.0  # scene units per second
+    ob.starbow.velocity_mode = "MOTION"
+    ob.location = (6.0, 0.0, 0.0)
+    ob.keyframe_insert("location", frame=1)
+    ob.location = (6.0, 24.0, 0.0)  # 24 units in 24 frames: 24 units/s, β = 0.5
+    ob.keyframe_insert("location", frame=25)
+    for fc in compat_fcurves(ob):
+        for k in fc.keyframe_points:
+            k.interpolation = "LINEAR"
+    (m,), warnings = moving.moving_objects(sc, sc.view_layers[0], 10)
+    assert m.beta == pytest.approx((0.0, 0.5, 0.0), abs=1e-6)
+    assert warnings == []
+
+
+def compat_fcurves(ob):
+    from bpy_extras import anim_utils
+
+    ad = ob.animation_data
+    return anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot).fcurves
+
+
+def test_the_command_line_refuses_an_object_above_the_limit_in_one_line(tmp_path):
+    from support.run import starbow
+
+    sc, cam, ob, centre = sphere_scene((0.0, 0.0, 0.0))
+    ob.starbow.velocity = (0.0, 0.9, 0.9)
+    blend = tmp_path / "fast.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+    out = tmp_path / "out" / "frame.png"
+    p = starbow("render", blend, "--output", out, "--method", "direct")
+    assert p.returncode == 2, p.stderr
+    lines = [line for line in p.stderr.splitlines() if line.strip()]
+    assert lines[-1] == ("starbow: error: 'Ball': |velocity| = 1.273 is above the limit 0.9999"), \
+        p.stderr
+    assert "Traceback" not in p.stderr
+    assert not out.exists() and not any(tmp_path.glob("out/*"))
+
+
+def test_the_compositor_set_up_shows_moving_objects(tmp_path):
+    """Set Up Relativistic Compositor's driven tree (the map file's MotionLogD pass) gives the
+    frame the command line renders."""
+    def f12(scene, path):  # the scene's own compositor, no Starbow Python
+        ims = scene.render.image_settings
+        ims.media_type, ims.file_format, ims.color_depth = "IMAGE", "OPEN_EXR", "32"
+        assert "FINISHED" in bpy.ops.render.render(scene=scene.name)
+        bpy.data.images["Render Result"].save_render(filepath=str(path), scene=scene)
+        return read_rgb(path)
+
+    sc, cam, ob, centre = sphere_scene((0.0, 0.9, 0.0))
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "setup.blend"))
+    cam.starbow.face_size = 128
+    cam.starbow.velocity = (0.3, 0.0, 0.0)
+    assert bpy.ops.starbow.setup_compositor() == {"FINISHED"}
+    preview = f12(sc, tmp_path / "f12.exr")
+    frame, _ = render(sc, tmp_path, "frame", "cubemap-128", (0.3, 0.0, 0.0))
+    assert frame.max() > 0.01
+    assert np.abs(preview - frame).max() / frame.max() < 1e-4
+    assert bpy.ops.starbow.remove_compositor() == {"FINISHED"}
+
+
+LIVE_MOVING = r'''
+import starbow
+from starbow.addon.blender import compat
+from starbow.addon.blender import live as op_live
+from starbow.addon.core.radiance_map import RadianceMap
+import test_moving_objects as t
+starbow.register()
+sc, cam, ob, centre = t.sphere_scene((0.0, 0.0, 0.0))
+ob.starbow.velocity = (0.0, 0.2, 0.0)
+ob.keyframe_insert("starbow.velocity", frame=1)
+ob.starbow.velocity = (0.0, 0.8, 0.0)
+ob.keyframe_insert("starbow.velocity", frame=3)
+cam.starbow.live_face_size = 32
+cam.starbow.live_samples = 1
+sc.frame_set(1)
+r = {}
+
+def run(session, limit=20):
+    out = []
+    for _ in range(limit):
+        out.append(session.tick())
+        if out[-1] in ("done", "cached"):
+            return out
+    return out
+
+def shown():
+    tree = compat.compositor_group(sc)
+    node = tree.nodes["Starbow Lens"]
+    m = RadianceMap.load(bpy.path.abspath(tree.nodes["Starbow Map"].image.filepath))
+    lnd = m.log_doppler[..., 0] / np.maximum(m.log_doppler[..., 1], 1e-4)
+    return dict(moving=node.inputs["Motion Log D"].is_linked, top=float(np.abs(lnd).max()))
+
+cam.starbow.live = True
+s = op_live.session_for(sc)
+r["frame1"] = run(s)
+r["shown1"] = shown()
+sc.frame_set(3)
+r["frame3"] = run(s)
+r["shown3"] = shown()
+sc.frame_set(1)
+r["back"] = run(s)
+cam.starbow.live = False
+report(**r)
+'''
+
+
+def test_live_follows_a_moving_object(tmp_path):
+    """Live's maps are keyed by the moving objects' β: a frame with another velocity is
+    captured again, scrubbing back reuses the first map, and the preview reads ln D_e."""
+    from pathlib import Path
+
+    from support.run import run_script
+
+    tests = str(Path(__file__).resolve().parent)  # the script imports this module's scene
+    r, _ = run_script(tmp_path, "live_moving",
+                      f"import sys\nsys.path.insert(0, {tests!r})\n" + LIVE_MOVING)
+    assert r["frame1"][-1] == "done" and r["frame3"][-1] == "done"
+    assert r["back"] == ["cached"]
+    assert r["shown1"]["moving"] and r["shown3"]["moving"]
+    # ln D_e seen: at most ln(γ(1 + β)) = artanh β of each frame's β
+    assert 0 < r["shown1"]["top"] <= math.atanh(0.2) + 1e-3
+    assert math.atanh(0.2) + 0.1 < r["shown3"]["top"] <= math.atanh(0.8) + 1e-3

@@ -390,7 +390,7 @@ def build_compositor(scene, cam, rmap, map_path, warnings=None):
     """
     model = camera_bridge.camera_model(scene, cam)
     s = cam.starbow
-    lut = build_lut(rmap.temperatures)
+    lut = build_lut(rmap.temperatures, rmap.log_doppler)
     rgb = rgb_choice(s.rgb_model, rmap.temperatures, rmap.default_temperature)
     if rgb.warning and warnings is not None:
         warnings.append(rgb.warning)

@@ -426,7 +426,7 @@ def render(ctx, output, settings, progress=None):
         progress(0.0, f"frame {ctx.frame}: direct (OSL camera)")
     passes = render_passes(ctx, settings, progress)
     t0 = time.perf_counter()
-    lut = frame.build_lut(passes["temperatures"], movers=ctx.movers)
+    lut = frame.build_lut(passes["temperatures"], passes.get("log_doppler"))
     default_t, _ = capture_defaults(ctx.camera_object, settings)
     rgb = frame.rgb_choice(ctx.rgb_model, passes["temperatures"], default_t)
     t1 = time.perf_counter()

@@ -292,16 +292,22 @@ def rgb_choice(model, temperatures, default_temperature, space=None):
 working_space = compat.working_space
 
 
-def build_lut(temperatures, movers=()):
+def build_lut(temperatures, log_doppler=None):
     """The Doppler–searchlight LUT of the bases ``temperatures`` in the file's working space.
 
-    With ``movers`` (:class:`.moving.Mover`) its ln D range reaches the product of the
-    observer's and the fastest object's Doppler factors, at the usual node density
+    With ``log_doppler`` (a map's or render's ``(…, 2)`` moving-object channel: ln D_e ×
+    coverage, coverage; :mod:`.moving`) its ln D range reaches the product of the observer's
+    factor and the largest of those D_e, at the usual node density
     (:func:`..core.moving.lut_reach`).
     """
     reach = {}
-    if movers:
-        beta_max, size = core_moving.lut_reach(max(m.speed for m in movers))
+    if log_doppler is not None:
+        ld = np.asarray(log_doppler)
+        cover = ld[..., 1]
+        ok = cover > 1e-4
+        top = float(np.max(np.abs(ld[..., 0][ok] / cover[ok]))) if ok.any() else 0.0
+        speed = min(vel.BETA_LIMIT, math.tanh(top))  # the boost with that rapidity
+        beta_max, size = core_moving.lut_reach(speed)
         reach = dict(beta_max=beta_max, size=size)
     try:
         return lut_mod.build_lut(temperatures, working_space=working_space(), **reach)

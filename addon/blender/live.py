@@ -53,7 +53,7 @@ from ..core.errors import StarbowError, first_line
 from ..core.files import map_file_name
 from ..core.radiance_map import RadianceMap
 from ..core.settings import FrameSettings
-from . import cache, camera_bridge, capture, compat, props, scene_state
+from . import cache, camera_bridge, capture, compat, moving, props, scene_state
 from .compositor_setup import (PART_TAG, TAG, bake_motion_velocity, build_compositor,
                                remove_compositor, write_map)
 from .frame import auto_face_size, capture_defaults, check_scene_engine
@@ -101,13 +101,17 @@ class Want:
     """The map the preview needs: the scene at ``frame`` seen from ``observer`` with the
     preview's capture settings; ``key`` is its index key."""
 
-    def __init__(self, scene, cam, frame, observer, face_size, samples, engine, default_t):
+    def __init__(self, scene, cam, frame, observer, face_size, samples, engine, default_t,
+                 movers=()):
         self.frame, self.observer = int(frame), tuple(observer)
         self.face_size, self.samples, self.engine = int(face_size), int(samples), engine
         self.default_t = float(default_t)
+        # the objects that move (their β changes what the map holds; :mod:`.moving`)
+        moved = tuple((m.name, tuple(round(b, 9) for b in m.beta)) for m in movers)
         self.key = (scene.name, cam.name, self.frame,
                     tuple(round(float(x), POSITION_DIGITS) for x in observer),
-                    self.face_size, self.samples, engine, self.default_t, _STATE["edits"])
+                    self.face_size, self.samples, engine, self.default_t, _STATE["edits"],
+                    *((moved,) if moved else ()))
         self.digest = hashlib.sha256(repr(self.key).encode()).hexdigest()
 
     def describe(self):
@@ -146,20 +150,19 @@ def want_at(scene, frame=None, width=None):
     camera_bridge.camera_model(scene, cam)  # unsupported cameras fail here, in one line
     check_scene_engine(scene)
     cur = scene.frame_current, scene.frame_subframe
-    if frame is None or int(frame) == cur[0]:
-        frame, observer = cur[0], tuple(cam.matrix_world.translation)
-    else:
-        _STATE["busy"] += 1
-        try:
-            scene.frame_set(int(frame))
-            observer = tuple(scene.camera.matrix_world.translation)
-        finally:
+    frame = cur[0] if frame is None else int(frame)
+    _STATE["busy"] += 1
+    try:
+        movers, _ = moving.moving_objects(scene, scene_state.pick_view_layer(scene), frame)
+        observer = tuple(scene.camera.matrix_world.translation)
+    finally:
+        if (scene.frame_current, scene.frame_subframe) != cur:
             scene.frame_set(cur[0], subframe=cur[1])
-            _STATE["busy"] -= 1
+        _STATE["busy"] -= 1
     default_t, _ = capture_defaults(cam, FrameSettings())
     n = preview_face_size(scene, cam, width or camera_bridge.render_size(scene)[0])
     return Want(scene, cam, frame, observer, n, cam.starbow.live_samples, scene.render.engine,
-                default_t)
+                default_t, movers)
 
 
 def _flush():
@@ -209,7 +212,7 @@ class Request:
             write_map(rmap, path)
         except OSError as e:
             raise StarbowError(f"cannot write the preview map {path}: {e}") from None
-        names = tuple(rmap.names())
+        names = tuple(shown_passes(rmap))
         _INDEX[want.key] = (path, names)
         return path, names, rmap
 
@@ -225,6 +228,14 @@ def _tree(scene):
 def _map_image(tree):
     node = tree.nodes.get(MAP_NODE)
     return node, (getattr(node, "image", None) if node is not None else None)
+
+
+def shown_passes(rmap):
+    """The passes of ``rmap`` the lens reads: the bases, and the driven-temperature and
+    moving-object passes where the map has them."""
+    extra = (["Varying", "VaryingLogT"] if rmap.varying is not None else []) + (
+        ["MotionLogD"] if rmap.log_doppler is not None else [])
+    return rmap.names() + extra
 
 
 def _linked_passes(node):

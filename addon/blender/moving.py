@@ -32,6 +32,7 @@ original's displacement).  Lights that move are not moved (their light is not sh
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import bpy
@@ -218,8 +219,11 @@ class MotionCapture:
         self.group = group
         depsgraph = vl.depsgraph
         depsgraph.update()
+        # instanced by another object (a curve's or text's own evaluated mesh is an instance
+        # of itself, and moves with it)
         instanced = {inst.object.original.name for inst in depsgraph.object_instances
-                     if inst.is_instance}
+                     if inst.is_instance and inst.parent is not None
+                     and inst.parent.original != inst.object.original}
         cannot = {}
         plans = []
         for m in movers:
@@ -340,7 +344,10 @@ class MotionCapture:
         mat = bpy.data.materials.get(_DEFAULT_MATERIAL)
         if mat is None:
             mat = bpy.data.materials.new(_DEFAULT_MATERIAL)
-            mat.use_nodes = True  # noqa: deprecated in 5.x but harmless (node tree exists)
+            if mat.node_tree is None:  # 5.0: no node tree until use_nodes (deprecated later)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    mat.use_nodes = True
             self.changes.push(lambda: bpy.data.materials.remove(mat))
             nt = mat.node_tree
             nt.nodes.clear()

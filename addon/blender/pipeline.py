@@ -148,7 +148,7 @@ def _render_cubemap(ctx, output, settings, progress):
     t0 = time.perf_counter()
     rmap, extra_inputs = capture_map(ctx, settings, progress)
     t1 = time.perf_counter()
-    lut = frame.build_lut(rmap.temperatures, movers=ctx.movers)
+    lut = frame.build_lut(rmap.temperatures, rmap.log_doppler)
     rgb = frame.rgb_choice(ctx.rgb_model, rmap.temperatures, rmap.default_temperature)
     t2 = time.perf_counter()
     if progress:

@@ -20,10 +20,11 @@ Channels use Blender's multilayer naming ``<layer>.<pass>.<channel>`` with the l
 * optional, for emitters whose Blackbody temperature is driven (:mod:`.vartemp`):
   ``Starbow.Varying.R/G/B``, their light seen directly, and ``Starbow.VaryingLogT.V``,
   ``Y(c) ln T`` of it (T in K).  ``combined = Σ_j c_j + varying``;
-* optional, for objects that move (:mod:`.moving`): ``Starbow.MotionLogD.X/Y``, the moving
-  objects seen directly: ``X`` their ln D_e weighted by their coverage of the pixel, ``Y`` that
-  coverage (0 where nothing moves), so that ``X/Y`` is their mean ln D_e (the emitter's Doppler
-  factor, which multiplies the observer's along each ray).
+* optional, for objects that move (:mod:`.moving`): ``Starbow.MotionLogD.R/G/B``, the moving
+  objects seen directly: ``R`` their ln D_e weighted by their coverage of the pixel, ``G`` that
+  coverage (0 where nothing moves), so that ``R/G`` is their mean ln D_e (the emitter's Doppler
+  factor, which multiplies the observer's along each ray); ``B`` is 0 (Blender's Image node
+  reads three-channel passes, not two-channel ones).
 
 Header attributes (all written, all checked by :meth:`RadianceMap.load`):
 
@@ -244,7 +245,9 @@ class RadianceMap:
             passes[f"{LAYER}.Varying"] = self.varying[0]
             passes[f"{LAYER}.VaryingLogT"] = self.varying[1]
         if self.log_doppler is not None:
-            passes[f"{LAYER}.MotionLogD"] = self.log_doppler
+            ld = self.log_doppler
+            passes[f"{LAYER}.MotionLogD"] = np.concatenate([ld, np.zeros_like(ld[..., :1])],
+                                                           axis=-1)
         attrs = self.attributes()
         for k, v in (attributes or {}).items():
             if k in attrs:
@@ -292,7 +295,8 @@ class RadianceMap:
             varying = None
             if attrs.get("starbow/varying"):
                 varying = (passes[f"{LAYER}.Varying"][..., :3], passes[f"{LAYER}.VaryingLogT"])
-            log_doppler = passes[f"{LAYER}.MotionLogD"] if attrs.get("starbow/moving") else None
+            log_doppler = (passes[f"{LAYER}.MotionLogD"][..., :2]
+                           if attrs.get("starbow/moving") else None)
         except KeyError as exc:
             raise ValueError(f"{path}: Starbow radiance map without the pass {exc.args[0]!r}") \
                 from None
