@@ -40,14 +40,15 @@ from __future__ import annotations
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
-                     motion_panel, rgb_panel, varying_panel)
+                     motion_panel, moving_part_socket, rgb_panel, varying_panel)
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
     build_lut_position_group,
     build_lut_row_group,
 )
-from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
+from .terms import (combine_extras, emitter_doppler_factor, moving_parts_term,
+                    spectral_step, varying_temperature_term)
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -81,7 +82,7 @@ def _doppler_spec(map_names, rgb=False):
 
 
 def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True,
-                        rgb_basis=None, varying=False, moving=False):
+                        rgb_basis=None, varying=False, moving=False, moving_bases=()):
     """Build (or rebuild in place) the compositor node group "Starbow Doppler".
 
     Parameters
@@ -104,8 +105,10 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         the output's size like the basis channels.
     moving : bool
         Add the *Moving Objects* panel (:func:`.panels.motion_panel`): the image of ln D_e
-        of objects that move (the direct render's AOV); each pixel's D becomes
-        ``D_obs · D_e``.
+        of objects that move (the direct render's AOVs) and the total D = ``D_obs · D_e``.
+    moving_bases : sequence of int
+        With ``moving``: the bases whose light from the moving objects is an input of its own
+        (``"<basis name> Moving"``), shifted at the total D (as the lens's).
 
     Returns
     -------
@@ -140,7 +143,9 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     row_tree = build_lut_row_group()
 
     spec = _doppler_spec(names, rgb=rgb_basis is not None) + (
-        [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
+        [varying_panel()] if varying else []) + (
+        [motion_panel([names[j] for j in moving_bases], rgb_basis in moving_bases)]
+        if moving else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -159,33 +164,49 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.end_frame()
     if moving:
         gim = g.group_input("Group Input Motion", 0, -1.0)
-        dop = emitter_doppler_factor(g, dop, gim["Motion Log D"], 1, -1.0)
+        dop_total = emitter_doppler_factor(g, dop, gim["Motion Log D"], 1, -1.0)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
     gil = g.group_input("Group Input LUT", 0, 1.2)
-    pos = g.group("LUT Position", pos_tree, 2, 1.2)
-    g.set(pos.inputs["LUT"], gil["LUT"])
-    g.set(pos.inputs["Doppler Factor"], dop)
-    g.set(pos.inputs["Log D Min"], gil["LUT log D min"])
-    g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
+
+    def lut_position(name, d, r):
+        n = g.group(name, pos_tree, 2, r)
+        g.set(n.inputs["LUT"], gil["LUT"])
+        g.set(n.inputs["Doppler Factor"], d)
+        g.set(n.inputs["Log D Min"], gil["LUT log D min"])
+        g.set(n.inputs["Log D Max"], gil["LUT log D max"])
+        return n
+
+    pos = lut_position("LUT Position", dop, 1.2)
+    pos_total = lut_position("LUT Position Total", dop_total, 1.8) if moving else pos
     g.end_frame()
 
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
     def varying_term():
         giv = g.group_input("Group Input Varying Maps", 5, 0.6)
         return varying_temperature_term(
-            g, pos_tree, row_tree, giv["Varying"], giv["Varying Log T"], pos.outputs["Log D"],
-            7, -4.0)
+            g, pos_tree, row_tree, giv["Varying"], giv["Varying Log T"],
+            pos_total.outputs["Log D"], 7, -4.0)
+
+    def moving_term():
+        parts = []
+        for j in moving_bases:
+            name = moving_part_socket(names[j])
+            gim = g.group_input(f"Group Input {name}", 5, -6.0 - 1.8 * len(parts))
+            parts.append((j, gim[name]))
+        return moving_parts_term(g, row_tree, pos_total, parts, cross, n_basis, dop_total,
+                                 rgb_basis, 7, -6.0)
 
     img = spectral_step(g, n_basis, cross, row_tree, pos,
                         lambda j, gim, r0: gim[names[j]],
                         lambda j: f"{names[j]}: c_j ⊙ R_j(D)",
                         rgb_basis=rgb_basis, doppler=dop,
-                        extra=varying_term if varying else None)
+                        extra=combine_extras(g, varying_term if varying else None,
+                                             moving_term if moving_bases else None))
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
-    g.set(go["Doppler Factor"], dop)
+    g.set(go["Doppler Factor"], dop_total if moving else dop)
     return finish(tree, spec, f"Starbow Doppler–searchlight step of the direct method, "
                               f"{n_basis} basis channel(s): D from each pixel's own ray")
 

@@ -82,7 +82,7 @@ from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
-                     motion_panel, rgb_panel, varying_panel)
+                     motion_panel, moving_part_socket, rgb_panel, varying_panel)
 from .subgroups import (
     build_aberration_group,
     build_camera_ray_group,
@@ -90,7 +90,8 @@ from .subgroups import (
     build_lut_position_group,
     build_lut_row_group,
 )
-from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
+from .terms import (combine_extras, emitter_doppler_factor, moving_parts_term,
+                    spectral_step, varying_temperature_term)
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -237,7 +238,7 @@ def _map_lookup(g, d_rest, aberration_tree, uv_tree, col, row):
 
 
 def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True,
-                     rgb_basis=None, varying=False, moving=False):
+                     rgb_basis=None, varying=False, moving=False, moving_bases=()):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
     Parameters
@@ -264,9 +265,14 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         (:func:`.terms.varying_temperature_term`).
     moving : bool
         Add the *Moving Objects* panel (:func:`.panels.motion_panel`): the map of ln D_e of
-        objects that move, sampled like the basis maps; every pixel's D becomes
-        ``D_obs · D_e`` (:func:`.terms.emitter_doppler_factor`).  Without it the group is
+        objects that move, sampled like the basis maps, and the total ``D = D_obs · D_e``
+        (:func:`.terms.emitter_doppler_factor`) of their light.  Without it the group is
         exactly the static one.
+    moving_bases : sequence of int
+        With ``moving``: the bases whose light from moving objects seen directly is a map of
+        its own (input ``"<basis name> Moving"``), shifted at the total D
+        (:func:`.terms.moving_parts_term`); the basis maps hold the rest, at D_obs.  The
+        driven-temperature light is shifted at the total D too.
 
     Returns
     -------
@@ -322,7 +328,9 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
     row_tree = build_lut_row_group()
 
     spec = _lens_spec(map_names, rgb=rgb_basis is not None) + (
-        [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
+        [varying_panel()] if varying else []) + (
+        [motion_panel([map_names[j] for j in moving_bases], rgb_basis in moving_bases)]
+        if moving else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -344,15 +352,21 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         gim = g.group_input("Group Input Motion", 0, -2.6)
         log_d_e = g.map_uv("Sample Motion Log D", gim["Motion Log D"], uv, gim["Interpolation"],
                            "Repeat", "Extend", 1, -2.6, label="Motion Log D (Repeat × Extend)")
-        dop = emitter_doppler_factor(g, dop, log_d_e, 2, -2.6)
+        dop_total = emitter_doppler_factor(g, dop, log_d_e, 2, -2.6)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", 0, 1.2)
     gil = g.group_input("Group Input LUT", 0, 1.2)
-    pos = g.group("LUT Position", pos_tree, 2, 1.2)
-    g.set(pos.inputs["LUT"], gil["LUT"])
-    g.set(pos.inputs["Doppler Factor"], dop)
-    g.set(pos.inputs["Log D Min"], gil["LUT log D min"])
-    g.set(pos.inputs["Log D Max"], gil["LUT log D max"])
+
+    def lut_position(name, d, r):
+        n = g.group(name, pos_tree, 2, r)
+        g.set(n.inputs["LUT"], gil["LUT"])
+        g.set(n.inputs["Doppler Factor"], d)
+        g.set(n.inputs["Log D Min"], gil["LUT log D min"])
+        g.set(n.inputs["Log D Max"], gil["LUT log D max"])
+        return n
+
+    pos = lut_position("LUT Position", dop, 1.2)
+    pos_total = lut_position("LUT Position Total", dop_total, 1.8) if moving else pos
     g.end_frame()
 
     # -- per basis, effects and exposure ----------------------------------------------------
@@ -368,16 +382,28 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         a = g.map_uv("Sample Varying Log T", giv["Varying Log T"], uv, giv["Interpolation"],
                      "Repeat", "Extend", 6, 1.0, label="Varying Log T (Repeat × Extend)")
         return varying_temperature_term(
-            g, pos_tree, row_tree, c, a, pos.outputs["Log D"], 7, -4.0)
+            g, pos_tree, row_tree, c, a, pos_total.outputs["Log D"], 7, -4.0)
+
+    def moving_term():
+        parts = []
+        for j in moving_bases:
+            name = moving_part_socket(map_names[j])
+            gim = g.group_input(f"Group Input {name}", 5, -6.0 - 1.8 * len(parts))
+            parts.append((j, g.map_uv(f"Sample {name}", gim[name], uv, gim["Interpolation"],
+                                      "Repeat", "Extend", 6, -6.0 - 1.8 * len(parts),
+                                      label=f"{name} (Repeat × Extend)")))
+        return moving_parts_term(g, row_tree, pos_total, parts, cross, n_basis, dop_total,
+                                 rgb_basis, 7, -6.0)
 
     img = spectral_step(g, n_basis, cross, row_tree, pos, sample,
                         lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",
                         rgb_basis=rgb_basis, doppler=dop,
-                        extra=varying_term if varying else None)
+                        extra=combine_extras(g, varying_term if varying else None,
+                                             moving_term if moving_bases else None))
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
-    g.set(go["Doppler Factor"], dop)
+    g.set(go["Doppler Factor"], dop_total if moving else dop)
     return finish(tree, spec, f"Starbow relativistic lens, {n_basis} basis map(s): "
                               "aberration, Doppler shift and searchlight effect")
 

@@ -160,11 +160,16 @@ def varying_panel():
     ], closed=True)
 
 
-#: Inputs of the *Moving Objects* panel (:func:`motion_panel`).
+#: Inputs of the *Moving Objects* panel (:func:`motion_panel`), besides the moving parts.
 MOTION_INPUTS = ("Motion Log D",)
 
 
-def motion_panel():
+def moving_part_socket(name):
+    """The input name of basis ``name``'s moving part: ``"T5900 Moving"``."""
+    return f"{name} Moving"
+
+
+def motion_panel(part_names=(), rgb_menu=False):
     """The *Moving Objects* panel: the emitter's Doppler factor of objects that move.
 
     Returns
@@ -173,10 +178,20 @@ def motion_panel():
         An interface spec panel holding ``Motion Log D`` (colour: R is ``ln D_e``, the moving
         objects' own Doppler factor, weighted by their coverage of the pixel, G that coverage;
         0 where nothing moves: :mod:`starbow.addon.core.moving`).  Along each ray the factors
-        multiply, ``D = D_obs · exp(R/G)`` (:func:`.terms.emitter_doppler_factor`).
+        multiply, ``D = D_obs · exp(R/G)`` (:func:`.terms.emitter_doppler_factor`); and one
+        colour input per name of ``part_names``, :func:`moving_part_socket`: the part of that
+        basis that the moving objects seen directly give (:func:`.terms.moving_parts_term`);
+        with ``rgb_menu`` the menu ``Moving RGB Model`` of the default basis's moving part
+        (set like *RGB Model*).
     """
     return panel("Moving Objects", [
         sock("INPUT", "Motion Log D", "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
              description="Moving objects seen directly: R ln D_e × coverage, G coverage "
                          "(Non-Color)"),
+        *[sock("INPUT", moving_part_socket(n), "NodeSocketColor", default=(0.0, 0.0, 0.0, 1.0),
+               description="This basis's light from the moving objects seen directly "
+                           "(scene-linear, Non-Color)") for n in part_names],
+        *([sock("INPUT", "Moving RGB Model", "NodeSocketMenu", default="Spectral",
+                description="The RGB model of the default basis's moving part (as RGB "
+                            "Model)")] if rgb_menu else []),
     ], closed=True)

@@ -18,8 +18,12 @@ from ..addon.core import lut as lut_mod
 
 __all__ = [
     "rgb_spectral_term",
+    "rgb_switch",
     "spectral_step",
     "varying_temperature_term",
+    "emitter_doppler_factor",
+    "moving_parts_term",
+    "combine_extras",
 ]
 
 
@@ -268,7 +272,7 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
                            col=8, row=r0 + 0.6, label="term j")
         g.end_frame()
         if j == rgb_basis:
-            term = _rgb_switch(g, j, term, c, ratio, q if cross[j] else None, doppler, n_basis)
+            term = rgb_switch(g, j, term, c, ratio, q if cross[j] else None, doppler, n_basis)
         if j == 0:
             sum_geom, sum_lut = c, term
         else:
@@ -307,17 +311,19 @@ def spectral_step(g, n_basis, cross, row_tree, pos, sample, caption, rgb_basis=N
     return img
 
 
-def _rgb_switch(g, j, term, c, ratio, cross_row, doppler, n_basis):
+def rgb_switch(g, j, term, c, ratio, cross_row, doppler, n_basis, r0=None, menu="RGB Model"):
     """Basis j's term under the *RGB Model* menu: Tint (``term``) or Spectral (plus the term
-    of :func:`rgb_spectral_term`)."""
-    r0 = 2.6 + 1.8 * n_basis
+    of :func:`rgb_spectral_term`); ``r0``: the grid row of its frame (default: below the
+    bases); ``menu``: the group input that switches it (one menu input per Menu Switch: two
+    switches on one input would make its items ambiguous)."""
+    r0 = 2.6 + 1.8 * n_basis if r0 is None else r0
     spec = rgb_spectral_term(g, c, ratio, cross_row, doppler, 0, r0)
     spectral = g.vmath("RGB Spectral Sum", "ADD", term, spec, col=14, row=r0 + 4.3,
                        label="term j + spectral term")
-    sw = g.menu_switch("RGB Model Switch", "VECTOR", ("Tint", "Spectral"), 15, r0 + 4.3,
-                       label="RGB Model")
-    gi = g.group_input("Group Input RGB Model", 14, r0 + 5)
-    g.set(sw.inputs["Menu"], gi["RGB Model"])
+    sw = g.menu_switch(f"{menu} Switch", "VECTOR", ("Tint", "Spectral"), 15, r0 + 4.3,
+                       label=menu)
+    gi = g.group_input(f"Group Input {menu}", 14, r0 + 5)
+    g.set(sw.inputs["Menu"], gi[menu])
     g.set(sw.inputs["Tint"], term)
     g.set(sw.inputs["Spectral"], spectral)
     return sw.outputs[0]
@@ -465,3 +471,101 @@ def emitter_doppler_factor(g, doppler, log_d_e, col, row):
                    col=col + 3, row=row, label="D = D_obs · D_e")
     g.end_frame()
     return total
+
+
+#: The menu input of the default basis's moving part (it follows *RGB Model*:
+#: :func:`starbow.addon.blender.compositor.follow_rgb_model`).
+MOVING_RGB_MENU = "Moving RGB Model"
+
+
+def moving_parts_term(g, row_tree, pos, parts, cross, n_basis, doppler, rgb_basis=None,
+                      col=4, row=-8.0):
+    """The moving objects' parts of the bases, each shifted at the pixel's total D.
+
+    A basis j with light from moving objects seen directly has that part ``m_j`` as an input of
+    its own (:func:`.panels.moving_part_socket`); it is shifted like the basis,
+    ``m_j ⊙ R_j(D) + (w·m_j) Q_j(D)`` (plus the RGB model's spectral term for the default
+    basis), but at ``D = D_obs · D_e`` (:func:`emitter_doppler_factor`), while the basis
+    itself (the rest of its light) keeps ``D_obs``.
+
+    Parameters
+    ----------
+    g : Graph
+    row_tree : bpy.types.CompositorNodeTree
+        "Starbow LUT Row".
+    pos : bpy.types.Node
+        A "Starbow LUT Position" group node fed the total D.
+    parts : sequence of (int, bpy.types.NodeSocket)
+        ``(j, m_j)`` per moving part.
+    cross : sequence of bool
+        Per basis: whether its cross term is used.
+    n_basis : int
+    doppler : bpy.types.NodeSocket
+        The total D (for the RGB spectral term).
+    rgb_basis : int, optional
+        The default basis (its part gets the *RGB Model* switch).
+    col, row : float
+
+    Returns
+    -------
+    tuple of bpy.types.NodeSocket
+        ``(Σ m_j, Σ shifted m_j)``.
+    """
+    sum_c = sum_term = None
+    for k, (j, m) in enumerate(parts):
+        r0 = row + 1.8 * k
+        g.frame(f"Frame Moving {j}", f"Moving part of basis {j}: m_j ⊙ R_j(D_obs·D_e)", col, r0)
+        gim = g.group_input(f"Group Input Moving {j}", col, r0)
+
+        def lut_row(index, r):
+            n = g.group(f"Moving LUT Row {j}.{index}", row_tree, col + 1, r,
+                        label=f"LUT row {index} at D_obs·D_e")
+            g.set(n.inputs["LUT"], gim["LUT"])
+            n.inputs["Row"].default_value = index
+            g.set(n.inputs["U"], pos.outputs["U"])
+            return n.outputs["Value"]
+
+        ratio = lut_row(j, r0 + 0.8)
+        term = g.vmath(f"Moving Shifted {j}", "MULTIPLY", m, ratio, col=col + 2, row=r0 + 0.4,
+                       label="m_j ⊙ R_j")
+        q = None
+        if cross[j]:
+            q = lut_row(n_basis + j, r0 + 1.2)
+            y = g.vmath(f"Moving Luminance {j}", "DOT_PRODUCT", m, gim["LUT Luminance"],
+                        col=col + 2, row=r0 + 0.9, label="w·m_j", out=1)
+            term = g.vmath(f"Moving Term {j}", "ADD", term,
+                           g.vmath(f"Moving Cross {j}", "SCALE", q, scale=y, col=col + 3,
+                                   row=r0 + 1.1, label="(w·m_j) Q_j"),
+                           col=col + 4, row=r0 + 0.6, label="moving term j")
+        g.end_frame()
+        if j == rgb_basis:
+            term = rgb_switch(g, j, term, m, ratio, q, doppler, n_basis, r0=row - 8.0,
+                              menu=MOVING_RGB_MENU)
+        if sum_c is None:
+            sum_c, sum_term = m, term
+        else:
+            sum_c = g.vmath(f"Moving Sum {j}", "ADD", sum_c, m, col=col + 5, row=r0)
+            sum_term = g.vmath(f"Moving Sum Term {j}", "ADD", sum_term, term, col=col + 5,
+                               row=r0 + 0.6)
+    return sum_c, sum_term
+
+
+def combine_extras(g, *makers):
+    """One ``extra`` for :func:`.terms.spectral_step` from several (None: absent): their
+    colours and terms summed; None when there are none."""
+    makers = [m for m in makers if m is not None]
+    if not makers:
+        return None
+
+    def extra():
+        c = term = None
+        for k, make in enumerate(makers):
+            ck, tk = make()
+            if c is None:
+                c, term = ck, tk
+            else:
+                c = g.vmath(f"Extra Sum {k}", "ADD", c, ck, col=8.5, row=1.4 + 0.3 * k)
+                term = g.vmath(f"Extra Sum Term {k}", "ADD", term, tk, col=8.5, row=2.0 + 0.3 * k)
+        return c, term
+
+    return extra

@@ -631,3 +631,38 @@ def test_live_follows_a_moving_object(tmp_path):
     # ln D_e seen: at most ln(γ(1 + β)) = artanh β of each frame's β
     assert 0 < r["shown1"]["top"] <= math.atanh(0.2) + 1e-3
     assert math.atanh(0.2) + 0.1 < r["shown3"]["top"] <= math.atanh(0.8) + 1e-3
+
+
+def test_edges_against_a_bright_backdrop_keep_the_backdrop_at_rest(tmp_path, rest_luminance):
+    """A moving object's edge pixels hold some of the static background: only the moving part
+    is shifted (the capture renders the object as a holdout around it and splits each basis),
+    so the backdrop around the sphere keeps its rest brightness.  Against the analytic image
+    box-filtered over each pixel (Cycles' Box filter of 1 px, 256 samples)."""
+    sc, cam, ob, centre = sphere_scene((0.0, 0.9, 0.0), samples=256)
+    sc.cycles.pixel_filter_type = "BOX"
+    sc.cycles.filter_width = 1.0
+    bpy.ops.mesh.primitive_plane_add(size=60.0, location=(14.0, 0.0, 0.0),
+                                     rotation=(0.0, math.pi / 2, 0.0))
+    wall = bpy.context.active_object
+    wall.data.materials.append(ob.data.materials[0])  # the same 6000 K emission, at rest
+    img, _ = render(sc, tmp_path, "backdrop", "direct")
+    # the reference: 8 × 8 sub-pixel rays, each the sphere's light at its D or the backdrop's
+    dirs = ms.perspective_directions(W, H, camera_rotation_matrix(cam), SENSOR, LENS,
+                                     supersample=8)
+    s = ms.first_hit(np.zeros_like(dirs), dirs, centre, R, (0.0, 0.9, 0.0))
+    hit = np.isfinite(s)
+    d = ms.gamma((0.0, 0.9, 0.0)) * (1 + dirs @ np.array([0.0, 0.9, 0.0]))
+    y_sphere = expected_xyz(d, rest_luminance)[..., 1]
+    ref = np.where(hit, y_sphere, rest_luminance).mean(-1)
+    cover = hit.mean(-1)
+    edge = (cover > 0.05) & (cover < 0.95)
+    y = rgb_to_xyz(img)[..., 1]
+    rel = np.abs(y / ref - 1)
+    assert edge.sum() > 30
+    assert np.median(rel[edge]) < 0.05, f"edge pixels off by {np.median(rel[edge]):.3f}"
+    # the backdrop where the sphere is not seen is the rest render's, the sphere's inside its
+    # shifted light
+    far = cover == 0
+    assert np.median(np.abs(y[far] / rest_luminance - 1)) < 0.01
+    inside = cover == 1
+    assert np.median(rel[inside]) < 0.01

@@ -86,6 +86,9 @@ USE_PERSISTENT_DATA = True
 _CAMERA_NAME = "Starbow capture"
 #: The longest temporary file name of a view (:meth:`CaptureSession.render_view`).
 NAME_MAX = 8
+#: Pixels added around the moving objects' box for the holdout render (the pixel filter's
+#: reach, and one the border's own edge is not trusted with).
+MOTION_BORDER_PAD = 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,6 +260,7 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
                        varying=session.varying_result,
                        log_doppler=session.log_doppler_result,
+                       moving=session.moving_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=n, frame=frame, engine=engine, method=method,
                        residual=residual,
@@ -293,6 +297,7 @@ class CaptureSession:
         self.varying_result = None  # (direct colour, Y·lnT) after split(keep_varying=True)
         self.motion = None  # MotionCapture when some object moves (:mod:`.moving`)
         self.log_doppler_result = None  # (H, W, 2) moving objects' ln D_e·mask, mask (split)
+        self.moving_result = None  # {basis temperature: the moving objects' part}, split()
         try:
             old_frame, old_sub = scene.frame_current, scene.frame_subframe
             changes.push(lambda: scene.frame_set(old_frame, subframe=old_sub))
@@ -324,6 +329,7 @@ class CaptureSession:
                                     f"{'...' if len(lamps) > 5 else ''} lands in the default "
                                     f"basis {basis_name(default)}")
             self.temps = temps
+            self.pass_temps = list(temps)  # the light groups' (Cycles) order of the passes
 
             src_cam = scene.camera.data if scene.camera.type == "CAMERA" else None
             cam_data = self.cam_data = bpy.data.cameras.new(_CAMERA_NAME)
@@ -401,6 +407,8 @@ class CaptureSession:
             if r == 0 and self.motion is not None:
                 part = self._render_passes(path, names + self.motion.aov_names)
                 part, log_d = part[..., :-2], part[..., -2:].copy()
+                static = self._render_static(path, part[..., :3 * self.rgb_passes],
+                                             log_d[..., 1])
             else:
                 part = self._render_passes(path, names)
             if img is None:
@@ -413,9 +421,44 @@ class CaptureSession:
             img = self._render_eevee_mixed(path, img)
         if self.varying is not None and self.engine == "CYCLES":
             img = self._render_varying_direct(path, img)
-        if log_d is not None:  # the last two channels, whatever the passes before them
-            img = np.concatenate([img, log_d], axis=-1)
+        if log_d is not None:  # the last channels, whatever the passes before them
+            img = np.concatenate([img, static, log_d], axis=-1)
         return img
+
+    @property
+    def rgb_passes(self):
+        """How many of :attr:`names` (first) are colour passes: all of Cycles' (Combined and
+        the light groups), Eevee's Combined, Emission and Environment (its masks are values)."""
+        return len(self.names) if self.engine == "CYCLES" else 3
+
+    def _render_static(self, path, full, cover):
+        """The view's colour passes without the moving objects seen directly: rendered again
+        with them as holdouts, only inside the box around what they cover (``cover``, their
+        coverage AOV; a border render, whose pixels equal the full render's sample for sample
+        where no moving object is seen), the rest taken from ``full``."""
+        static = full.copy()
+        rows, cols = np.nonzero(cover > 1e-6)
+        if not len(rows):
+            return static
+        h, w = cover.shape
+        pad = MOTION_BORDER_PAD
+        r0, r1 = max(0, rows.min() - pad), min(h, rows.max() + pad + 1)
+        c0, c1 = max(0, cols.min() - pad), min(w, cols.max() + pad + 1)
+        r = self.scene.render
+        with scene_state.Changes() as changes:
+            for ob in self.motion.holdout_objects():
+                changes.set(ob, "is_holdout", True)
+            changes.set(r, "use_border", True)
+            changes.set(r, "use_crop_to_border", False)
+            # Blender's border counts from the bottom-left, in fractions of the image
+            for key, value in (("border_min_x", c0 / w), ("border_max_x", c1 / w),
+                               ("border_min_y", (h - r1) / h), ("border_max_y", (h - r0) / h)):
+                changes.set(r, key, value)
+            part = self._render_passes(path, self.names[:self.rgb_passes], "motion_render")
+        # the border's own edge pixels are trusted no more than the full render's
+        inner = (slice(r0 + 1, r1 - 1), slice(c0 + 1, c1 - 1))
+        static[inner] = part[inner]
+        return static
 
     def _render_passes(self, path, names, extra_timing=None):
         """Render the view into ``path``, read its passes ``names`` (:func:`read_passes`) and
@@ -481,9 +524,12 @@ class CaptureSession:
         says so).  Call it once per session.
         """
         t0 = time.perf_counter()
+        static = None
         if self.motion is not None:
             self.log_doppler_result = np.ascontiguousarray(stack[..., -2:], dtype=np.float32)
-            stack = stack[..., :-2]
+            n = 3 * self.rgb_passes
+            full, static = stack[..., :n], stack[..., -2 - n:-2]
+            stack = stack[..., :-2 - n]
         combined = stack[..., 0:3]
         temps = self.temps
         var = self.varying
@@ -527,8 +573,50 @@ class CaptureSession:
         if var is not None:
             basis = self._place_varying(combined, basis, bounce, direct, weighted,
                                         keep_varying)
+        if static is not None:
+            basis = self._split_motion(full, static, basis)
         self.timings["split"] = time.perf_counter() - t0
         return combined, basis, residual
+
+    def _split_motion(self, full, static, basis):
+        """Each basis's light from the moving objects seen directly, out of ``basis`` into
+        :attr:`moving_result` (``{temperature: part}``; the bases keep the rest).
+
+        ``full`` and ``static`` are the views' colour passes with and without the moving
+        objects seen directly (:meth:`_render_static`).  A basis takes the moving share of its
+        own pass, channel by channel: its light group's in Cycles (Combined's for a basis the
+        split added), in Eevee the Emission pass's for the emitters' bases, the Environment's
+        for the World's; the default basis (Eevee's remainder) what the moving share of
+        Combined leaves.
+        """
+        def share(k):
+            f, s = full[..., 3 * k:3 * k + 3], static[..., 3 * k:3 * k + 3]
+            ok = np.abs(f) > 1e-12
+            return np.where(ok, np.clip((f - s) / np.where(ok, f, 1.0), 0.0, 1.0), 0.0)
+
+        moving = {}
+        temps = list(self.temps)
+        if self.engine == "CYCLES":
+            for j, t in enumerate(temps):
+                k = 1 + self.pass_temps.index(t) if t in self.pass_temps else 0
+                moving[t] = basis[j] * share(k)
+        else:
+            world = self.plan.world_temperature
+            for j, t in enumerate(temps):
+                if t != self.default:
+                    moving[t] = basis[j] * share(2 if t == world else 1)
+            if self.default in temps:
+                j = temps.index(self.default)
+                rest = full[..., 0:3] * share(0) - sum(moving.values(), np.zeros_like(basis[j]))
+                moving[self.default] = np.clip(rest, np.minimum(basis[j], 0.0),
+                                               np.maximum(basis[j], 0.0))
+        out = []
+        for j, t in enumerate(temps):
+            out.append((basis[j] - moving[t]).astype(np.float32))
+        peak = max(float(np.abs(b).max()) for b in basis) or 1.0
+        self.moving_result = {t: m.astype(np.float32) for t, m in moving.items()
+                              if float(np.abs(m).max()) > 1e-7 * peak}
+        return out
 
     def _place_varying(self, combined, basis, bounce, direct, weighted, keep_varying):
         """Bounced light (the unbinned group, then the bins) to bases; the direct light kept
@@ -642,15 +730,16 @@ def capture_steps(scene, *, frame=None, face_size, margin=1, engine=None, sample
                 combined, basis, residual = session.split(stack, keep_varying=True)
                 timings["split"] = session.timings["split"]
                 result = (session.temps, session.default, session.warnings, session.plan,
-                          session.varying_result, session.log_doppler_result)
+                          session.varying_result, session.log_doppler_result,
+                          session.moving_result)
         finally:
             session.close()
         if result is None:
             yield k + 1
-    temps, default, warnings, plan, varying_result, log_doppler = result
+    temps, default, warnings, plan, varying_result, log_doppler, moving_parts = result
     timings["total"] = time.perf_counter() - t_start
     return RadianceMap(temperatures=temps, basis=basis, combined=combined,
-                       varying=varying_result, log_doppler=log_doppler,
+                       varying=varying_result, log_doppler=log_doppler, moving=moving_parts,
                        default_temperature=default, observer=observer, face_size=n,
                        frame=frame, engine=engine, method="cube", residual=residual,
                        info=dict(timings=timings, warnings=warnings, plan=plan,

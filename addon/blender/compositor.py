@@ -25,13 +25,17 @@ from ..core.files import atomic_write
 from ..core.radiance_map import LAYER
 from ...node_groups import images as node_images
 from ...node_groups import lens
+from ...node_groups.panels import moving_part_socket
+from ...node_groups.terms import MOVING_RGB_MENU
 from ...node_groups.toolkit import set_inputs
 from . import camera_bridge, compat
 from .quiet import quiet_blender
 from .scene_state import Changes, set_image_format
 
 __all__ = ["Compositor", "KeptLens", "lens_compositor", "rgb_basis", "feed_rgb_table",
-           "feed_varying", "feed_planck_table", "feed_log_doppler", "write_composite"]
+           "feed_varying", "feed_planck_table", "feed_log_doppler", "feed_moving_parts",
+           "follow_rgb_model",
+           "write_composite"]
 
 
 class Compositor:
@@ -116,7 +120,7 @@ class Compositor:
         dict
             :func:`write_composite`'s timings.
         """
-        set_inputs(self.node, values)
+        set_inputs(self.node, follow_rgb_model(self.node, values))
         self.show(socket)
         return self.write(scene, output, overlay_text)
 
@@ -172,6 +176,22 @@ def feed_log_doppler(comp, log_doppler, prefix):
                     np.concatenate([ld[..., :2], np.zeros_like(ld[..., :1])], axis=-1))
 
 
+def follow_rgb_model(node, values):
+    """``values`` with the moving part's *Moving RGB Model* set as *RGB Model* where the
+    group ``node`` has one (:data:`...node_groups.terms.MOVING_RGB_MENU`)."""
+    if "RGB Model" in values and MOVING_RGB_MENU in node.inputs:
+        return {**values, MOVING_RGB_MENU: values["RGB Model"]}
+    return values
+
+
+def feed_moving_parts(comp, temperatures, names, parts, prefix):
+    """Feed each basis's moving part (``parts``: ``{temperature: (H, W, 3)}``) to its
+    ``"<basis name> Moving"`` input, as the image ``<prefix> <basis name> Moving``."""
+    for t, m in parts.items():
+        socket = moving_part_socket(names[list(temperatures).index(t)])
+        comp.feed_array(socket, f"{prefix} {socket}", m)
+
+
 @dataclass(frozen=True)
 class KeptLens:
     """A lens compositor that stays in the file (Set Up Relativistic Compositor's), for
@@ -200,10 +220,13 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
     basis = rgb_basis(rgb)
     varying = getattr(rmap, "varying", None)
     log_doppler = getattr(rmap, "log_doppler", None)
+    parts = getattr(rmap, "moving", None) or {}
+    moving_bases = [rmap.temperatures.index(t) for t in parts]
     group_name = {} if kept is None else {"name": kept.group_name}
     comp = Compositor(name, lambda: lens.build_lens_group(
         len(names), **group_name, basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
-        rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None),
+        rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None,
+        moving_bases=moving_bases),
         node_name=None if kept is None else kept.node_name)
     suffix = "" if kept is None else f" ({kept.scene_name})"
     pack = kept is not None
@@ -235,8 +258,13 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
                               label="Starbow Planck Table")
         if log_doppler is not None and kept is None:
             feed_log_doppler(comp, log_doppler, "Starbow Map")
+            feed_moving_parts(comp, rmap.temperatures, names, parts, "Starbow Map")
         elif log_doppler is not None:
             _link_pass(comp, src, "MotionLogD", "Motion Log D", kept.map_path)
+            for t, pass_name in zip(parts, rmap.moving_names()):
+                _link_pass(comp, src, pass_name,
+                           moving_part_socket(names[rmap.temperatures.index(t)]),
+                           kept.map_path)
     except BaseException:
         comp.remove()
         raise

@@ -54,7 +54,7 @@ from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.files import atomic_write, map_file_name, map_file_prefix
 from . import cache, camera_bridge, compat
-from .compositor import KeptLens, lens_compositor
+from .compositor import KeptLens, follow_rgb_model, lens_compositor
 from .frame import build_lut, rgb_choice
 from .pipeline import bake_current_frame, describe_map
 from .progress import Progress
@@ -411,7 +411,7 @@ def build_compositor(scene, cam, rmap, map_path, warnings=None):
         for node in tree.nodes:  # the map, canvas, LUT and table images
             if getattr(node, "image", None) is not None:
                 node.image[PART_TAG] = scene.name
-        lens.set_lens_inputs(comp.node, values)
+        lens.set_lens_inputs(comp.node, follow_rgb_model(comp.node, values))
         add_drivers(comp.node, cam, s.velocity_mode, model, scene)
     except Exception:
         comp.remove()

@@ -60,7 +60,8 @@ from ..core import optics
 from ..core.errors import StarbowError
 from ..core.settings import FrameResult
 from . import capture, compat, scene_analysis, scene_state
-from .compositor import Compositor, feed_log_doppler, feed_rgb_table, feed_varying, rgb_basis
+from .compositor import (Compositor, feed_log_doppler, feed_moving_parts, feed_rgb_table,
+                         feed_varying, rgb_basis)
 from . import frame
 from .frame import black_frame_warning, capture_defaults, resolve_engine
 from .quiet import captured_output, quiet_blender
@@ -373,20 +374,23 @@ def render_passes(ctx, settings, progress=None):
     timings = {k: timings.get(k, 0.0) for k in ("setup", "compile", "render", "read", "split")}
     return dict(temperatures=temps, basis=basis, combined=combined.astype(np.float32),
                 residual=residual, warnings=list(session.warnings), timings=timings,
-                varying=session.varying_result, log_doppler=session.log_doppler_result)
+                varying=session.varying_result, log_doppler=session.log_doppler_result,
+                moving=session.moving_result or {})
 
 
 def doppler_compositor(scene, temperatures, basis, lut, rgb=None, varying=None,
-                       log_doppler=None):
+                       log_doppler=None, moving=None):
     """A temporary compositor running "Starbow Doppler" on the rendered channels ``basis``
     (with ``rgb``, a :class:`.frame.RGBChoice` of the spectral model: its table too; with
     ``varying = (colour, Y·lnT)``, light with a driven Blackbody temperature; with
-    ``log_doppler``, the ln D_e of moving objects, :mod:`.moving`)."""
+    ``log_doppler``, the ln D_e of moving objects, :mod:`.moving`, and ``moving``, their
+    part of each basis, ``{temperature: (H, W, 3)}``)."""
     names = [scene_analysis.basis_name(t) for t in temperatures]
     rgb_j = rgb_basis(rgb)
     comp = Compositor("Starbow Direct Frame", lambda: doppler.build_doppler_group(
         len(names), basis_names=names, cross_terms=list(lut.flagged.any(axis=1)),
-        rgb_basis=rgb_j, varying=varying is not None, moving=log_doppler is not None))
+        rgb_basis=rgb_j, varying=varying is not None, moving=log_doppler is not None,
+        moving_bases=[list(temperatures).index(t) for t in (moving or {})]))
     try:
         for name, c in zip(names, basis):
             comp.feed_array(name, f"Starbow Direct {name}", c)
@@ -394,6 +398,7 @@ def doppler_compositor(scene, temperatures, basis, lut, rgb=None, varying=None,
             feed_varying(comp, varying, "Starbow Direct")
         if log_doppler is not None:
             feed_log_doppler(comp, log_doppler, "Starbow Direct")
+            feed_moving_parts(comp, temperatures, names, moving or {}, "Starbow Direct")
         comp.feed("LUT", comp.own(node_images.new_lut_image(lut, "Starbow Direct LUT",
                                                             pack=False)))
         if rgb_j is not None:
@@ -433,7 +438,8 @@ def render(ctx, output, settings, progress=None):
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
     comp = doppler_compositor(ctx.scene, passes["temperatures"], passes["basis"], lut, rgb,
-                              passes.get("varying"), passes.get("log_doppler"))
+                              passes.get("varying"), passes.get("log_doppler"),
+                              passes.get("moving"))
     try:
         try:
             times = comp.render(ctx.scene, doppler.doppler_inputs(

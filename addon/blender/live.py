@@ -51,7 +51,7 @@ from bpy_extras import anim_utils
 
 from ..core.errors import StarbowError, first_line
 from ..core.files import map_file_name
-from ..core.radiance_map import RadianceMap
+from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from ..core.settings import FrameSettings
 from . import cache, camera_bridge, capture, compat, moving, props, scene_state
 from .compositor_setup import (PART_TAG, TAG, bake_motion_velocity, build_compositor,
@@ -112,7 +112,9 @@ class Want:
                     tuple(round(float(x), POSITION_DIGITS) for x in observer),
                     self.face_size, self.samples, engine, self.default_t, _STATE["edits"],
                     *((moved,) if moved else ()))
-        self.digest = hashlib.sha256(repr(self.key).encode()).hexdigest()
+        # the file name: the key, and what makes an older Starbow's file of it another map
+        self.digest = hashlib.sha256(repr((self.key, STARBOW_VERSION, FORMAT_VERSION))
+                                     .encode()).hexdigest()
 
     def describe(self):
         return f"{self.face_size}-px faces, {self.samples} sample(s)"

@@ -16,8 +16,8 @@ world-frame β (docs/physics.md, "Objects that move"; the physics is
 * **Colour**: every material of a moving object writes two value AOVs at the first camera
   hit: :data:`LOG_DOPPLER_AOV` = ``ln D_e = ln γ_e + ln(1 − β_e·I)``, ``I`` the shading
   point's *Incoming* vector (the photon's direction toward the camera, in S), and
-  :data:`MASK_AOV` = 1, with β_e and ln γ_e read from temporary object properties (so a
-  material shared with objects at rest writes 0 for those).  An object without a material gets
+  :data:`MASK_AOV` = 1, with β_e, ln γ_e and that 1 read from temporary object properties (so
+  a material shared with objects at rest writes 0 for those, both AOVs).  An object without a material gets
   a temporary grey diffuse one (Blender's default look) for the same reason.  The pixel filter
   averages both over the pixel, so their ratio is the mean ``ln D_e`` of the moving objects in
   the pixel, antialiased edges included; the map keeps both (and resampling averages them
@@ -57,6 +57,7 @@ MASK_AOV = "starbow_mmask"
 #: Temporary object properties read by the materials' AOV nodes.
 BETA_PROP = "starbow_motion_beta"
 LOG_GAMMA_PROP = "starbow_motion_log_gamma"
+MASK_PROP = "starbow_motion_mask"
 #: Object types the motion modifier applies to.
 MOVABLE_TYPES = ("MESH", "CURVE", "SURFACE", "FONT", "CURVES", "POINTCLOUD")
 #: The most faces the subdivision of all moving objects may make together.
@@ -267,6 +268,11 @@ class MotionCapture:
                             f"{'it is' if len(names) == 1 else 'they are'} shown where "
                             "it is at the frame's time, without its own Doppler shift")
 
+    def holdout_objects(self):
+        """The objects that show moving geometry: the moved ones and the capture's temporary
+        stand-ins for them (which copy their custom properties, :data:`BETA_PROP` included)."""
+        return [ob for ob in self.scene.objects if BETA_PROP in ob.keys()]
+
     # -- set-up pieces -------------------------------------------------------------------------
     def _add_aov(self, wanted):
         vl = self.vl
@@ -327,7 +333,8 @@ class MotionCapture:
             compat.set_modifier_input(mod, key, value)
 
     def _tag(self, ob, m):
-        for key, value in ((BETA_PROP, list(m.beta)), (LOG_GAMMA_PROP, math.log(m.gamma))):
+        for key, value in ((BETA_PROP, list(m.beta)), (LOG_GAMMA_PROP, math.log(m.gamma)),
+                           (MASK_PROP, 1.0)):
             had = key in ob.keys()
             old = ob[key] if had else None
             ob[key] = value
@@ -399,7 +406,8 @@ class MotionCapture:
         nt.links.new(add.outputs[0], aov.inputs["Value"])
         mask = new("ShaderNodeOutputAOV")
         mask.aov_name = self.aov_names[1]
-        mask.inputs["Value"].default_value = 1.0
+        moves = new("ShaderNodeAttribute", attribute_type="OBJECT", attribute_name=MASK_PROP)
+        nt.links.new(moves.outputs["Fac"], mask.inputs["Value"])
 
         def remove(nt=nt, names=tuple(nodes)):
             for name in names:

@@ -24,7 +24,11 @@ Channels use Blender's multilayer naming ``<layer>.<pass>.<channel>`` with the l
   objects seen directly: ``R`` their ln D_e weighted by their coverage of the pixel, ``G`` that
   coverage (0 where nothing moves), so that ``R/G`` is their mean ln D_e (the emitter's Doppler
   factor, which multiplies the observer's along each ray); ``B`` is 0 (Blender's Image node
-  reads three-channel passes, not two-channel ones).
+  reads three-channel passes, not two-channel ones);
+* with ``MotionLogD``, ``Starbow.M<kelvin>.R/G/B`` for each basis with light from the moving
+  objects seen directly: that part of the basis (the ``T<kelvin>`` pass holds the rest), so
+  that the lens can shift it by the objects' Doppler factor too, and only it.
+  ``combined = Σ_j c_j + Σ_j m_j + varying``.
 
 Header attributes (all written, all checked by :meth:`RadianceMap.load`):
 
@@ -46,6 +50,8 @@ Header attributes (all written, all checked by :meth:`RadianceMap.load`):
                                                  (optional)
 ``starbow/moving``                  int          1 when the MotionLogD pass is present
                                                  (optional)
+``starbow/moving_bases``            floatvector  the temperatures with an ``M<kelvin>`` pass
+                                                 (optional)
 ==================================  ===========  =============================================
 
 ``starbow/extra/*`` attributes (e.g. the cache key) pass through to ``info['attributes']``.
@@ -60,9 +66,11 @@ import numpy as np
 
 from . import exr
 
-__all__ = ["RadianceMap", "FORMAT_VERSION", "STARBOW_VERSION", "LAYER", "basis_channel"]
+__all__ = ["RadianceMap", "FORMAT_VERSION", "STARBOW_VERSION", "LAYER", "basis_channel",
+           "moving_channel"]
 
-FORMAT_VERSION = 1
+#: 2: the moving objects' passes (``MotionLogD``, ``M<kelvin>``); 1 had none.
+FORMAT_VERSION = 2
 LAYER = "Starbow"
 
 
@@ -84,6 +92,11 @@ STARBOW_VERSION = _read_version()
 def basis_channel(temperature):
     """Pass name of a basis temperature: ``'T5900'``."""
     return f"T{int(round(float(temperature)))}"
+
+
+def moving_channel(temperature):
+    """Pass name of a basis's moving part: ``'M5900'``."""
+    return f"M{int(round(float(temperature)))}"
 
 
 @dataclass(eq=False)
@@ -123,6 +136,9 @@ class RadianceMap:
         ``(H, W, 2)``: the moving objects seen directly: their ln D_e weighted by their
         coverage of each pixel, and that coverage (:mod:`.moving`); None for a scene where
         nothing moves.
+    moving : dict, optional
+        ``{temperature: (H, W, 3)}``: the part of a basis that comes from the moving objects
+        seen directly (the basis image holds the rest); part of the sum.
     """
 
     temperatures: tuple
@@ -139,6 +155,7 @@ class RadianceMap:
     info: dict = field(default_factory=dict)
     varying: tuple = None
     log_doppler: np.ndarray = None
+    moving: dict = None
 
     def __post_init__(self):
         temps = tuple(float(round(float(t))) for t in self.temperatures)
@@ -170,6 +187,20 @@ class RadianceMap:
                 raise ValueError(f"log_doppler has shape {ld.shape}, expected "
                                  f"{shape[:2] + (2,)}")
             self.log_doppler = ld
+        if self.moving:
+            parts = {}
+            for t, m in self.moving.items():
+                t = float(round(float(t)))
+                if t not in temps:
+                    raise ValueError(f"moving part at {t:g} K, which is not a basis")
+                m = np.ascontiguousarray(m, dtype=np.float32)
+                if m.shape != shape:
+                    raise ValueError(f"moving part {basis_channel(t)} has shape {m.shape}, "
+                                     f"expected {shape}")
+                parts[t] = m
+            self.moving = {t: parts[t] for t in temps if t in parts}
+        else:
+            self.moving = None
         self.default_temperature = float(round(float(self.default_temperature)))
         self.observer = tuple(float(x) for x in self.observer)
         if len(self.observer) != 3:
@@ -191,6 +222,10 @@ class RadianceMap:
         """Basis pass names (``'T5900'``...) in the order of :attr:`temperatures`."""
         return [basis_channel(t) for t in self.temperatures]
 
+    def moving_names(self):
+        """Pass names of the moving parts (``'M5900'``...), in basis order."""
+        return [moving_channel(t) for t in (self.moving or {})]
+
     def basis_for(self, temperature):
         """The basis image of one temperature (KeyError if the map has no such basis)."""
         t = float(round(float(temperature)))
@@ -204,6 +239,8 @@ class RadianceMap:
         out = np.zeros_like(self.combined)
         for b in self.basis:
             out += b
+        for m in (self.moving or {}).values():
+            out += m
         if self.varying is not None:
             out += self.varying[0]
         return out
@@ -227,6 +264,8 @@ class RadianceMap:
             out["starbow/varying"] = 1
         if self.log_doppler is not None:
             out["starbow/moving"] = 1
+        if self.moving:
+            out["starbow/moving_bases"] = exr.Attribute("floatvector", list(self.moving))
         warnings = [str(w) for w in self.info.get("warnings", ())]
         if warnings:
             out["starbow/warnings"] = exr.Attribute("stringvector", warnings)
@@ -248,6 +287,8 @@ class RadianceMap:
             ld = self.log_doppler
             passes[f"{LAYER}.MotionLogD"] = np.concatenate([ld, np.zeros_like(ld[..., :1])],
                                                            axis=-1)
+        for t, m in (self.moving or {}).items():
+            passes[f"{LAYER}.{moving_channel(t)}"] = m
         attrs = self.attributes()
         for k, v in (attributes or {}).items():
             if k in attrs:
@@ -297,6 +338,8 @@ class RadianceMap:
                 varying = (passes[f"{LAYER}.Varying"][..., :3], passes[f"{LAYER}.VaryingLogT"])
             log_doppler = (passes[f"{LAYER}.MotionLogD"][..., :2]
                            if attrs.get("starbow/moving") else None)
+            moving = {t: passes[f"{LAYER}.{moving_channel(t)}"][..., :3]
+                      for t in list(attrs.get("starbow/moving_bases") or [])}
         except KeyError as exc:
             raise ValueError(f"{path}: Starbow radiance map without the pass {exc.args[0]!r}") \
                 from None
@@ -309,7 +352,7 @@ class RadianceMap:
                        method=attrs.get("starbow/method", "cube"),
                        residual=attrs.get("starbow/residual", 0.0),
                        version=attrs.get("starbow/version", "unknown"), varying=varying,
-                       log_doppler=log_doppler,
+                       log_doppler=log_doppler, moving=moving,
                        info={"path": path, "attributes": extra,
                              "warnings": list(attrs.get("starbow/warnings", []))})
         except ValueError as exc:
