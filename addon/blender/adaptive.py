@@ -159,6 +159,7 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
                        varying=session.varying_result,
                        log_doppler=session.log_doppler_result,
+                       moving=session.moving_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=max(1, plan.map.height // 2), frame=frame, engine=engine,
                        method="adaptive", residual=residual,
@@ -181,7 +182,8 @@ def cached_adaptive_capture(scene, plan, *, frame=None, engine=None, samples=Non
                                       samples)
     args = dict(frame=frame, face_size=max(2, plan.map.height // 2), margin=1, engine=engine,
                 samples=samples, method="cube", default_temperature=default_temperature,
-                view_layer=view_layer, extra=plan_key(plan))
+                view_layer=view_layer, extra=plan_key(plan),
+                beta=tuple(float(b) for b in plan.beta))
 
     def make():
         return capture_adaptive_map(scene, plan, frame=frame, engine=engine, samples=samples,

@@ -54,7 +54,7 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
             rmap = cache.cached_capture(
                 scene, frame=frame, face_size=n, engine=engine, samples=samples,
                 method=settings.capture_method, default_temperature=default_t,
-                cache_dir=settings.cache_dir, progress=progress)
+                cache_dir=settings.cache_dir, progress=progress, beta=beta)
     except ValueError as e:
         raise StarbowError(str(e)) from None
     except RuntimeError as e:
@@ -148,7 +148,7 @@ def _render_cubemap(ctx, output, settings, progress):
     t0 = time.perf_counter()
     rmap, extra_inputs = capture_map(ctx, settings, progress)
     t1 = time.perf_counter()
-    lut = frame.build_lut(rmap.temperatures, movers=ctx.movers)
+    lut = frame.build_lut(rmap.temperatures, rmap.log_doppler)
     rgb = frame.rgb_choice(ctx.rgb_model, rmap.temperatures, rmap.default_temperature)
     t2 = time.perf_counter()
     if progress:

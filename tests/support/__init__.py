@@ -16,6 +16,8 @@ module                    what it holds
 :mod:`.colour_refs`       the independent colour references (colour-science, Planck's law)
 :mod:`.scenes`            bpy scene builders of the capture tests (emitters, the world field)
 :mod:`.spectral_scenes`   bpy scenes around the camera of the spectral tests (lava, Eevee mix)
+:mod:`.moving_sphere`     the analytic image of a sphere moving past a camera (numpy)
+:mod:`.moving_scenes`     the moving-object tests' scene and render (bpy)
 :mod:`.compositor_harness` a compositor-only scene to evaluate node groups (bpy)
 :mod:`.farm`              a local Dask cluster (a scheduler and worker processes)
 :mod:`.marking`           which test modules need Blender (read from their imports)
