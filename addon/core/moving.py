@@ -364,10 +364,14 @@ def view_pixel_angle(camera, beta=(0.0, 0.0, 0.0)):
     """The smallest angle one output pixel spans in the scene's frame S over the view (radians):
     the angle a flat face may stray by before it shows (:func:`refinement_level`).
 
-    An output pixel spans ``fov/W`` in the observer's frame at the view's centre (perspective;
-    ``2π/W`` equirectangular); the aberration magnifies the rest-frame sky by the Doppler factor
-    D (the local scale of the aberration map), so in S it spans that over D, smallest where D is
-    largest.  The largest D is found on a grid of at most 32 columns of the view's rays.
+    A perspective pixel spans ``s/(1 + r²)`` radially at the point ``r`` of the image plane
+    z = −1 (``s`` the plane's pixel size: :meth:`CameraModel.plane_params`), least at the
+    corner farthest from the axis; an equirectangular one ``2π/W`` (less toward the poles in
+    longitude, where a face's position changes less: the latitude step is taken).  The
+    aberration magnifies the rest-frame sky by the Doppler factor D (the local scale of the
+    aberration map), so in S a pixel spans that over D: the result is the smallest pixel over
+    the largest D of the view (found on a grid of at most 32 columns of its rays), a bound
+    that holds everywhere.
 
     Parameters
     ----------
@@ -379,8 +383,8 @@ def view_pixel_angle(camera, beta=(0.0, 0.0, 0.0)):
     --------
     >>> from starbow.addon.core.camera import CameraModel
     >>> cam = CameraModel(width=64, height=48, lens=18.0, sensor_width=36.0)
-    >>> view_pixel_angle(cam) * 64  # the centre pixel: the plane's width 2 tan 45° over W
-    2.0
+    >>> round(view_pixel_angle(cam) * 64, 6)  # the plane's 2 tan 45° over W, at r² = 1.5625
+    0.780488
     >>> view_pixel_angle(cam, (0.9, 0, 0)) < view_pixel_angle(cam) / 2  # magnified abeam
     True
     """
@@ -388,10 +392,13 @@ def view_pixel_angle(camera, beta=(0.0, 0.0, 0.0)):
 
     w = camera.width
     if camera.projection == "EQUIRECT":
-        delta = 2.0 * math.pi / w
+        delta = math.pi / camera.height
     else:
-        sx, _, ox, _ = camera.plane_params()
-        delta = abs(float(sx))  # plane units per pixel at z = -1: the centre pixel's angle
+        sx, sy, ox, oy = camera.plane_params()
+        xs = (ox, ox + w * sx)
+        ys = (oy, oy + camera.height * sy)
+        r2 = max(x * x + y * y for x in xs for y in ys)
+        delta = min(abs(float(sx)), abs(float(sy))) / (1.0 + r2)
     if not any(beta):
         return delta
     cw = min(w, 32)
