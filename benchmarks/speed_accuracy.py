@@ -287,8 +287,10 @@ class Bench:
             cache_dir=os.path.join(self.workdir, "cache"), overlay=False)
         saved_build = frame_mod.build_lut
         if lut_size:
-            frame_mod.build_lut = lambda temps: lut_mod.build_lut(
-                temps, working_space=frame_mod.working_space(), size=int(lut_size))
+            def sized_lut(temps, log_doppler=None):  # the scene has no moving object
+                return lut_mod.build_lut(
+                    temps, working_space=frame_mod.working_space(), size=int(lut_size))
+            frame_mod.build_lut = sized_lut
         reset_peak()
         rss0 = _status_kb("VmRSS") / 1024.0
         try:
