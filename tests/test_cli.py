@@ -23,8 +23,11 @@ def assert_clean_failure(p, pattern, out_dir):
 
 
 @pytest.mark.parametrize("velocity, pattern", [
-    (("0", "0", "1"), "below 1"),
-    (("0.8", "0.8", "0"), "below 1"),
+    (("0", "0", "1"), "|velocity| = 1 is above the limit 0.9999"),
+    (("0.8", "0.8", "0"), "|velocity| = 1.131 is above the limit 0.9999"),
+    (("-1e-1", "0", "0.9949"), "|velocity| = 0.99991 is above the limit 0.9999"),
+    (("-1E-1", "-0", "-.5e+1"), "|velocity| = 5.001 is above the limit 0.9999"),
+    (("0", "-inf", "0"), "finite"),
     (("0", "nan", "0"), "finite"),
     (("0", "inf", "0"), "finite"),
 ])
@@ -32,6 +35,15 @@ def test_bad_velocity(scenes, tmp_path, velocity, pattern):
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
                 "--velocity", *velocity)
     assert_clean_failure(p, pattern, tmp_path)
+
+
+@pytest.mark.parametrize("exposure", ["128", "-1e308", "1e39", "-127"])
+def test_exposures_a_32_bit_float_cannot_hold_are_refused(scenes, tmp_path, exposure):
+    # 2^128 is inf in the compositor's floats (NaN and inf pixels in an .exr); a negative
+    # number in exponent notation is a value, not an option.
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.exr",
+                "--exposure", exposure)
+    assert_clean_failure(p, "-126 to 127 stops", tmp_path)
 
 
 def test_missing_and_bad_blend(tmp_path):
@@ -134,7 +146,7 @@ def test_speeds_beyond_the_lut_are_refused(scenes, tmp_path):
     # 0.9999 < |β| < 1 is physical, but the Doppler table ends at 0.9999: refuse, never clamp.
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.png",
                 "--velocity", "0", "0", "0.99995")
-    assert_clean_failure(p, "0.9999", tmp_path)
+    assert_clean_failure(p, "|velocity| = 0.99995 is above the limit 0.9999", tmp_path)
 
 
 @pytest.mark.usefixtures("bpy")

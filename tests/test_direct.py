@@ -382,7 +382,7 @@ def test_bad_input(tmp_path):
     sc = new_scene()
     direction_world(sc)
     add_camera(sc)
-    with pytest.raises(StarbowError, match="below 1"):
+    with pytest.raises(StarbowError, match="above the limit 0.9999"):
         pipeline.render_frame(sc, 1, str(tmp_path / "o.png"),
                               pipeline.FrameSettings(method="direct", velocity=(0.0, 1.0, 0.0)))
     with pytest.raises(StarbowError, match=r"\.png or \.exr"):

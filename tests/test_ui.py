@@ -156,8 +156,11 @@ def draw():
 s.velocity_mode = "WORLD"
 s.velocity = (0.0, 0.6, 0.0)
 r["panel_06"] = draw()
-s.velocity = (0.9, 0.9, 0.0)  # each component allowed, |β| = 1.27: limited radially
+s.velocity = (0.9, 0.9, 0.0)  # each component allowed, |β| = 1.27, set directly: refused
+r["panel_refused"] = draw()
+cam.keyframe_insert("starbow.velocity", frame=1)  # keyed: limited radially, with a warning
 r["panel_limited"] = draw()
+cam.animation_data_clear()
 
 # Bake: a map of the current frame in //starbow_cache/, then the same map again.
 s.velocity = (0.0, 0.5, 0.0)
@@ -173,9 +176,14 @@ r["maps"] = maps
 m = RadianceMap.load(os.path.join(folder, maps[0]))
 r["map"] = [m.frame, m.face_size, list(m.temperatures)]
 
-# A render whose velocity had to be limited says so.
+# A render whose velocity was set above the limit is refused (nothing written); one whose
+# keyed velocity had to be limited says so.
 s.velocity = (0.9, 0.9, 0.0)
 scene.render.filepath = os.path.join(out, "lim_####")
+print("RENDER REFUSED", flush=True)
+r["render_refused"] = op_error(bpy.ops.starbow.render_image)
+r["files_refused"] = sorted(os.listdir(out))
+cam.keyframe_insert("starbow.velocity", frame=1)
 print("RENDER LIMITED", flush=True)
 r["render_limited"] = sorted(bpy.ops.starbow.render_image())
 print("RENDER END", flush=True)
@@ -193,9 +201,14 @@ def test_panel_bake_and_the_limited_velocity_warning(scenes, tmp_path):
     # The panel: |β| and γ for the current frame, and the warning only when limited.
     assert ["|β| = 0.600000   γ = 1.2500", "NONE"] in r["panel_06"]
     assert not any("Limited" in t for t, _ in r["panel_06"])
+    # Set directly above the limit: the one message, no |β| line; keyed: limited, and said.
+    refused = "'Camera': |velocity| = 1.273 is above the limit 0.9999"
+    assert [refused, "ERROR"] in r["panel_refused"], r["panel_refused"]
+    assert not any(t.startswith("|β|") for t, _ in r["panel_refused"])
     g = 1 / math.sqrt((1 - 0.9999) * (1 + 0.9999))
     assert [f"|β| = 0.999900   γ = {g:.4f}", "NONE"] in r["panel_limited"]
-    assert ["Limited to |β| = 0.9999 at this frame", "ERROR"] in r["panel_limited"]
+    assert ["At this frame the keyed velocity reaches c; limited to |β| = 0.9999",
+            "ERROR"] in r["panel_limited"]
     # Bake: the map of frame 1 at the panel's face size, cached next to the .blend; the
     # second bake reuses it.
     assert r["bake"] == ["FINISHED"] and r["bake_again"] == ["FINISHED"]
@@ -208,10 +221,14 @@ def test_panel_bake_and_the_limited_velocity_warning(scenes, tmp_path):
     second = text[text.index("BAKE 2"):text.index("BAKE END")]
     assert "Baked frame 1:" in first and "(cached)" not in first, first
     assert "Baked frame 1:" in second and "(cached)" in second, second
-    # The render: written, with the warning that the keyed velocity was limited.
+    # The renders: refused with the one message and no file; written with the warning that
+    # the keyed velocity was limited.
+    assert [m.strip() for m in r["render_refused"]] == [f"Error: {refused}", "raised"]
+    assert r["files_refused"] == []
     assert r["render_limited"] == ["FINISHED"] and r["files"] == ["lim_0001.exr"]
     rendered = text[text.index("RENDER LIMITED"):text.index("RENDER END")]
-    assert "the keyed velocity reaches c; limited to" in rendered, rendered
+    assert "frame 1: 'Camera': the keyed velocity reaches c; limited to |β| = 0.9999" \
+        in rendered, rendered
 
 
 # ---------------------------------------------------------------------------------------------

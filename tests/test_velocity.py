@@ -1,4 +1,5 @@
-"""The camera settings' velocity modes and the limit that keeps |beta| below 1."""
+"""The camera settings' velocity modes and the one limit rule (|β| ≤ 0.9999: refused when set
+directly, limited with a warning when keyed), with its one message."""
 
 import math
 
@@ -29,12 +30,45 @@ def test_motion_mode_divides_by_light_speed():
 
 
 @pytest.mark.parametrize("raw", [(0.9, 0.9, 0.0), (0, 0, 1.0), (0, 0, 7.0)])
-def test_overshoot_is_limited_and_reported(raw):
-    v = vel.evaluate("WORLD", velocity=raw)
+def test_a_keyed_overshoot_is_limited_with_the_one_warning(raw):
+    v = vel.evaluate("WORLD", velocity=raw, name="Camera", animated=True)
     assert v.limited
     assert v.speed == pytest.approx(vel.BETA_LIMIT)
     assert np.allclose(np.asarray(v.beta) / v.speed, np.asarray(raw) / np.linalg.norm(raw))
     assert math.isfinite(v.gamma)
+    assert v.warning == "'Camera': the keyed velocity reaches c; limited to |β| = 0.9999"
+
+
+def test_the_motion_mode_counts_as_keyed():
+    v = vel.evaluate("MOTION", camera_velocity=(0, 0, 20.0), light_speed=10.0, name="Cam")
+    assert v.limited and v.warning == "'Cam': the keyed velocity reaches c; limited to |β| = 0.9999"
+
+
+@pytest.mark.parametrize("raw, shown", [((0.9, 0.9, 0.0), "1.273"), ((0, 0, 1.0), "1"),
+                                        ((0, 0, 0.99995), "0.99995"),
+                                        ((0, 0.99990001, 0), "0.99990001")])
+def test_a_velocity_set_directly_above_the_limit_is_refused(raw, shown):
+    with pytest.raises(StarbowError) as e:
+        vel.evaluate("WORLD", velocity=raw, name="Camera")
+    assert str(e.value) == f"'Camera': |velocity| = {shown} is above the limit 0.9999"
+
+
+def test_the_limit_itself_is_allowed_and_nothing_below_it_warns():
+    for raw in [(0, 0, 0.9999), (0.6, 0.0, 0.0), (0, 0, 0)]:
+        for animated in (False, True):
+            v = vel.evaluate("WORLD", velocity=raw, animated=animated)
+            assert not v.limited and v.warning is None
+
+
+def test_the_command_line_check_has_the_same_rule_and_message():
+    from starbow.addon.core.settings import FrameSettings, check_velocity
+
+    assert check_velocity((0, 0, 0.9999)) == (0.0, 0.0, 0.9999)
+    for raw, shown in [((0, 0, 0.99995), "0.99995"), ((0.8, 0.8, 0), "1.131"),
+                       ((1e308, 1e308, 0), "1.414e+308")]:
+        with pytest.raises(StarbowError) as e:
+            FrameSettings(velocity=raw)
+        assert str(e.value) == f"|velocity| = {shown} is above the limit 0.9999"
 
 
 def test_bad_settings_are_refused():

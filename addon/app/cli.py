@@ -11,10 +11,12 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 
 from ..core.errors import StarbowError
-from ..core.settings import FACE_SIZE_MAX, RGB_MODELS, SAMPLES_MAX, check_frame
+from ..core.settings import (FACE_SIZE_MAX, RGB_MODELS, SAMPLES_MAX, check_exposure,
+                             check_frame)
 from ..core.settings import parse_frames as _parse_frame_range
 
 EXIT_USAGE = 2
@@ -64,6 +66,13 @@ def _finite_float(text):
     return v
 
 
+def _exposure(text):
+    try:
+        return check_exposure(_finite_float(text))
+    except StarbowError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def parse_frames(text):
     """``"7"`` → (7, 7); ``"1-48"`` → (1, 48) (:func:`..core.settings.parse_frames`)."""
     try:
@@ -72,7 +81,18 @@ def parse_frames(text):
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+#: What argparse takes for a negative number rather than an option: its own rule (``-5``,
+#: ``-.5``) plus exponent notation and the special values, so that ``--velocity -1e-1 0 0``
+#: and ``--exposure -1e308`` reach the value checks (argparse would call them options).
+NEGATIVE_NUMBER = re.compile(r"^-(?:(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|inf|infinity|nan)$",
+                             re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER  # argparse's hook for this rule
+
     def error(self, message):  # one line, exit 2 (argparse's own default prints usage too)
         sys.stderr.write(f"starbow: error: {message}\n")
         sys.exit(EXIT_USAGE)
@@ -118,8 +138,9 @@ def build_parser():
                         "auto (default): adaptive with Cycles, full with Eevee or with "
                         "--face-size")
     r.add_argument("--effects", choices=("geometry", "doppler", "all"), default="all")
-    r.add_argument("--exposure", type=_finite_float, default=None,
-                   help="exposure in stops (default: the camera's Starbow setting)")
+    r.add_argument("--exposure", type=_exposure, default=None, metavar="STOPS",
+                   help="exposure in stops, -126 to 127 (default: the camera's Starbow "
+                        "setting)")
     r.add_argument("--rgb-model", choices=RGB_MODELS, default=None,
                    help="Doppler colour of RGB content (textures, HDRIs, RGB emission): "
                         "spectral (a smooth spectrum per colour) or tint (default: the "

@@ -18,7 +18,6 @@ import time
 from dataclasses import replace
 
 from ...node_groups import lens
-from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
@@ -105,9 +104,8 @@ def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
         result = direct.render(ctx, output, settings, progress)
     else:
         result = _render_cubemap(ctx, output, settings, progress)
-    if ctx.velocity.limited:
-        result.warnings.append(f"frame {frame}: the keyed velocity reaches c; limited to "
-                               f"|β| = {vel.BETA_LIMIT}")
+    if ctx.velocity.warning:  # a keyed velocity limited (core.velocity.settle)
+        result.warnings.append(f"frame {frame}: {ctx.velocity.warning}")
     result.timings["total"] = time.perf_counter() - t0
     return result
 

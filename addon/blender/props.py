@@ -7,8 +7,11 @@ import bpy
 from bpy.props import (BoolProperty, EnumProperty, FloatProperty, FloatVectorProperty,
                        IntProperty, PointerProperty)
 
+from bpy_extras import anim_utils
+
 from ..core import rgb_model
 from ..core import velocity as vel
+from ..core.settings import EXPOSURE_MAX, EXPOSURE_MIN
 
 LIMIT = vel.BETA_LIMIT
 
@@ -65,7 +68,8 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
         default="all",
     )
     exposure: FloatProperty(name="Exposure", description="Exposure in stops", default=0.0,
-                            soft_min=-20, soft_max=20, update=_sync)
+                            min=EXPOSURE_MIN, max=EXPOSURE_MAX, soft_min=-20, soft_max=20,
+                            update=_sync)
     default_temperature: FloatProperty(
         name="Default Temperature",
         description="Planck temperature of the basis for content without a temperature "
@@ -151,12 +155,43 @@ def unregister():
         bpy.utils.unregister_class(c)
 
 
+#: The settings whose keys or drivers make an object's velocity "keyed" (the limit rule of
+#: :func:`..core.velocity.settle`).
+VELOCITY_PATHS = ("starbow.velocity", "starbow.speed")
+
+
+def velocity_animated(ob):
+    """Whether ``ob``'s Starbow velocity is keyed or animated: its velocity or speed has
+    F-curves or drivers, or the mode is *Camera Motion* (``MOTION``).  Over the limit such a
+    velocity is limited with a warning; one set directly is refused
+    (:func:`..core.velocity.settle`)."""
+    s = ob.starbow
+    if s.velocity_mode == "MOTION":
+        return True
+    ad = ob.animation_data
+    if ad is None:
+        return False
+    if any(d.data_path in VELOCITY_PATHS for d in ad.drivers):
+        return True
+    if ad.action is None or ad.action_slot is None:
+        return False
+    bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
+    return bag is not None and any(fc.data_path in VELOCITY_PATHS for fc in bag.fcurves)
+
+
 def evaluate_velocity(scene, cam, frame=None, *, differentiate=True):
-    """The world-frame β of ``cam`` at ``frame`` (default: the current frame).
+    """The world-frame β of ``cam`` at ``frame`` (default: the current frame), under the limit
+    rule (:func:`..core.velocity.settle`: refused above the limit when set directly, limited
+    with a warning when keyed, :func:`velocity_animated`).
 
     ``MOTION`` differentiates the camera's world position over ±half a frame (which changes
     the scene's frame and back); with ``differentiate=False`` (inside a panel's draw, where
     changing frames is not allowed) it reports the baked ``motion_velocity`` instead.
+
+    Raises
+    ------
+    StarbowError
+        A velocity set directly above the limit, NaN components, a bad speed of light.
     """
     s = cam.starbow
     if frame is not None and frame != scene.frame_current:
@@ -164,7 +199,8 @@ def evaluate_velocity(scene, cam, frame=None, *, differentiate=True):
     view = -cam.matrix_world.to_3x3().col[2]
     cam_v = (0.0, 0.0, 0.0)
     if s.velocity_mode == "MOTION" and not differentiate:
-        return vel.evaluate("WORLD", velocity=tuple(s.motion_velocity))
+        return vel.evaluate("WORLD", velocity=tuple(s.motion_velocity), name=cam.name,
+                            animated=True)
     if s.velocity_mode == "MOTION":
         f = scene.frame_current
         fps = scene.render.fps / scene.render.fps_base
@@ -176,4 +212,5 @@ def evaluate_velocity(scene, cam, frame=None, *, differentiate=True):
         cam_v = tuple((p1 - p0) * fps)
     return vel.evaluate(s.velocity_mode, velocity=tuple(s.velocity), speed=s.speed,
                         view_direction=tuple(view), camera_velocity=cam_v,
-                        light_speed=s.light_speed)
+                        light_speed=s.light_speed, name=cam.name,
+                        animated=velocity_animated(cam))

@@ -14,7 +14,7 @@ Examples
 >>> FrameSettings(velocity=(0, 1, 0))
 Traceback (most recent call last):
 ...
-starbow.addon.core.errors.StarbowError: |velocity| = 1 must be below 1: Starbow supports |β| ≤ 0.9999 (γ ≈ 70.7), where its Doppler–searchlight table ends
+starbow.addon.core.errors.StarbowError: |velocity| = 1 is above the limit 0.9999
 >>> frame_path("out/f_####.png", 7)
 'out/f_0007.png'
 >>> parse_frames("3-5")
@@ -59,11 +59,13 @@ NAME_MAX, PATH_MAX = 255, 4096
 
 
 def check_velocity(beta, *, name="velocity"):
-    """The one check of a user-given world-frame β: a finite 3-vector with ``|β| ≤ BETA_LIMIT``.
+    """The one check of a world-frame β given directly (the command line's ``--velocity``, a
+    script's :class:`FrameSettings`): a finite 3-vector within the limit.
 
     ``|β| < 1`` is physics; the supported range ends at :data:`.velocity.BETA_LIMIT`
     (0.9999, γ ≈ 70.7) because the Doppler–searchlight table ends there: beyond it colours
-    would be clamped, so a faster β is refused rather than silently changed.
+    would be clamped, so a faster β is refused rather than silently changed (the rule and
+    message of :func:`.velocity.settle` for a velocity set directly).
 
     Returns
     -------
@@ -78,6 +80,10 @@ def check_velocity(beta, *, name="velocity"):
     --------
     >>> check_velocity([0, 0, -0.5])
     (0.0, 0.0, -0.5)
+    >>> check_velocity([0, 0, 0.99995])
+    Traceback (most recent call last):
+    ...
+    starbow.addon.core.errors.StarbowError: |velocity| = 0.99995 is above the limit 0.9999
     """
     try:
         b = [float(x) for x in beta]
@@ -87,14 +93,41 @@ def check_velocity(beta, *, name="velocity"):
         raise StarbowError(f"{name} must be three numbers (BX BY BZ), got {len(b)}")
     if not all(math.isfinite(x) for x in b):
         raise StarbowError(f"{name} has NaN or infinite components: {b}")
-    scale = max(abs(x) for x in b)
-    speed = scale * math.sqrt(sum((x / scale) ** 2 for x in b)) if scale else 0.0
+    speed = vel.norm(b)
     if not speed <= vel.BETA_LIMIT:
-        shown = f"{speed:.10g}" if math.isfinite(speed) else "inf"
-        raise StarbowError(
-            f"|{name}| = {shown} must be below 1: Starbow supports |β| ≤ "
-            f"{vel.BETA_LIMIT} (γ ≈ 70.7), where its Doppler–searchlight table ends")
+        raise StarbowError(vel.above_limit(speed))
     return tuple(x + 0.0 for x in b)
+
+
+#: The exposures the compositor can apply: 2^stops a normal 32-bit float (its pixels' type),
+#: ``EXPOSURE_MIN <= stops <= EXPOSURE_MAX``.  Beyond them the factor itself is 0 or inf, and
+#: every pixel would be black, or inf / NaN.
+EXPOSURE_MIN, EXPOSURE_MAX = -126.0, 127.0
+
+
+def check_exposure(stops):
+    """An exposure in stops the compositor can apply (a float), or a StarbowError.
+
+    Examples
+    --------
+    >>> check_exposure(-3)
+    -3.0
+    >>> check_exposure(128)
+    Traceback (most recent call last):
+    ...
+    starbow.addon.core.errors.StarbowError: the exposure 128 stops is out of range: 2^stops must be a 32-bit float, the compositor's, so -126 to 127 stops
+    """
+    try:
+        e = float(stops)
+    except (TypeError, ValueError, OverflowError):
+        e = math.nan
+    if not math.isfinite(e):
+        raise StarbowError(f"the exposure must be a finite number of stops, got {stops!r}")
+    if not EXPOSURE_MIN <= e <= EXPOSURE_MAX:
+        raise StarbowError(f"the exposure {e:g} stops is out of range: 2^stops must be a 32-bit "
+                           f"float, the compositor's, so {EXPOSURE_MIN:g} to {EXPOSURE_MAX:g} "
+                           "stops")
+    return e + 0.0
 
 
 def check_choice(value, choices, what):
@@ -203,6 +236,9 @@ class FrameSettings:
         check_method(self.method, self.capture, self.face_size)
         if self.engine is not None:
             check_choice(self.engine, tuple(ENGINE_IDS), "engine")
+            # Decided by the settings alone: refused before any scene is opened.
+            check_engine(engine_id(self.engine), method=self.method,
+                         where=f"--engine {self.engine}")
         if self.face_size is not None:
             put(self, "face_size", check_positive_int(self.face_size, "the face size",
                                                       maximum=FACE_SIZE_MAX))
@@ -212,14 +248,7 @@ class FrameSettings:
         if self.effects is not None:
             check_choice(self.effects, EFFECTS, "effects")
         if self.exposure is not None:
-            try:
-                e = float(self.exposure)
-            except (TypeError, ValueError):
-                e = math.nan
-            if not math.isfinite(e):
-                raise StarbowError(f"the exposure must be a finite number of stops, got "
-                                   f"{self.exposure!r}")
-            put(self, "exposure", e)
+            put(self, "exposure", check_exposure(self.exposure))
         if self.interpolation is not None:
             check_choice(self.interpolation, INTERPOLATIONS, "interpolation")
         check_choice(self.capture_method, ("cube", "equirect"), "capture method")

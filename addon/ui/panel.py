@@ -4,6 +4,7 @@
 import bpy
 
 from ..blender import compat, frame, props
+from ..core import velocity as vel
 from ..core.errors import StarbowError
 
 
@@ -40,7 +41,7 @@ class STARBOW_PT_camera(bpy.types.Panel):
             if s.velocity_mode == "MOTION":
                 box.label(text="Baked by Set Up Relativistic Compositor", icon="INFO")
             if v.limited:
-                box.label(text=f"Limited to |β| = {props.LIMIT} at this frame", icon="ERROR")
+                box.label(text=f"At this frame {vel.keyed_limit_warning()}", icon="ERROR")
         except StarbowError as e:
             layout.label(text=str(e), icon="ERROR")
         layout.prop(s, "effects")
