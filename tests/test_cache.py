@@ -201,3 +201,46 @@ def test_cache_misses_after_an_external_file_changes(tmp_path):
     st = os.stat(tex)
     os.utime(tex, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))
     assert not cache.cached_capture(sc, **kw).info["cache"]["hit"]
+
+
+def test_an_unwritable_cache_is_refused_before_the_capture_renders(scenes, tmp_path):
+    from support.run import starbow
+
+    blend = tmp_path / "sky.blend"
+    shutil.copy(scenes / "sky.blend", blend)
+    (tmp_path / "starbow_cache").write_text("a file where the cache folder goes")
+    for args in (["--face-size", "16"], []):  # a full capture, and the adaptive one
+        p = starbow("render", blend, "--output", tmp_path / "out" / "o.png", "--samples", "1",
+                    *args)
+        assert p.returncode == 2, p.stderr
+        lines = [line for line in p.stderr.splitlines() if line.strip()]
+        # One line, the output's style, and before anything rendered (no progress line).
+        assert lines == [f"starbow: error: cannot write the radiance-map cache to "
+                         f"{tmp_path}/starbow_cache/sky: {tmp_path}/starbow_cache is not a "
+                         "folder"], lines
+        assert not (tmp_path / "out").exists()
+
+
+def test_a_corrupt_cached_map_is_recaptured_and_said_once(scenes, tmp_path):
+    from support.images import read_rgb
+    from support.run import starbow
+
+    blend = tmp_path / "sky.blend"
+    shutil.copy(scenes / "sky.blend", blend)
+    args = ["--face-size", "16", "--samples", "1", "--capture", "full"]
+    p = starbow("render", blend, "--output", tmp_path / "a.exr", *args)
+    assert p.returncode == 0, p.stderr
+    entries = list((tmp_path / "starbow_cache" / "sky").glob("*.exr"))
+    assert entries
+    for entry in entries:  # damaged chunks: OpenEXR's C core complains on stderr
+        data = bytearray(entry.read_bytes())
+        data[len(data) // 2:len(data) // 2 + 64] = b"\xab" * 64
+        entry.write_bytes(bytes(data))
+    p = starbow("render", blend, "--output", tmp_path / "b.exr", *args)
+    assert p.returncode == 0, p.stderr
+    said = [line for line in p.stderr.splitlines() if "cached map" in line]
+    assert len(said) == 1 and said[0].startswith("starbow: warning: the cached map "), p.stderr
+    assert "is unreadable (truncated or corrupt OpenEXR file" in said[0]
+    assert said[0].endswith("): captured again"), said
+    assert "EXR_ERR" not in p.stderr and "Traceback" not in p.stderr, p.stderr
+    np.testing.assert_array_equal(read_rgb(tmp_path / "b.exr"), read_rgb(tmp_path / "a.exr"))

@@ -46,6 +46,24 @@ def test_exposures_a_32_bit_float_cannot_hold_are_refused(scenes, tmp_path, expo
     assert_clean_failure(p, "-126 to 127 stops", tmp_path)
 
 
+def test_an_exposure_that_overflows_the_frame_writes_nothing(scenes, tmp_path):
+    # 2^127 is a float32, but the searchlight-brightened sky times it is not: never an .exr with
+    # inf or NaN pixels (the map has none); the same scene at 100 stops is written, finite.
+    args = ["--face-size", "16", "--samples", "1", "--velocity", "0", "0.9", "0"]
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "o.exr", *args,
+                "--exposure", "127")
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert p.stderr.splitlines()[-1].endswith(
+        "o.exr came out infinite or NaN, beyond 32-bit floats: lower the exposure (nothing "
+        "written)"), p.stderr
+    assert list(tmp_path.iterdir()) == []
+    p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "ok.exr", *args,
+                "--exposure", "100")
+    assert p.returncode == 0, p.stderr
+    rgb = read_rgb(tmp_path / "ok.exr")
+    assert np.isfinite(rgb).all() and rgb.max() > 1e30
+
+
 def test_missing_and_bad_blend(tmp_path):
     p = starbow("render", tmp_path / "missing.blend", "--output", tmp_path / "out" / "o.png")
     assert_clean_failure(p, "no such .blend", tmp_path)

@@ -2,8 +2,11 @@
 single-threaded worker processes on 127.0.0.1) are the frames a local render makes, a worker
 killed mid-frame costs nothing but time, and failures are one clear line."""
 
+import os
 import shutil
 import socket
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -14,8 +17,10 @@ pytest.importorskip("distributed")
 Image = pytest.importorskip("PIL.Image")
 psutil = pytest.importorskip("psutil")  # a dependency of distributed
 
-from support.farm import dask_cluster  # noqa: E402  (needs distributed)
-from support.run import starbow, starbow_bg  # noqa: E402
+from support import ROOT  # noqa: E402
+from support.farm import (dask_cluster, documented_commands, free_port_range,  # noqa: E402
+                          listening_sockets)
+from support.run import python, starbow, starbow_bg  # noqa: E402
 
 FRAMES = 6
 RENDER = ["--frames", f"1-{FRAMES}", "--face-size", "16", "--samples", "1",
@@ -138,15 +143,40 @@ def test_worker_killed_mid_frame(farm_scenes, reference, tmp_path):
           f"all {FRAMES} frames done at {elapsed:.1f} s")
 
 
-def test_scene_errors_come_back_once_per_frame(farm_scenes, cluster, tmp_path):
-    blend = copy_scene(farm_scenes, "nocam.blend", tmp_path / "scene")
+#: Scenes whose error the .blend and the arguments alone decide, made from sky.blend:
+#: (script run on it, extra arguments, what the one error line says).
+DECIDED_ONCE = {
+    "no camera": ("bpy.data.objects.remove(bpy.context.scene.camera)", [], "no camera"),
+    "Eevee, direct method": ("bpy.context.scene.render.engine = 'BLENDER_EEVEE'",
+                             ["--method", "direct"], "needs Cycles, not the scene's render "
+                                                     "engine 'BLENDER_EEVEE'"),
+    "a newer .blend": ("pass", [], "was saved by Blender 9.99, newer than this Blender"),
+}
+MAKE = '''
+import sys, bpy
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+exec(sys.argv[3])
+bpy.ops.wm.save_as_mainfile(filepath=sys.argv[2], compress=False)
+'''
+
+
+@pytest.mark.parametrize("case", sorted(DECIDED_ONCE))
+def test_scene_errors_are_decided_once_before_submitting(farm_scenes, cluster, tmp_path, case):
+    code, extra, said = DECIDED_ONCE[case]
+    blend = tmp_path / "scene" / "bad.blend"
+    blend.parent.mkdir()
+    python("-c", MAKE, farm_scenes / "sky.blend", blend, code)
+    if case == "a newer .blend":  # the header's version, as Blender 9.99 would write it
+        data = bytearray(blend.read_bytes())
+        assert data[:9] == b"BLENDER17" and data[12:13] == b"v"
+        data[13:17] = b"0999"
+        blend.write_bytes(bytes(data))
     p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png",
-                "--frames", "1-3", "--face-size", "16", "--scheduler", cluster.address)
+                "--frames", "1-3", "--face-size", "16", *extra, "--scheduler", cluster.address)
     assert p.returncode == 2, p.stderr
     lines = [l for l in p.stderr.splitlines() if l.strip()]
-    assert lines[-1].startswith("starbow: error: 3 of 3 frames failed: frames 1-3: "), lines
-    assert "no camera" in lines[-1]
-    assert sum("failed: " in l and "no camera" in l for l in lines) == 4, lines  # 3 + summary
+    assert len(lines) == 1, lines  # once, not once per frame; no frame was sent
+    assert lines[0].startswith("starbow: error: ") and said in lines[0], lines
     assert "Traceback" not in p.stderr
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
 
@@ -169,3 +199,88 @@ def test_unreachable_scheduler(farm_scenes, tmp_path):
                 "--scheduler", "no-port-here")
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "cannot reach the Dask scheduler at no-port-here" in p.stderr
+
+
+def loopback_version(cmds, scene, out):
+    """The documented commands with the farm's addresses on 127.0.0.1, each documented port
+    replaced by a free one (a range by a free range), the render made tiny; and the ports."""
+    ports = {}  # documented "N" or "A:B" -> the free one(s)
+
+    def free(text):
+        if text not in ports:
+            a, _, b = text.partition(":")
+            n = int(b) - int(a) + 1 if b else 1
+            first = free_port_range(n)
+            ports[text] = f"{first}:{first + n - 1}" if b else str(first)
+        return ports[text]
+
+    done = []
+    for words in cmds:
+        new = []
+        for i, w in enumerate(words):
+            w = w.replace("10.0.0.5", "127.0.0.1").replace("10.0.0.21", "127.0.0.1")
+            prev = words[i - 1] if i else ""
+            if prev in ("--port", "--worker-port", "--nanny-port"):
+                w = free(w)
+            elif ":" in w and w.rsplit(":", 1)[1].isdigit() and w.rsplit(":", 1)[1] != "0":
+                host, port = w.rsplit(":", 1)
+                w = f"{host}:{free(port)}"
+            new.append(w)
+        done.append(new)
+    sched, worker, render = done
+    render = [str(scene) if w == "SCENE.blend" else w for w in render]
+    i = render.index("--output")
+    render[i + 1] = str(out / "frame_####.png")
+    render[render.index("--frames") + 1] = "1-2"
+    render += ["--face-size", "16", "--samples", "1"]
+    expected = set()
+    for text in ports.values():
+        a, _, b = text.partition(":")
+        expected.update(range(int(a), int(b or a) + 1))
+    return sched, worker, render, expected
+
+
+@pytest.mark.parametrize("block", ["loopback", "farm"])
+def test_the_documented_dask_commands_listen_on_the_given_address_only(farm_scenes, tmp_path,
+                                                                        block):
+    cmds = documented_commands((Path(ROOT) / "docs" / "farm.md").read_text(), block)
+    assert [c[:2] for c in cmds] == [["dask", "scheduler"], ["dask", "worker"],
+                                     ["starbow", "render"]], cmds
+    sched, worker, render, expected = loopback_version(
+        cmds, copy_scene(farm_scenes, "anim.blend", tmp_path / "scene"), tmp_path / "out")
+    address = sched_address = f"tcp://127.0.0.1:{sched[sched.index('--port') + 1]}"
+    assert worker[2] == sched_address and render[-5] == address, (worker, render)
+    n_workers = int(worker[worker.index("--nworkers") + 1])
+    procs = []
+    try:
+        for name, words in (("scheduler", sched), ("worker", worker)):
+            with open(tmp_path / f"{name}.log", "w") as log:
+                procs.append(subprocess.Popen([sys.executable, "-m", *words], cwd=tmp_path,
+                                              stdout=log, stderr=subprocess.STDOUT))
+            if name == "scheduler":
+                deadline = time.monotonic() + 60
+                while True:
+                    with socket.socket() as s:
+                        if s.connect_ex(("127.0.0.1", int(address.rsplit(":", 1)[1]))) == 0:
+                            break
+                    assert procs[0].poll() is None and time.monotonic() < deadline, \
+                        (tmp_path / "scheduler.log").read_text()
+                    time.sleep(0.2)
+        import distributed
+
+        with distributed.Client(address, timeout=30, set_as_default=False) as client:
+            client.wait_for_workers(n_workers, timeout=120)
+        socks = listening_sockets([p.pid for p in procs])
+        assert socks and all(ip == "127.0.0.1" for _, ip, _ in socks), socks  # no 0.0.0.0, ::
+        assert expected <= {port for _, _, port in socks}, (expected, socks)
+        p = starbow(*render[1:])
+        assert p.returncode == 0, p.stderr + (tmp_path / "worker.log").read_text()[-2000:]
+        assert sorted(os.listdir(tmp_path / "out")) == ["frame_0001.png", "frame_0002.png"]
+    finally:
+        for proc in reversed(procs):  # the workers first, then the scheduler
+            proc.terminate()
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

@@ -359,3 +359,13 @@ def test_static_scene_reuses_one_map(scenes, tmp_path):
     assert p.returncode == 0, p.stderr
     done = [line for line in p.stderr.splitlines() if "→" in line]
     assert len(done) == 3 and not any("cached map" in line for line in done), done
+
+
+def test_placeholders_into_a_folder_that_does_not_exist_yet(scenes, tmp_path):
+    # The folder is made, as without --placeholders (the claim needs it first).
+    out = tmp_path / "new" / "deeper" / "f_####.png"
+    p = starbow("render", scenes / "sky.blend", "--output", out, "--frames", "1-2",
+                "--face-size", "16", "--samples", "1", "--placeholders")
+    assert p.returncode == 0, p.stderr
+    assert files_in(out.parent) == ["f_0001.png", "f_0002.png"]
+    assert all(sb.output_complete(out.parent / n) for n in files_in(out.parent))

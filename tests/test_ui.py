@@ -374,6 +374,36 @@ r["esc_reports"] = op.reports
 r["esc_timer_removed"] = ctx.window_manager.removed is tick and op._timer is None
 r["cancel_files"] = sorted(os.listdir(os.path.join(out, "cancel")))
 r["frame_after_cancel"] = scene.frame_current
+# Cancelled while a frame renders (Esc delivered mid-frame, or a handler calling
+# RenderJob.cancel): that frame is dropped at its next step, its placeholder and temporaries
+# go, nothing more is written, the frames before it stay.
+scene.render.filepath = os.path.join(out, "midframe", "m_####")
+scene.render.use_placeholder = True
+class DrivenRender3(DrivenRender):
+    def frames(self, scene):
+        return [1, 2, 3]
+class CancelInFrame2:
+    def __init__(self, job, inner):
+        self.job, self.inner, self.seen = job, inner, []
+    def __call__(self, fraction, message):
+        self.seen.append(message)
+        if message.startswith("frame 2"):
+            self.job.cancel()
+        self.inner(fraction, message)
+    def step_done(self, message):
+        self.inner.step_done(message)
+op = DrivenRender3()
+op._job, op._progress = op._start(ctx)
+op._job.progress = watch = CancelInFrame2(op._job, op._progress)
+op._timer = tick = object()
+r["mid_steps"] = [sorted(op.modal(ctx, Event("TIMER", timer=tick))),
+                  sorted(op.modal(ctx, Event("TIMER", timer=tick)))]
+r["mid_reports"] = op.reports
+r["mid_files"] = sorted(os.listdir(os.path.join(out, "midframe")))
+r["mid_seen"] = watch.seen
+r["mid_leftover_objects"] = sorted(o.name for o in bpy.data.objects if o.name.startswith("Starbow"))
+r["mid_step_after"] = op._job.step()
+scene.render.use_placeholder = False
 
 # A set-up that fails half-way reports one line and leaves the working one as it was.
 working = scene.compositing_node_group
@@ -555,6 +585,15 @@ def test_render_operators_write_frames(session):
     assert r["esc_timer_removed"]
     assert r["cancel_files"] == ["c_0001.exr"]
     assert r["frame_after_cancel"] == 3
+    # Cancelled while frame 2 renders: dropped at its next step (before its composite), no
+    # placeholder, claim or temporary of it; frame 1 kept; nothing rendered after.
+    assert r["mid_steps"] == [["RUNNING_MODAL"], ["CANCELLED"]]
+    assert r["mid_reports"] == [["WARNING", "Starbow render cancelled: 1 of 3 frame(s) written "
+                                            "and kept"]]
+    assert r["mid_files"] == ["m_0001.exr"], r["mid_files"]
+    assert "frame 2: capture" in r["mid_seen"], r["mid_seen"]  # cancelled inside frame 2
+    assert r["mid_leftover_objects"] == []
+    assert r["mid_step_after"] is None
     assert not list(out.rglob(".starbow-*")), "temporary files left behind"
 
 

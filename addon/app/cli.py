@@ -12,12 +12,14 @@ import argparse
 import math
 import os
 import re
+import signal
 import sys
 
 from ..core.errors import StarbowError
 from ..core.settings import (FACE_SIZE_MAX, RGB_MODELS, SAMPLES_MAX, check_exposure,
                              check_frame)
 from ..core.settings import parse_frames as _parse_frame_range
+from .interrupt import exit_status
 
 EXIT_USAGE = 2
 
@@ -176,9 +178,11 @@ def main(argv=None):
     except StarbowError as e:
         sys.stderr.write(f"starbow: error: {e}\n")
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        sys.stderr.write("starbow: interrupted; finished frames are kept\n")
-        return 130
+    except KeyboardInterrupt as e:  # the Dask client, or before a render began
+        signum = getattr(e, "signum", signal.SIGINT)
+        sys.stderr.write(f"starbow: interrupted ({signal.Signals(signum).name}): the frames "
+                         "already written are kept\n")
+        return exit_status(signum)
     except Exception as e:  # never a traceback to the user unless asked for
         if os.environ.get("STARBOW_DEBUG"):
             raise

@@ -13,11 +13,12 @@ import runpy
 import sys
 
 from ..core.blendfile import check_blend
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.frame_files import clean_stale_temporaries, plan_frame
 from ..core.progress import ProgressLine
 from ..core.settings import check_output, frame_list, frame_path, settings_from_args
-from .session import missing_files, open_blend, start_bpy
+from . import interrupt
+from .session import check_scene, missing_files, open_blend, start_bpy
 
 
 def run(args):
@@ -33,13 +34,14 @@ def run(args):
     if render and args.scheduler:
         from . import farm  # imports Dask only for --scheduler
 
+        interrupt.install_client()
         return farm.render_distributed(args, settings, blend, output)
+    interrupt.install()  # Ctrl-C / SIGTERM stop even a render in progress, at once
     scene = open_blend(blend)
     # Blender glue: imports bpy (started by open_blend).
-    from ..blender import camera_bridge, frame, pipeline
+    from ..blender import pipeline
 
-    camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
-    frame.resolve_engine(scene, settings)
+    check_scene(scene, settings)  # camera, engine, cache: before anything renders
     frames = frame_list(frames_arg, args.frame, scene.frame_current)
     for w in missing_files():
         sys.stderr.write(f"starbow: warning: {w}\n")
@@ -55,7 +57,9 @@ def run(args):
             os.makedirs(os.path.dirname(output), exist_ok=True)  # check_output allows a new one
             rmap.save(output)
         except OSError as e:
-            raise StarbowError(f"cannot write {output}: {e.strerror or e}") from None
+            raise StarbowError(f"cannot write {output} ({os_reason(e)})") from None
+        for w in rmap.info.get("warnings", ()):
+            sys.stderr.write(f"starbow: warning: {w}\n")
         prog.step_done(f"wrote {output} ({rmap.width}×{rmap.height}, bases "
                        f"{', '.join(f'{t:.0f} K' for t in rmap.temperatures)})")
         return 0

@@ -29,8 +29,11 @@ Workers
     Dask's memory limits watch the worker process, not its Blender child.
 
 Failures
-    * A :class:`StarbowError` on a worker (no camera, unsupported engine, …) is deterministic:
-      it comes back as a result value, is not retried, and is reported with its frames.
+    * What the .blend and the settings alone decide (a .blend of a newer Blender, no camera, an
+      engine that cannot render the method, an unwritable map cache) is checked once, on one
+      worker, before any frame is sent (:func:`check_task`): one error line, exit 2.
+    * A :class:`StarbowError` of a frame on a worker is deterministic: it comes back as a
+      result value, is not retried, and is reported with its frames.
     * Anything else, a crash of the Blender child included, is retried (``retries=RETRIES``
       times, on whichever worker the scheduler picks) before the frame counts as failed.
     * A worker that dies (killed, out of memory, lost machine) is not an exception: the
@@ -41,8 +44,8 @@ Failures
       queued on a worker as well as the running one) fails with ``KilledWorker``.  Set it on
       the scheduler (``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=10 dask scheduler``), not
       on the client.
-    * Ctrl-C cancels the frames not yet started; the ones being rendered finish on their
-      workers (a render cannot be interrupted) and, like the finished ones, are complete files.
+    * Ctrl-C or SIGTERM (exit 130 / 143) cancels the frames not yet started; the ones being
+      rendered finish on their workers and, like the finished ones, are complete files.
       A worker killed mid-write may leave a ``.starbow-tmp-PID@HOST-*.png`` temporary in the
       output folder; the next run removes it (its process is gone, or it is older than
       :data:`~..core.frame_files.STALE_AFTER`), and it never counts as a frame.
@@ -62,11 +65,11 @@ import threading
 import time
 import uuid
 
-from ..core.errors import StarbowError, first_line
+from ..core.errors import StarbowError, first_line, os_reason
 from ..core.frame_files import clean_stale_temporaries, output_complete
 from ..core.progress import ProgressLine
 from ..core.settings import frame_list, frame_path
-from .session import open_blend, start_bpy
+from .session import check_scene, open_blend, start_bpy
 
 #: Re-runs of a frame whose task raised something other than a StarbowError.
 RETRIES = 3
@@ -88,8 +91,8 @@ def _open_cached(blend, expected):
     try:
         mtime_ns, size = _file_id(blend)
     except OSError as e:
-        raise StarbowError(f"this worker cannot read {blend}: {e.strerror or e} (workers need "
-                           "the .blend at the same path as the client)") from None
+        raise StarbowError(f"this worker cannot read {blend} ({os_reason(e)}): workers need "
+                           "the .blend at the same path as the client") from None
     # The client's view of the file: a worker seeing another file (a stale copy, no shared
     # storage, the .blend saved again since submitting) must not render it.  Whole seconds,
     # since file systems keep mtimes at different precisions.
@@ -105,6 +108,25 @@ def _open_cached(blend, expected):
     scene = open_blend(blend)
     _LOADED["key"] = key
     return scene, False
+
+
+def _check_here(blend, settings, expected):
+    """Check in this process what the .blend and the settings alone decide
+    (:func:`.session.check_scene`, and the file's Blender version); StarbowErrors come back as
+    values."""
+    try:
+        try:
+            scene, _ = _open_cached(blend, expected)
+        except ImportError as e:
+            raise StarbowError(f"this worker cannot import bpy: {e}") from None
+        check_scene(scene, settings)
+    except StarbowError as e:
+        _LOADED["key"] = None
+        return {"ok": False, "error": str(e)}
+    except BaseException:
+        _LOADED["key"] = None
+        raise
+    return {"ok": True}
 
 
 def _render_here(blend, frame, output, settings, expected):
@@ -162,8 +184,9 @@ def _child_main():
             request = pickle.load(requests)
         except EOFError:
             return 0
+        kind, args = request
         try:
-            reply = ("ok", _render_here(*request))
+            reply = ("ok", _REQUESTS[kind](*args))
         except BaseException as e:
             tb = traceback.format_exc(limit=-3)
             reply = ("error", f"{type(e).__name__}: {e}\n{tb}")
@@ -172,6 +195,10 @@ def _child_main():
             replies.flush()
         except (BrokenPipeError, OSError):
             return 0
+
+
+#: What a worker's Blender child does: a frame, or the check before the first frame.
+_REQUESTS = {"render": _render_here, "check": _check_here}
 
 
 class _Blender:
@@ -188,7 +215,8 @@ class _Blender:
         self.proc = subprocess.Popen([sys.executable, "-c", code, *(["--warm"] if warm else [])],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
 
-    def call(self, *request):
+    def call(self, kind, *args):
+        request = (kind, args)
         with self.lock:
             self.start()
             proc = self.proc
@@ -219,7 +247,7 @@ def render_task(blend, frame, output, settings, expected=None):
     Returns a dict: ``ok``, ``frame``, and ``error`` or the frame's ``output``, ``beta``,
     ``gamma``, ``warnings``, ``seconds``; ``worker`` is the worker's address.
     """
-    result = _BLENDER.call(blend, frame, output, settings, expected)
+    result = _BLENDER.call("render", blend, frame, output, settings, expected)
     try:
         from distributed import get_worker
 
@@ -227,6 +255,13 @@ def render_task(blend, frame, output, settings, expected=None):
     except (ImportError, ValueError):
         result["worker"] = f"pid {os.getpid()}"
     return result
+
+
+def check_task(blend, settings, expected=None):
+    """The Dask task run once before any frame is sent: the errors that the .blend and the
+    settings alone decide (a newer .blend, no camera, an engine that cannot render the method,
+    an unwritable map cache), as ``{'ok': False, 'error': …}``, else ``{'ok': True}``."""
+    return _BLENDER.call("check", blend, settings, expected)
 
 
 def dask_setup(worker):
@@ -311,6 +346,24 @@ def _check_workers(client, address):
     return len(workers)
 
 
+def _check_once(client, blend, settings, expected, token):
+    """Run :func:`check_task` on one worker and raise its error, once, before the frames go out
+    (instead of the same error coming back from every frame)."""
+    check = client.submit(check_task, blend, settings, expected, key=f"starbow-check-{token}",
+                          pure=False, retries=RETRIES)
+    try:
+        r = check.result()
+    except KeyboardInterrupt:
+        client.cancel([check])
+        raise
+    except Exception as e:  # retries used up, or KilledWorker
+        raise StarbowError(f"the workers could not open the scene: {_one_line(e)}") from None
+    finally:
+        check.release()
+    if not r["ok"]:
+        raise StarbowError(r["error"])
+
+
 def render_distributed(args, settings, blend, output):
     """Render the frames of ``args`` on the Dask scheduler ``args.scheduler``; returns 0.
 
@@ -342,6 +395,7 @@ def render_distributed(args, settings, blend, output):
     try:
         n_workers = _check_workers(client, args.scheduler)
         token = uuid.uuid4().hex[:8]
+        _check_once(client, blend, settings, expected, token)
         futures = {}
         for i, f in enumerate(frames):
             fut = client.submit(render_task, blend, f, output, settings, expected,

@@ -11,8 +11,13 @@ from __future__ import annotations
 import os
 
 from ..blender import quiet
+from ..core import cleanup
 from ..core.errors import StarbowError, first_line
+from ..core.settings import check_writable_folder
 from ..core.blendfile import blend_file_version, read_blend_header
+
+
+_TRACKED = set()  # Blender's session folders tracked for removal (core.cleanup)
 
 
 def start_bpy():
@@ -24,6 +29,12 @@ def start_bpy():
     quiet.enable()
     if not hasattr(bpy.types.Object, "starbow"):
         register()
+    session_dir = bpy.app.tempdir.rstrip("/\\")
+    if os.path.basename(session_dir).startswith("blender_") and session_dir not in _TRACKED:
+        # Blender's own temporary folder, which it removes at a normal exit: removed by a
+        # process that is stopped (core.cleanup) too.
+        _TRACKED.add(session_dir)
+        cleanup.track(session_dir)
     return bpy
 
 
@@ -84,3 +95,23 @@ def missing_files():
         if not os.path.isfile(path):
             lines.append(f"the image {img.name!r} is missing ({path}): it renders pink")
     return lines
+
+
+def check_scene(scene, settings):
+    """What the open scene and the settings alone decide, checked once before any frame renders
+    (the command line, and on the farm one worker before any frame is sent): a camera Starbow
+    can model, an engine that renders ``settings.method``, and — for the radiance-map method — a
+    map cache it can write (:func:`..core.settings.check_writable_folder`: nothing is created).
+
+    Raises
+    ------
+    StarbowError
+        The first of these that fails, in the words the frame's render would use.
+    """
+    # Blender glue: bpy, started by open_blend.
+    from ..blender import cache, camera_bridge, frame
+
+    camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
+    frame.resolve_engine(scene, settings)
+    if settings.method != "direct":
+        check_writable_folder(settings.cache_dir or cache.cache_dir_for(scene), cache.CACHE_WHAT)

@@ -33,7 +33,7 @@ import numpy as np
 
 from ...node_groups import lens
 from ..core import capture_plan
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.radiance_map import RadianceMap
 from . import cache, capture, scene_state
 from .frame import capture_defaults, resolve_engine
@@ -249,7 +249,7 @@ def capture_frame(ctx, settings, plan, progress=None):
     except RuntimeError as e:
         raise StarbowError(f"the capture render failed: {e}") from None
     except OSError as e:
-        raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
+        raise StarbowError(f"cannot write the radiance-map cache ({os_reason(e)})") from None
     extra = lens.map_inputs(plan.map)
     extra["Interpolation"] = INTERPOLATION
     return rmap, extra

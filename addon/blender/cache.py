@@ -15,13 +15,17 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
 
 import bpy
 
+from ..core import cleanup
+from ..core.errors import StarbowError, first_line, os_reason
 from ..core.files import atomic_write, map_file_name, map_file_prefix
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
-from . import capture, compat, scene_analysis, scene_state
+from ..core.settings import check_writable_folder
+from . import capture, compat, quiet, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
 __all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for",
@@ -81,7 +85,7 @@ def scene_state_fingerprint():
     if path and bpy.data.is_saved and os.path.isfile(path) and (
             compat.file_matches_disk() or os.path.abspath(path) == _STATE["file_backed"]):
         return "file:" + _file_sha256(path)
-    with tempfile.TemporaryDirectory(prefix="starbow_state_") as d:
+    with cleanup.temporary_folder(prefix="starbow_state_") as d:
         snap = os.path.join(d, "state.blend")
         saved = _neutralise_look_settings()
         try:
@@ -367,11 +371,9 @@ def cached(scene, args, cache_dir, make, valid=None):
         return rmap
     folder = cache_dir or cache_dir_for(scene)
     path = os.path.join(folder, _entry_name(frame, key))
+    unreadable = None
     if os.path.isfile(path):
-        try:
-            rmap = RadianceMap.load(path)
-        except ValueError:
-            rmap = None
+        rmap, unreadable = _load_entry(path)
         stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
         if rmap is not None and (stored == key or _ALIASES.get(path) == key) \
                 and (valid is None or valid(rmap)):
@@ -382,21 +384,56 @@ def cached(scene, args, cache_dir, make, valid=None):
             rmap.info["cache"] = {"hit": True, "path": path, "key": key, "args": args,
                                   "folder": folder}
             return rmap
+    check_writable_folder(folder, CACHE_WHAT)  # before the capture renders, not after
     rmap = make()
-    os.makedirs(folder, exist_ok=True)
-    rmap.save(path, attributes={"starbow/extra/cache_key": key})
-    keep = {os.path.basename(path)}
-    # The capture itself may leave traces in the saved state (Blender creates its
-    # 'Render Result' image on the first render): file the map under the state after it too.
-    key_after, _ = capture_key(scene, **args)
-    if key_after is not None and key_after != key:
-        after = os.path.join(folder, _entry_name(frame, key_after))
-        rmap.save(after, attributes={"starbow/extra/cache_key": key_after})
-        keep.add(os.path.basename(after))
+    if unreadable:
+        rmap.info.setdefault("warnings", []).append(unreadable)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        rmap.save(path, attributes={"starbow/extra/cache_key": key})
+        keep = {os.path.basename(path)}
+        # The capture itself may leave traces in the saved state (Blender creates its
+        # 'Render Result' image on the first render): file the map under the state after it
+        # too.
+        key_after, _ = capture_key(scene, **args)
+        if key_after is not None and key_after != key:
+            after = os.path.join(folder, _entry_name(frame, key_after))
+            rmap.save(after, attributes={"starbow/extra/cache_key": key_after})
+            keep.add(os.path.basename(after))
+    except OSError as e:
+        raise StarbowError(f"cannot write {CACHE_WHAT} to {folder} ({os_reason(e)})") from None
     _prune(folder, frame, keep)
     rmap.info["cache"] = {"hit": False, "path": path, "key": key, "args": args,
                           "folder": folder}
     return rmap
+
+
+#: What the cache's messages call it (:func:`..core.settings.check_writable_folder`).
+CACHE_WHAT = "the radiance-map cache"
+
+
+def _load_entry(path):
+    """``(rmap, None)``, or ``(None, warning)`` for a cached map that cannot be read.
+
+    The OpenEXR library's C core reports a damaged file on stderr
+    (``EXR_ERR_BAD_CHUNK_LEADER …``) besides the error Starbow reads: those raw lines are
+    dropped, and the one warning says which map is recaptured and why.
+    """
+    problem = None
+    with quiet.captured_output((2,)) as said:
+        try:
+            rmap = RadianceMap.load(path)
+        except OSError as e:
+            rmap, problem = None, os_reason(e)
+        except ValueError as e:
+            rmap, problem = None, first_line(e)
+            if problem.startswith(path):
+                problem = problem[len(path):].lstrip(": ")
+    if problem is None:
+        if said():  # nothing to do with a damaged file: passed on as it came
+            sys.stderr.write(said())
+        return rmap, None
+    return None, f"the cached map {path} is unreadable ({problem}): captured again"
 
 
 def remember_state(scene, rmap):

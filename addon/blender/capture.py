@@ -50,7 +50,7 @@ import bpy
 import mathutils
 import numpy as np
 
-from ..core import colorspaces, exr, sphere
+from ..core import cleanup, colorspaces, exr, frame_files, sphere
 from ..core.radiance_map import RadianceMap
 from ..core.settings import SUPPORTED_ENGINES as ENGINES
 from . import compat, scene_analysis, scene_state, varying
@@ -260,6 +260,9 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
                                  margin=m))
 
 
+_STATE = {"cleaned": False}  # the stale capture folders were looked for in this process
+
+
 class CaptureSession:
     """One capture set-up: a temporary camera at the observer, render settings, passes.
 
@@ -278,7 +281,11 @@ class CaptureSession:
         self.scene, self.vl, self.engine, self.frame = scene, vl, engine, int(frame)
         self.timings = dict(setup=0.0, render=0.0, read=0.0, stitch=0.0, split=0.0)
         self.changes = changes = scene_state.Changes()
-        self.tmpdir = tempfile.mkdtemp(prefix="starbow_capture_")
+        if not _STATE["cleaned"]:  # once per process: what killed captures left
+            _STATE["cleaned"] = True
+            frame_files.clean_stale_capture_folders(tempfile.gettempdir())
+        self.tmpdir = tempfile.mkdtemp(prefix=frame_files.capture_folder_prefix())
+        self._tracked = cleanup.track(self.tmpdir)  # removed if the process is stopped
         self.warnings = warnings = []
         self.cam_ob = self.cam_data = None
         self.aov_of = {}
@@ -554,6 +561,7 @@ class CaptureSession:
                 bpy.data.cameras.remove(self.cam_data)
                 self.cam_data = None
             shutil.rmtree(self.tmpdir, ignore_errors=True)
+            cleanup.untrack(self._tracked)
 
 
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core import vartemp
+from ..core import exr, vartemp
 from ..core.errors import StarbowError
 from ..core.files import atomic_write
 from ..core.radiance_map import LAYER
@@ -55,6 +55,7 @@ class Compositor:
         self._groups_before = set(bpy.data.node_groups.keys())
         self._images = []
         self.tree = None
+        self.inputs_finite = True  # every array fed is finite (see write_composite)
         try:
             self.group = group()
             tree = self.tree = bpy.data.node_groups.new(name, "CompositorNodeTree")
@@ -98,6 +99,7 @@ class Compositor:
 
     def feed_array(self, socket, name, array):
         """Feed a float image made from ``array`` (``(H, W, C)``, top row first)."""
+        self.inputs_finite = self.inputs_finite and bool(np.isfinite(array).all())
         return self.feed(socket, self.own(node_images.new_float_image(name, array)))
 
     def show(self, socket):
@@ -106,7 +108,8 @@ class Compositor:
 
     def write(self, scene, output, overlay_text=None):
         """Render the tree as ``scene``'s compositor into ``output`` (see :func:`write_composite`)."""
-        return write_composite(scene, self.tree, output, overlay_text)
+        return write_composite(scene, self.tree, output, overlay_text,
+                               finite_inputs=self.inputs_finite)
 
     def render(self, scene, values, output, overlay_text=None, socket="Image"):
         """Set the group's inputs to ``values``, output its ``socket`` and write ``output``.
@@ -272,17 +275,33 @@ def feed_rgb_table(comp, table, name="Starbow RGB Table", *, pack=False, label=N
     return img
 
 
+def _refuse_non_finite(path, output):
+    """A StarbowError when the EXR ``path`` (the temporary of ``output``) has a pixel that is
+    infinite or NaN."""
+    channels, _ = exr.read_exr(path)
+    bad = None
+    for arr in channels.values():
+        wrong = ~np.isfinite(arr)
+        bad = wrong if bad is None else bad | wrong
+    n = int(bad.sum()) if bad is not None else 0
+    if n:
+        raise StarbowError(f"{n} pixel{'s' * (n != 1)} of {output} came out infinite or NaN, "
+                           "beyond 32-bit floats: lower the exposure (nothing written)")
+
+
 #: The stamp fields turned off for the overlay (only the note, Starbow's text, is shown).
 _STAMP_FIELDS = ("date", "time", "render_time", "frame", "frame_range", "memory", "hostname",
                  "camera", "lens", "scene", "marker", "filename", "sequencer_strip")
 
 
-def write_composite(scene, tree, output, overlay_text=None):
+def write_composite(scene, tree, output, overlay_text=None, *, finite_inputs=False):
     """Render ``tree`` as ``scene``'s (compositor-only) node group into ``output``, atomically.
 
     PNG goes through the scene's view transform; EXR is scene-linear float.  The file is
     written under a temporary name in its folder and renamed when complete, so it is never
-    half-written; every scene setting changed for it is restored.
+    half-written; every scene setting changed for it is restored.  With ``finite_inputs``
+    (every image the tree reads is finite) an EXR with an infinite or NaN pixel is refused, not
+    written: 32-bit floats overflowed (an exposure too high for the frame's brightest light).
 
     Returns
     -------
@@ -331,6 +350,8 @@ def write_composite(scene, tree, output, overlay_text=None):
                     result.save_render(filepath=tmp, scene=scene)
                 if not os.path.getsize(tmp):
                     raise StarbowError(f"Blender wrote an empty file for {output}")
+                if ext == ".exr" and finite_inputs:
+                    _refuse_non_finite(tmp, output)
 
             atomic_write(output, save)
             return {"composite": t1 - t0, "write": time.perf_counter() - t1}

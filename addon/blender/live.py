@@ -49,7 +49,7 @@ import bpy
 from bpy.app.handlers import persistent
 from bpy_extras import anim_utils
 
-from ..core.errors import StarbowError, first_line
+from ..core.errors import StarbowError, first_line, os_reason
 from ..core.files import map_file_name
 from ..core.radiance_map import RadianceMap
 from ..core.settings import FrameSettings
@@ -208,7 +208,7 @@ class Request:
         try:
             write_map(rmap, path)
         except OSError as e:
-            raise StarbowError(f"cannot write the preview map {path}: {e}") from None
+            raise StarbowError(f"cannot write the preview map {path} ({os_reason(e)})") from None
         names = tuple(rmap.names())
         _INDEX[want.key] = (path, names)
         return path, names, rmap

@@ -18,7 +18,7 @@ import time
 from dataclasses import replace
 
 from ...node_groups import lens
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
 from . import adaptive, cache, camera_bridge, direct, frame
@@ -59,7 +59,7 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
     except RuntimeError as e:
         raise StarbowError(f"the capture render failed: {e}") from None
     except OSError as e:
-        raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
+        raise StarbowError(f"cannot write the radiance-map cache ({os_reason(e)})") from None
     return rmap
 
 

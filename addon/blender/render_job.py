@@ -20,7 +20,12 @@ from ..core.settings import check_output
 from . import camera_bridge, pipeline
 from .frame import check_scene_engine, frame_settings, resolve_engine
 
-__all__ = ["RenderJob", "output_path"]
+__all__ = ["RenderJob", "Cancelled", "output_path"]
+
+
+class Cancelled(BaseException):
+    """Raised inside a frame's render by :meth:`RenderJob.cancel` (a BaseException, so that no
+    ``except Exception`` on the way turns it into an error)."""
 
 
 #: Image extensions Blender may append that Starbow replaces by its own (.png / .exr).
@@ -43,7 +48,11 @@ class RenderJob:
     """The frames of one render, one unit of work (a whole frame) per :meth:`step`.
 
     Checks what can be checked before the first frame (camera, engine, settings, output
-    folder); :meth:`finish` puts the scene back on the frame it was on.
+    folder); :meth:`finish` puts the scene back on the frame it was on.  :meth:`cancel` stops
+    it: between frames no further frame is rendered; called while a frame renders (from its
+    progress, a handler, another thread), the frame is dropped at its next step (the next
+    capture render, or before its composite is written): nothing more is written, its
+    placeholder and temporaries are removed, the frames written before are kept.
     """
 
     def __init__(self, scene, frames, progress=None):
@@ -74,6 +83,7 @@ class RenderJob:
         self.warnings = []
         self._frame = (scene.frame_current, scene.frame_subframe)
         self._finished = False
+        self.cancelled = False
 
     @property
     def total(self):
@@ -81,11 +91,24 @@ class RenderJob:
 
     @property
     def done(self):
-        return self.index >= len(self.frames)
+        return self.cancelled or self.index >= len(self.frames)
+
+    def cancel(self):
+        """Stop the job (class docstring); the frames written so far stay."""
+        self.cancelled = True
+
+    def _step_progress(self, fraction, message):
+        if self.cancelled:
+            raise Cancelled()
+        if self.progress is not None:
+            self.progress(fraction, message)
 
     def step(self):
         """Render the next frame; returns its :class:`~..core.settings.FrameResult`, or None
-        when the frame is skipped (its file is complete, or another process claimed it)."""
+        when the frame is skipped (its file is complete, or another process claimed it) or the
+        job is cancelled (:meth:`cancel`)."""
+        if self.done:
+            return None
         f, path = self.frames[self.index], self.outputs[self.index]
         action, claim = plan_frame(path, skip_existing=self.skip_existing,
                                    placeholders=self.placeholders)
@@ -97,7 +120,9 @@ class RenderJob:
             return None
         try:
             res = pipeline.render_frame(self.scene, f, path, self.settings,
-                                        progress=self.progress)
+                                        progress=self._step_progress)
+        except Cancelled:
+            return None  # nothing written for this frame (the file is renamed last)
         finally:
             if claim is not None:
                 claim.release()

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 import re
 
-from .errors import StarbowError
+from .errors import StarbowError, os_reason
 
 
 def blend_file_version(head):
@@ -67,7 +67,7 @@ def check_blend(path):
         with open(path, "rb") as f:
             head = f.read(12)
     except OSError as e:
-        raise StarbowError(f"cannot read {path}: {e.strerror}") from None
+        raise StarbowError(f"cannot read {path} ({os_reason(e)})") from None
     # .blend files start with "BLENDER" (uncompressed) or are gzip / zstd compressed.
     if not (head.startswith(b"BLENDER") or head.startswith(b"\x1f\x8b")
             or head.startswith(b"\x28\xb5\x2f\xfd")):

@@ -24,3 +24,17 @@ def first_line(error):
         if line.strip():
             return line.strip()
     return type(error).__name__ if isinstance(error, BaseException) else ""
+
+
+def os_reason(error):
+    """The reason of an OSError as Starbow's messages give it, in parentheses after what failed:
+    its ``strerror`` (``'Permission denied'``), never the ``[Errno 13] …: 'path'`` form.
+
+    Examples
+    --------
+    >>> os_reason(PermissionError(13, "Permission denied", "/x"))
+    'Permission denied'
+    >>> os_reason(OSError("disk on fire"))
+    'disk on fire'
+    """
+    return getattr(error, "strerror", None) or first_line(error)

@@ -4,7 +4,8 @@
 Every file Starbow writes (frames, radiance maps, the cache's copies, the demo's sheets) goes
 through :func:`atomic_write`: it is written under a temporary name in its own folder and renamed
 over the target when complete, so a reader never sees a half-written file and a failed or
-interrupted write leaves the target as it was and no temporary behind.  Temporaries are named
+interrupted write leaves the target as it was and no temporary behind (a process stopped by a
+signal removes it too: :mod:`.cleanup`).  Temporaries are named
 ``.starbow-tmp-PID@HOST-XXXXXXXX<ext>`` (:func:`.frame_files.temp_prefix`), so that a later run,
 on this machine or another one sharing the folder, can tell an abandoned one from one being
 written (:func:`.frame_files.clean_stale_temporaries`).
@@ -30,6 +31,7 @@ import os
 import re
 import secrets
 
+from . import cleanup
 from .frame_files import temp_prefix
 
 __all__ = ["atomic_write", "safe_name", "map_file_name", "map_file_prefix"]
@@ -72,6 +74,7 @@ def atomic_write(path, write, *, fsync=False):
             break
         except FileExistsError:
             continue
+    token = cleanup.track(tmp)  # removed if the process is stopped meanwhile
     try:
         mode = os.fstat(fd).st_mode & 0o7777
     finally:
@@ -86,13 +89,17 @@ def atomic_write(path, write, *, fsync=False):
                 os.fsync(fd)
             finally:
                 os.close(fd)
-        os.replace(tmp, path)
+        with cleanup.committing():  # never renamed once the process is stopping
+            os.replace(tmp, path)
+            cleanup.untrack(token)
         if fsync and hasattr(os, "O_DIRECTORY"):
             _fsync_directory(folder)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+    finally:
+        cleanup.untrack(token)
     return result
 
 

@@ -14,12 +14,17 @@ process that renders the frame, with its owner in a ``.starbow-claim-NAME`` file
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import shutil
 import socket
 import stat
 import threading
 import time
+
+from . import cleanup
+from .errors import StarbowError, os_reason
 
 #: How often a process renews (touches) the placeholders of the frames it renders, seconds.
 PLACEHOLDER_HEARTBEAT = 10.0
@@ -122,6 +127,63 @@ def clean_stale_temporaries(folder, *, stale_after=STALE_AFTER, now=None):
     return removed
 
 
+#: The temporary folders a capture renders into (in the system's temp folder):
+#: ``starbow_capture_PID@HOST-XXXXXXXX`` (:func:`capture_folder_prefix`).
+CAPTURE_FOLDER = "starbow_capture_"
+_CAPTURE_RE = re.compile(r"starbow_capture_(\d+)@([^/]*)-[^-/]*$")
+#: An unnamed capture folder of an earlier version (``starbow_capture_XXXXXXXX``) that nobody
+#: has touched for this long is abandoned (its process is unknown: renders take a while).
+OLD_CAPTURE_STALE_AFTER = 24 * 3600.0
+
+
+def capture_folder_prefix():
+    """The name prefix of this process' capture folders: ``starbow_capture_PID@HOST-``.
+
+    >>> capture_folder_prefix().startswith("starbow_capture_")
+    True
+    """
+    return f"{CAPTURE_FOLDER}{os.getpid()}@{_host()}-"
+
+
+def clean_stale_capture_folders(parent, *, now=None):
+    """Remove the capture folders in ``parent`` (the temp folder) whose process is gone; returns
+    their paths.
+
+    A folder named by :func:`capture_folder_prefix` is abandoned when its process ran on this
+    host and is gone (another host's — a shared temp folder — after
+    :data:`OLD_CAPTURE_STALE_AFTER`); one of an earlier version, without a process in its name,
+    when it was not modified for :data:`OLD_CAPTURE_STALE_AFTER`.
+    """
+    now = time.time() if now is None else now
+    removed = []
+    try:
+        names = os.listdir(parent)
+    except OSError:
+        return removed
+    host = _host()
+    for name in names:
+        if not name.startswith(CAPTURE_FOLDER):
+            continue
+        path = os.path.join(parent, name)
+        try:
+            st = os.lstat(path)
+        except OSError:
+            continue
+        if not stat.S_ISDIR(st.st_mode):
+            continue
+        old = now - st.st_mtime > OLD_CAPTURE_STALE_AFTER
+        m = _CAPTURE_RE.match(name)
+        if m and m.group(2) == host:
+            drop = not _alive(int(m.group(1)))
+        else:
+            drop = old
+        if drop:
+            shutil.rmtree(path, ignore_errors=True)
+            if not os.path.exists(path):
+                removed.append(path)
+    return removed
+
+
 def _claim_file(path):
     folder, name = os.path.split(path)
     return os.path.join(folder, f".starbow-claim-{name}")
@@ -155,6 +217,17 @@ class Claim:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._renew, daemon=True)
         self._thread.start()
+        self._token = cleanup.track(self._abandon)  # a stopped process leaves no placeholder
+
+    def _abandon(self):
+        """Remove the placeholder (if still ours and empty) and the claim file, at once."""
+        self._stop.set()
+        if self._ours():
+            with contextlib.suppress(OSError):
+                os.remove(self.path)
+        with contextlib.suppress(OSError):
+            os.remove(_claim_file(self.path))
+        return f"the placeholder {self.path}"
 
     def _ours(self):
         try:
@@ -175,15 +248,8 @@ class Claim:
         """Stop renewing; the placeholder goes if the frame was not written over it."""
         self._stop.set()
         self._thread.join()
-        if self._ours():
-            try:
-                os.remove(self.path)
-            except OSError:
-                pass
-        try:
-            os.remove(_claim_file(self.path))
-        except OSError:
-            pass
+        self._abandon()
+        cleanup.untrack(self._token)
 
 
 def _create_placeholder(path):
@@ -240,7 +306,13 @@ def plan_frame(path, *, skip_existing=False, placeholders=False, stale_after=STA
     frame replaces (``claim`` is then a :class:`Claim` to :meth:`~Claim.release` after
     rendering, else None).  An empty placeholder is abandoned, and may be taken over (under a
     lock, once), when it was not renewed for ``stale_after`` seconds, or when its claim file
-    names a process on this host that is gone.
+    names a process on this host that is gone.  With ``placeholders`` the frame's folder is
+    made first when it does not exist (as rendering without them would).
+
+    Raises
+    ------
+    StarbowError
+        ``placeholders`` and the folder cannot be made.
 
     Examples
     --------
@@ -256,6 +328,12 @@ def plan_frame(path, *, skip_existing=False, placeholders=False, stale_after=STA
     """
     if skip_existing and output_complete(path):
         return "skip", "it exists"
+    if placeholders:  # the claim needs the folder, which a render would make
+        folder = os.path.dirname(os.path.abspath(path))
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as e:
+            raise StarbowError(f"cannot write to {folder} ({os_reason(e)})") from None
     if not placeholders:
         if skip_existing and os.path.isfile(path) and not os.path.getsize(path) \
                 and not _placeholder_stale(path, stale_after):

@@ -31,7 +31,7 @@ import tempfile
 from dataclasses import dataclass, field
 
 from . import velocity as vel
-from .errors import StarbowError
+from .errors import StarbowError, os_reason
 from .frame_files import temp_prefix
 
 #: The command line's engine names → Blender's render-engine identifiers.
@@ -337,20 +337,32 @@ def check_output(path, *, exts=OUTPUT_EXTS):
     if len(os.fsencode(path)) + 32 > PATH_MAX:  # room for the frame number and a temporary
         raise StarbowError(f"cannot write {path[:40]}…: the path is longer than "
                            f"{PATH_MAX - 32} bytes")
-    folder = os.path.dirname(path)
+    check_writable_folder(os.path.dirname(path))
+    return path
+
+
+def check_writable_folder(folder, what=None):
+    """Refuse ``folder`` unless a new file can be written there: it exists, or can be made
+    under its nearest existing folder, which must accept a new file — tried with a temporary
+    file that is removed again (special file systems such as ``/proc`` pass permission checks
+    but refuse new files).  Nothing is created.
+
+    ``what`` names what would be written there (``'the radiance-map cache'``) in the message,
+    which has one form for every folder: ``cannot write [WHAT ]to FOLDER: DETAIL (REASON)``.
+    """
+    head = f"cannot write {what} to" if what else "cannot write to"
     probe = folder
     while not os.path.exists(probe):
         probe = os.path.dirname(probe)
     if not os.path.isdir(probe):
-        raise StarbowError(f"cannot write to {folder}: {probe} is not a folder")
+        raise StarbowError(f"{head} {folder}: {probe} is not a folder")
     try:
         fd, tmp = tempfile.mkstemp(prefix=temp_prefix("probe"), dir=probe)
     except OSError as e:
-        raise StarbowError(f"cannot write to {folder}: {probe} does not accept new files "
-                           f"({e.strerror or e})") from None
+        raise StarbowError(f"{head} {folder}: {probe} does not accept new files "
+                           f"({os_reason(e)})") from None
     os.close(fd)
     os.remove(tmp)
-    return path
 
 
 def settings_from_args(args):

@@ -4,8 +4,10 @@ the operators over :class:`..blender.render_job.RenderJob` (the frames, where th
 skipped).
 
 In Blender's interface the operators are modal: a timer does one frame per tick, the progress
-cursor counts the frames, Esc cancels between frames (the frames already written stay; a frame
-is written atomically, so none is ever half written).  In background mode
+cursor counts the frames, Esc cancels (:meth:`..blender.render_job.RenderJob.cancel`; Blender
+delivers the key between frames, while no frame renders): the frames already written stay, no
+further frame is written, and no placeholder or temporary is left (a frame is written
+atomically, so none is ever half written).  In background mode
 (``blender -b file.blend --python-expr "import bpy; bpy.ops.starbow.render_animation()"``) and
 in the ``bpy`` module, ``execute()`` renders synchronously and prints Starbow's progress line on
 stderr (``starbow: [1/2] frame 1: β = (…), γ = … → path``).
@@ -66,6 +68,10 @@ class _RenderOperator:
             finally:
                 job.finish()
                 progress.end()
+            if job.cancelled:
+                self.report({"WARNING"}, f"Starbow render cancelled: {job.index} of "
+                                         f"{job.total} frame(s) written and kept")
+                return {"CANCELLED"}
             self._summary(job)
             return {"FINISHED"}
 
@@ -84,20 +90,25 @@ class _RenderOperator:
         set_status(context, f"Starbow: rendering {self._job.total} frame(s), Esc cancels")
         return {"RUNNING_MODAL"}
 
+    def _cancelled(self, context, job):
+        self._stop(context)
+        self.report({"WARNING"}, f"Starbow render cancelled: {job.index} of {job.total} "
+                                 "frame(s) written and kept")
+        return {"CANCELLED"}
+
     def modal(self, context, event):
         job = self._job
         if event.type == "ESC" and event.value == "PRESS":
-            n = job.index
-            self._stop(context)
-            self.report({"WARNING"}, f"Starbow render cancelled: {n} of {job.total} frame(s) "
-                                     "written and kept")
-            return {"CANCELLED"}
+            job.cancel()
+            return self._cancelled(context, job)
         if event.type != "TIMER" or event.timer != self._timer:
             return {"PASS_THROUGH"}
         result = run_reporting(self, job.step)
         if result == {"CANCELLED"}:
             self._stop(context)
             return result
+        if job.cancelled:  # cancelled while the frame rendered: it was dropped
+            return self._cancelled(context, job)
         for area in context.screen.areas if context.screen else ():
             if area.type == "IMAGE_EDITOR":
                 area.tag_redraw()

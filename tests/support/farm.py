@@ -1,16 +1,21 @@
 """A local Dask cluster: a scheduler and single-threaded worker processes on 127.0.0.1.
 
 For ``tests/test_farm.py`` (frames rendered on a cluster match a local render; a worker killed
-mid-frame costs nothing but time) and ``benchmarks/soak.py``.
+mid-frame costs nothing but time) and ``benchmarks/soak.py``; :func:`documented_commands` and
+:func:`listening_sockets` for the test of the documented Dask commands (docs/farm.md).
 """
 
 import contextlib
 import json
+import re
+import shlex
+import socket
 import subprocess
 import sys
 import time
 
 import distributed
+import psutil
 
 
 class Cluster:
@@ -73,3 +78,54 @@ def dask_cluster(folder, n_workers=2):
                 except subprocess.TimeoutExpired:
                     p.kill()
                     p.wait()
+
+
+def documented_commands(markdown, tag):
+    """The commands of the ``sh`` block after ``<!-- farm-commands: TAG -->`` in ``markdown``
+    (comments dropped), each split into words."""
+    m = re.search(rf"<!-- farm-commands: {re.escape(tag)} -->\s*```sh\n(.*?)```", markdown,
+                  re.S)
+    assert m, f"no farm-commands block {tag!r}"
+    lines = [line.split(" #")[0].strip() for line in m.group(1).splitlines()]
+    return [shlex.split(line) for line in lines if line and not line.startswith("#")]
+
+
+def free_port_range(n, tries=200):
+    """A first port of ``n`` consecutive free TCP ports on 127.0.0.1."""
+    for _ in range(tries):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            first = s.getsockname()[1]
+        if first + n >= 65536:
+            continue
+        ok = True
+        for port in range(first, first + n):
+            with socket.socket() as s:
+                try:
+                    s.bind(("127.0.0.1", port))
+                except OSError:
+                    ok = False
+                    break
+        if ok:
+            return first
+    raise AssertionError(f"no {n} consecutive free ports")
+
+
+def listening_sockets(pids):
+    """``(pid, ip, port)`` of every TCP socket listening in the processes ``pids`` and their
+    children."""
+    out = set()
+    for pid in pids:
+        try:
+            procs = [psutil.Process(pid)]
+            procs += procs[0].children(recursive=True)
+        except psutil.NoSuchProcess:
+            continue
+        for proc in procs:
+            try:
+                for c in proc.net_connections(kind="tcp"):
+                    if c.status == psutil.CONN_LISTEN:
+                        out.add((proc.pid, c.laddr.ip, c.laddr.port))
+            except (psutil.NoSuchProcess, psutil.AccessDenied):
+                pass
+    return sorted(out)
