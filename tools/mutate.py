@@ -23,7 +23,7 @@ Usage::
     python tools/mutate.py                      # every MUTATIONS.toml in the repository
     python tools/mutate.py addon/core/MUTATIONS.toml --only doppler
     python tools/mutate.py --markdown table.md  # also write the result as a markdown table
-    python tools/mutate.py --list               # the mutations, nothing run
+    python tools/mutate.py --list               # the mutations and their problems, nothing run
 
 Exit status 0 when no mutation survived (and none is stale or in error), 1 otherwise.
 """
@@ -83,6 +83,33 @@ def load(paths):
                 raise SystemExit(f"{p}: mutation {m['name']!r} changes nothing")
             out.append(Mutation(m["name"], (p.parent / m["file"]).resolve(), m["old"], m["new"],
                                 list(m["tests"]), p))
+    return out
+
+
+def problems(mutations):
+    """What keeps an entry from being checked, one line each: its ``old`` text not found
+    exactly once in its file (the code moved: a *stale* entry, which would silently stop
+    guarding anything), or a test it names that does not exist (a file, or a test function in
+    it).  ``tests/test_mutate.py`` runs this on every list, so a refactor that orphans an
+    entry fails the suite at once.
+    """
+    out = []
+    for m in mutations:
+        try:
+            count = m.file.read_text(encoding="utf-8").count(m.old)
+        except OSError:
+            out.append(f"{m.name!r}: no file {m.file}")
+            continue
+        if count != 1:
+            where = m.rel if m.file.is_relative_to(ROOT) else m.file
+            out.append(f"{m.name!r}: old text found {count} times in {where}")
+        for test in m.tests:
+            path, _, name = test.partition("::")
+            target = ROOT / path
+            if not target.is_file():
+                out.append(f"{m.name!r}: no test file {path}")
+            elif name and f"def {name.split('[')[0]}(" not in target.read_text(encoding="utf-8"):
+                out.append(f"{m.name!r}: no test {name} in {path}")
     return out
 
 
@@ -156,6 +183,8 @@ def main(argv=None):
     if args.list:
         for m in mutations:
             print(f"{m.rel}: {m.name}  [{' '.join(m.tests)}]")
+        for line in problems(mutations):
+            print(f"problem: {line}")
         return 0
     width = max(len(m.name) for m in mutations)
     for i, m in enumerate(mutations, 1):
