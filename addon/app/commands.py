@@ -36,8 +36,8 @@ def run(args):
 
         interrupt.install_client()
         return farm.render_distributed(args, settings, blend, output)
-    interrupt.install()  # Ctrl-C / SIGTERM stop even a render in progress, at once
     scene = open_blend(blend)
+    interrupt.install()  # from here on Ctrl-C / SIGTERM stop even a render in progress, at once
     # Blender glue: imports bpy (started by open_blend).
     from ..blender import pipeline
 

@@ -5,8 +5,8 @@ at once, even inside a Cycles or Eevee render (docs/command-line.md, "Interrupti
 Python runs a signal handler only between two bytecodes of the main thread, and a render is one
 long call into Blender: the ``KeyboardInterrupt`` of the default handler surfaced inside
 Cycles' Python engine, which printed it and rendered on, so a render ran to its last frame and
-exited 0.  Here the signal is also written to a pipe (:func:`signal.set_wakeup_fd`, done by
-Python's C-level handler at once); a thread waiting on the pipe wakes while Blender renders
+exited 0.  Here the signal is also written to a socket (:func:`signal.set_wakeup_fd`, done by
+Python's C-level handler at once); a thread waiting on it wakes while Blender renders
 (Cycles and Eevee release the interpreter lock while they work) and stops the process:
 
 1. :func:`..core.cleanup.remove_all` removes what is unfinished — the frame or map being written
@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import sys
 import threading
 
@@ -88,10 +89,10 @@ def _handler(signum, frame):  # the main thread, between two bytecodes
     _stop(signum)
 
 
-def _watch(fd):
+def _watch(sock):
     while True:
         try:
-            data = os.read(fd, 64)
+            data = sock.recv(64)
         except InterruptedError:
             continue
         except OSError:
@@ -106,19 +107,22 @@ def _watch(fd):
 def install():
     """Stop this process at once on SIGINT and SIGTERM, from anywhere (module docstring).
 
-    Called by ``starbow render`` and ``bake`` (in the main thread) once their arguments are
-    checked; idempotent.
+    Called by ``starbow render`` and ``bake`` (in the main thread) once the .blend is open
+    (before, while bpy starts, Ctrl-C is Python's ``KeyboardInterrupt``, exit 130, and nothing
+    of Starbow's is on disk yet); idempotent.
     """
     if _STATE["installed"]:
         return
     _STATE["installed"] = True
     _STATE["stderr"] = os.dup(2)
-    read_fd, write_fd = os.pipe()
-    os.set_blocking(write_fd, False)
-    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    # A socket pair rather than a pipe: set_wakeup_fd takes only sockets on Windows.
+    reader, writer = socket.socketpair()
+    writer.setblocking(False)
+    _STATE["sockets"] = (reader, writer)  # kept open for the life of the process
+    signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
     for s in SIGNALS:
         signal.signal(s, _handler)
-    threading.Thread(target=_watch, args=(read_fd,), name="starbow-interrupt",
+    threading.Thread(target=_watch, args=(reader,), name="starbow-interrupt",
                      daemon=True).start()
 
 
