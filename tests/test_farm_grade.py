@@ -93,8 +93,8 @@ def test_overlong_output_name(scenes, tmp_path):
 @pytest.mark.parametrize("args, pattern", [
     (("--frame", "999999999999"), "outside Blender's frame range"),
     (("--frames", "1-9999999"), "outside Blender's frame range"),
-    (("--velocity", "1e308", "0", "0"), "Starbow supports |β| ≤ 0.9999"),
-    (("--velocity", "0.99995", "0", "0"), "Starbow supports |β| ≤ 0.9999"),
+    (("--velocity", "1e308", "0", "0"), "|velocity| = 1e+308 is above the limit 0.9999"),
+    (("--velocity", "0.99995", "0", "0"), "|velocity| = 0.99995 is above the limit 0.9999"),
     (("--face-size", "99999"), "at most 16384"),
 ])
 def test_out_of_range_values(scenes, tmp_path, args, pattern):
