@@ -2,11 +2,12 @@
 """Time from Ctrl-C (SIGINT) or SIGTERM to the exit of ``starbow render``, the signal landing
 inside a Cycles render (docs/command-line.md, "Interrupting a render").
 
-The tiny test sky (``tests/helpers/make_scenes.py``) without adaptive sampling, 16-px cube
-faces at a million samples: one face takes minutes, so a signal sent 1.5 s after the capture
-starts lands inside Cycles' render of the first face.  For each try: the exit status, the
-seconds from ``send_signal`` to the exit, and whether anything was left (frame files beyond
-the first, temporaries, placeholders, capture or Blender folders in the temp directory).
+The tiny test sky (``tests/helpers/make_scenes.py``) without adaptive sampling
+(``tests/helpers/make_slow_scene.py``), 16-px cube faces at a million samples: one face takes
+minutes, so a signal sent 1.5 s after the capture starts lands inside Cycles' render of the
+first face.  For each try: the exit status, the
+seconds from ``send_signal`` to the exit, and whether anything was left (frame files,
+temporaries, placeholders, capture or Blender folders in the temp directory).
 
 Run: ``.venv/bin/python benchmarks/bench_interrupt.py [--tries 5]`` (about 10 s a try).
 """
@@ -25,14 +26,6 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = [sys.executable, "-m", "starbow.addon.app.cli"]
-SLOW = '''
-import sys, bpy
-bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
-sc = bpy.context.scene
-sc.cycles.use_adaptive_sampling = False
-sc.cycles.time_limit = 0
-bpy.ops.wm.save_as_mainfile(filepath=sys.argv[2])
-'''
 ARGS = ["--face-size", "16", "--capture", "full"]
 
 
@@ -71,8 +64,10 @@ def main():
         subprocess.run([sys.executable, os.path.join(ROOT, "tests", "helpers", "make_scenes.py"),
                         scenes], check=True, capture_output=True)
         blend = os.path.join(work, "slow.blend")
-        subprocess.run([sys.executable, "-c", SLOW, os.path.join(scenes, "sky.blend"), blend],
-                       check=True, capture_output=True)
+        subprocess.run([sys.executable, os.path.join(ROOT, "tests", "helpers",
+                                                     "make_slow_scene.py"),
+                        os.path.join(scenes, "sky.blend"), blend], check=True,
+                       capture_output=True)
         for signum in (signal.SIGINT, signal.SIGTERM):
             times, statuses, leftovers = [], set(), []
             for i in range(args.tries):

@@ -11,18 +11,12 @@ import time
 
 import pytest
 
+from support import HELPERS
 from support.run import CLI, python
 
-#: The sky scene without adaptive sampling: at a million samples one 18-px cube face takes
-#: minutes, so a signal sent a moment after the capture starts lands inside Cycles' render.
-SLOW = '''
-import sys, bpy
-bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
-sc = bpy.context.scene
-sc.cycles.use_adaptive_sampling = False
-sc.cycles.time_limit = 0
-bpy.ops.wm.save_as_mainfile(filepath=sys.argv[2])
-'''
+#: The sky scene without adaptive sampling (tests/helpers/make_slow_scene.py): at a million
+#: samples one 18-px cube face takes minutes, so a signal sent a moment after the capture
+#: starts lands inside Cycles' render.
 ARGS = ["--face-size", "16", "--capture", "full"]
 #: A hang guard, not a timing: the uninterrupted render of frame 2 takes minutes.
 EXIT_WITHIN = 20.0
@@ -31,7 +25,7 @@ EXIT_WITHIN = 20.0
 @pytest.fixture(scope="module")
 def slow_scene(scenes, tmp_path_factory):
     d = tmp_path_factory.mktemp("slow")
-    python("-c", SLOW, scenes / "sky.blend", d / "slow.blend")
+    python(os.path.join(HELPERS, "make_slow_scene.py"), scenes / "sky.blend", d / "slow.blend")
     return d / "slow.blend"
 
 

@@ -80,6 +80,26 @@ def output_complete(path):
         return False
 
 
+def _entries(folder, prefix, kind):
+    """``(name, path, lstat)`` of the entries of ``folder`` whose name starts with ``prefix``
+    and whose type passes ``kind`` (:func:`stat.S_ISREG`, :func:`stat.S_ISDIR`); nothing when
+    the folder cannot be read."""
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        if not name.startswith(prefix):
+            continue
+        path = os.path.join(folder, name)
+        try:
+            st = os.lstat(path)
+        except OSError:
+            continue
+        if kind(st.st_mode):
+            yield name, path, st
+
+
 def clean_stale_temporaries(folder, *, stale_after=STALE_AFTER, now=None):
     """Remove the Starbow temporaries in ``folder`` that no one is writing any more; returns
     their paths.
@@ -92,21 +112,8 @@ def clean_stale_temporaries(folder, *, stale_after=STALE_AFTER, now=None):
     """
     now = time.time() if now is None else now
     removed = []
-    try:
-        names = os.listdir(folder)
-    except OSError:
-        return removed
     host = _host()
-    for name in names:
-        if not name.startswith(".starbow-"):
-            continue
-        path = os.path.join(folder, name)
-        try:
-            st = os.lstat(path)
-        except OSError:
-            continue
-        if not stat.S_ISREG(st.st_mode):
-            continue
+    for name, path, st in _entries(folder, ".starbow-", stat.S_ISREG):
         old = now - st.st_mtime > stale_after
         m = _TEMP_RE.match(name)
         if m:
@@ -156,21 +163,8 @@ def clean_stale_capture_folders(parent, *, now=None):
     """
     now = time.time() if now is None else now
     removed = []
-    try:
-        names = os.listdir(parent)
-    except OSError:
-        return removed
     host = _host()
-    for name in names:
-        if not name.startswith(CAPTURE_FOLDER):
-            continue
-        path = os.path.join(parent, name)
-        try:
-            st = os.lstat(path)
-        except OSError:
-            continue
-        if not stat.S_ISDIR(st.st_mode):
-            continue
+    for name, path, st in _entries(parent, CAPTURE_FOLDER, stat.S_ISDIR):
         old = now - st.st_mtime > OLD_CAPTURE_STALE_AFTER
         m = _CAPTURE_RE.match(name)
         if m and m.group(2) == host:
