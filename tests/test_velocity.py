@@ -78,3 +78,14 @@ def test_bad_settings_are_refused():
         vel.evaluate("MOTION", camera_velocity=(1, 0, 0), light_speed=0.0)
     with pytest.raises(StarbowError, match="mode"):
         vel.evaluate("SIDEWAYS")
+
+
+def test_every_message_names_whose_velocity_it_is():
+    for kwargs, said in [(dict(mode="WORLD", velocity=(math.inf, 0, 0)), "NaN or infinite"),
+                         (dict(mode="MOTION", light_speed=0.0), "the speed of light"),
+                         (dict(mode="VIEW", speed=0.5, view_direction=(0, 0, 0)), "view"),
+                         (dict(mode="WORLD", velocity=(0, 0, 2.0)), "above the limit"),
+                         (dict(mode="SIDEWAYS"), "mode")]:
+        with pytest.raises(StarbowError) as e:
+            vel.evaluate(name="Cube", **kwargs)
+        assert str(e.value).startswith("'Cube': ") and said in str(e.value), str(e.value)

@@ -168,7 +168,7 @@ def evaluate(mode, *, velocity=(0, 0, 0), speed=0.0, view_direction=(0, 0, -1),
     light_speed : float
         c in scene units per second (``MOTION``), > 0.
     name : str, optional
-        Whose velocity (for the messages).
+        Whose velocity: every message starts with it, quoted (``'Cube': …``).
     animated : bool
         The setting is keyed or driven (see :func:`settle`).
 
@@ -176,18 +176,20 @@ def evaluate(mode, *, velocity=(0, 0, 0), speed=0.0, view_direction=(0, 0, -1),
     -------
     Velocity
     """
+    who = f"{name!r}: " if name is not None else ""  # every message names whose it is
     if mode == "WORLD":
         raw = np.asarray(velocity, dtype=np.float64)
     elif mode == "VIEW":
         v = np.asarray(view_direction, dtype=np.float64)
         n = float(np.linalg.norm(v))
         if not math.isfinite(n) or n == 0:
-            raise StarbowError("the camera's view direction is undefined")
+            raise StarbowError(f"{who}the view direction is undefined")
         raw = v / n * float(speed)
     elif mode == "MOTION":
         if not (light_speed > 0 and math.isfinite(light_speed)):
-            raise StarbowError(f"the speed of light must be positive, got {light_speed!r}")
+            raise StarbowError(f"{who}the speed of light must be positive, got {light_speed!r}")
         raw = np.asarray(camera_velocity, dtype=np.float64) / float(light_speed)
     else:
-        raise StarbowError(f"unknown velocity mode {mode!r}; use one of {', '.join(MODES)}")
+        raise StarbowError(f"{who}unknown velocity mode {mode!r}; use one of "
+                           f"{', '.join(MODES)}")
     return settle(raw, name=name, animated=animated or mode == "MOTION")
