@@ -133,7 +133,8 @@ def build_parser():
     g.add_argument("--frames", type=parse_frames, default=None, metavar="A-B")
     r.add_argument("--velocity", nargs=3, type=_finite_float, default=None,
                    metavar=("BX", "BY", "BZ"),
-                   help="world-frame velocity over c; overrides the scene's (animated) velocity")
+                   help="world-frame velocity over c, |β| at most 0.9999; overrides the "
+                        "scene's (animated) velocity")
     r.add_argument("--method", choices=("cubemap", "direct"), default="cubemap")
     r.add_argument("--capture", choices=("auto", "adaptive", "full"), default=None,
                    help="adaptive: render only what the view needs; full: six cube faces; "
