@@ -117,7 +117,8 @@ def test_ctrl_c_exits_130_and_keeps_finished_frames(scenes, tmp_path):
             proc.communicate()
     err = "".join(seen) + rest
     assert proc.returncode == 130, err
-    assert "starbow: interrupted; finished frames are kept" in err
+    assert ("starbow: interrupted (SIGINT): the frames already written are kept; the one in "
+            "progress is dropped") in err
     assert "Traceback" not in err
     files = sorted(f.name for f in out.iterdir())
     assert files and files[0] == "f_0001.png" and len(files) < 200, files
