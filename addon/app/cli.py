@@ -11,11 +11,15 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
+import signal
 import sys
 
 from ..core.errors import StarbowError
-from ..core.settings import FACE_SIZE_MAX, RGB_MODELS, SAMPLES_MAX, check_frame
+from ..core.settings import (FACE_SIZE_MAX, RGB_MODELS, SAMPLES_MAX, check_exposure,
+                             check_frame)
 from ..core.settings import parse_frames as _parse_frame_range
+from .interrupt import exit_status
 
 EXIT_USAGE = 2
 
@@ -64,6 +68,13 @@ def _finite_float(text):
     return v
 
 
+def _exposure(text):
+    try:
+        return check_exposure(_finite_float(text))
+    except StarbowError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def parse_frames(text):
     """``"7"`` → (7, 7); ``"1-48"`` → (1, 48) (:func:`..core.settings.parse_frames`)."""
     try:
@@ -72,7 +83,18 @@ def parse_frames(text):
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+#: What argparse takes for a negative number rather than an option: its own rule (``-5``,
+#: ``-.5``) plus exponent notation and the special values, so that ``--velocity -1e-1 0 0``
+#: and ``--exposure -1e308`` reach the value checks (argparse would call them options).
+NEGATIVE_NUMBER = re.compile(r"^-(?:(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|inf|infinity|nan)$",
+                             re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER  # argparse's hook for this rule
+
     def error(self, message):  # one line, exit 2 (argparse's own default prints usage too)
         sys.stderr.write(f"starbow: error: {message}\n")
         sys.exit(EXIT_USAGE)
@@ -111,15 +133,17 @@ def build_parser():
     g.add_argument("--frames", type=parse_frames, default=None, metavar="A-B")
     r.add_argument("--velocity", nargs=3, type=_finite_float, default=None,
                    metavar=("BX", "BY", "BZ"),
-                   help="world-frame velocity over c; overrides the scene's (animated) velocity")
+                   help="world-frame velocity over c, |β| at most 0.9999; overrides the "
+                        "scene's (animated) velocity")
     r.add_argument("--method", choices=("cubemap", "direct"), default="cubemap")
     r.add_argument("--capture", choices=("auto", "adaptive", "full"), default=None,
                    help="adaptive: render only what the view needs; full: six cube faces; "
                         "auto (default): adaptive with Cycles, full with Eevee or with "
                         "--face-size")
     r.add_argument("--effects", choices=("geometry", "doppler", "all"), default="all")
-    r.add_argument("--exposure", type=_finite_float, default=None,
-                   help="exposure in stops (default: the camera's Starbow setting)")
+    r.add_argument("--exposure", type=_exposure, default=None, metavar="STOPS",
+                   help="exposure in stops, -126 to 127 (default: the camera's Starbow "
+                        "setting)")
     r.add_argument("--rgb-model", choices=RGB_MODELS, default=None,
                    help="Doppler colour of RGB content (textures, HDRIs, RGB emission): "
                         "spectral (a smooth spectrum per colour) or tint (default: the "
@@ -155,9 +179,11 @@ def main(argv=None):
     except StarbowError as e:
         sys.stderr.write(f"starbow: error: {e}\n")
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        sys.stderr.write("starbow: interrupted; finished frames are kept\n")
-        return 130
+    except KeyboardInterrupt as e:  # the Dask client, or before a render began
+        signum = getattr(e, "signum", signal.SIGINT)
+        sys.stderr.write(f"starbow: interrupted ({signal.Signals(signum).name}): the frames "
+                         "already written are kept\n")
+        return exit_status(signum)
     except Exception as e:  # never a traceback to the user unless asked for
         if os.environ.get("STARBOW_DEBUG"):
             raise

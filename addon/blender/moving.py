@@ -37,12 +37,9 @@ from dataclasses import dataclass
 
 import bpy
 import numpy as np
-from bpy_extras import anim_utils
 
 from ...node_groups import motion as motion_group
 from ..core import moving as phys
-from ..core import velocity as vel
-from ..core.errors import StarbowError
 from . import compat, scene_state
 from .props import evaluate_velocity
 
@@ -80,23 +77,6 @@ class Mover:
         return math.sqrt(sum(b * b for b in self.beta))
 
 
-def _animated(ob):
-    """Whether ``ob``'s Starbow velocity can change from frame to frame (keys or drivers)."""
-    s = ob.starbow
-    if s.velocity_mode == "MOTION":
-        return True
-    paths = {"starbow.velocity", "starbow.speed"}
-    ad = ob.animation_data
-    if ad is None:
-        return False
-    if any(d.data_path in paths for d in ad.drivers):
-        return True
-    if ad.action is None:
-        return False
-    bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
-    return bag is not None and any(fc.data_path in paths for fc in bag.fcurves)
-
-
 def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
     """The objects that move at ``frame`` (default: the current one), and warnings.
 
@@ -120,7 +100,7 @@ def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
     StarbowError
         A velocity that is not finite, or above the limit 0.9999 where it is set directly
         (not keyed): one line naming the object.  A keyed value that overshoots is limited to
-        the limit like the camera's, with a warning.
+        the limit like the camera's, with a warning (:func:`..core.velocity.settle`).
     """
     if frame is not None:  # evaluates the animation, even at the current frame
         scene.frame_set(frame)
@@ -139,19 +119,11 @@ def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
             continue
         if s.velocity_mode == "VIEW" and s.speed == 0.0:
             continue
-        try:
-            v = evaluate_velocity(scene, ob, light_speed=light_speed)
-        except StarbowError as e:
-            raise StarbowError(f"{ob.name!r}: {e}") from None
+        v = evaluate_velocity(scene, ob, light_speed=light_speed)  # the one limit rule
         if v.speed == 0.0:
             continue
-        if v.limited:
-            if not _animated(ob):
-                raw = np.asarray(s.velocity, dtype=np.float64)
-                raise StarbowError(f"{ob.name!r}: |velocity| = {np.linalg.norm(raw):.4g} is "
-                                   f"above the limit {vel.BETA_LIMIT}")
-            warnings.append(f"{ob.name!r}: the keyed velocity reaches c; limited to "
-                            f"|β| = {vel.BETA_LIMIT}")
+        if v.warning:
+            warnings.append(v.warning)
         movers.append(Mover(ob.name, tuple(float(b) for b in v.beta), float(v.gamma)))
     movers.sort(key=lambda m: m.name)
     return movers, warnings

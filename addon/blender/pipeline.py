@@ -18,8 +18,7 @@ import time
 from dataclasses import replace
 
 from ...node_groups import lens
-from ..core import velocity as vel
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
 from . import adaptive, cache, camera_bridge, direct, frame
@@ -60,7 +59,7 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
     except RuntimeError as e:
         raise StarbowError(f"the capture render failed: {e}") from None
     except OSError as e:
-        raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
+        raise StarbowError(f"cannot write the radiance-map cache ({os_reason(e)})") from None
     return rmap
 
 
@@ -105,9 +104,8 @@ def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
         result = direct.render(ctx, output, settings, progress)
     else:
         result = _render_cubemap(ctx, output, settings, progress)
-    if ctx.velocity.limited:
-        result.warnings.append(f"frame {frame}: the keyed velocity reaches c; limited to "
-                               f"|β| = {vel.BETA_LIMIT}")
+    if ctx.velocity.warning:  # a keyed velocity limited (core.velocity.settle)
+        result.warnings.append(f"frame {frame}: {ctx.velocity.warning}")
     result.timings["total"] = time.perf_counter() - t0
     return result
 
