@@ -41,9 +41,10 @@ from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
 from .images import lut_layout
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
-                     motion_panel, rgb_panel, varying_panel)
+                     motion_panel, moving_part_socket, rgb_panel, varying_panel)
 from .subgroups import PackedRows, aberration, camera_ray, lut_position, lut_uv
-from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
+from .terms import (combine_extras, emitter_doppler_factor, moving_parts_term,
+                    spectral_step, varying_temperature_term)
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -77,7 +78,7 @@ def _doppler_spec(map_names, rgb=False):
 
 
 def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cross_terms=True,
-                        rgb_basis=None, varying=False, moving=False):
+                        rgb_basis=None, varying=False, moving=False, moving_bases=()):
     """Build (or rebuild in place) the compositor node group "Starbow Doppler".
 
     Parameters
@@ -100,8 +101,10 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         the output's size like the basis channels.
     moving : bool
         Add the *Moving Objects* panel (:func:`.panels.motion_panel`): the image of ln D_e
-        of objects that move (the direct render's AOV); each pixel's D becomes
-        ``D_obs · D_e``.
+        of objects that move (the direct render's AOVs) and the total D = ``D_obs · D_e``.
+    moving_bases : sequence of int
+        With ``moving``: the bases whose light from the moving objects is an input of its own
+        (``"<basis name> Moving"``), shifted at the total D (as the lens's).
 
     Returns
     -------
@@ -131,7 +134,9 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
             raise ValueError(f"cross_terms needs one flag per basis ({n_basis}), got {cross}")
 
     spec = _doppler_spec(names, rgb=rgb_basis is not None) + (
-        [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
+        [varying_panel()] if varying else []) + (
+        [motion_panel([names[j] for j in moving_bases], rgb_basis in moving_bases)]
+        if moving else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -149,7 +154,7 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     g.end_frame()
     if moving:
         gim = g.group_input("Group Input Motion", -6, -3.2)
-        dop = emitter_doppler_factor(g, dop, gim["Motion Log D"], -5, -3.2)
+        dop_total = emitter_doppler_factor(g, dop, gim["Motion Log D"], -5, -3.2)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", -9, 1.2)
     gil = g.group_input("Group Input LUT", -9, 1.2)
@@ -157,6 +162,11 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         u, log_d, ln_d = lut_position(g, gil["LUT"], dop, gil["LUT log D min"],
                                       gil["LUT log D max"])
     row_uv = lut_uv(g, u, "LUT Row UV", 0, 1.2)
+    if moving:  # the moving parts' and the varying light's D: D_obs · D_e
+        with g.scope("LUT Position Total", -8, 2.4):
+            u_t, log_d_t, ln_d_t = lut_position(g, gil["LUT"], dop_total, gil["LUT log D min"],
+                                                gil["LUT log D max"])
+        row_uv_t = lut_uv(g, u_t, "LUT Row UV Total", 0, 2.4)
     g.end_frame()
 
     lut_rows = PackedRows(g, gil["LUT"], row_uv, lut_layout(2 * n_basis), "LUT", 5, 0.6)
@@ -164,21 +174,40 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
     def row_value(index, col, r, label):
         return lut_rows.value(index, label)
 
+    if moving:
+        lut_rows_t = PackedRows(g, gil["LUT"], row_uv_t, lut_layout(2 * n_basis), "LUT Total",
+                                5, -8.0)
+
+        def row_value_t(index, col, r, label):
+            return lut_rows_t.value(index, label)
+    else:
+        log_d_t, row_value_t = log_d, row_value
+
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
     def varying_term():
         giv = g.group_input("Group Input Varying Maps", 5, 0.6)
-        return varying_temperature_term(g, giv["Varying"], giv["Varying Log T"], log_d,
+        return varying_temperature_term(g, giv["Varying"], giv["Varying Log T"], log_d_t,
                                         7, -4.0)
+
+    def moving_term():
+        parts = []
+        for j in moving_bases:
+            name = moving_part_socket(names[j])
+            gim = g.group_input(f"Group Input {name}", 5, -6.0 - 1.8 * len(parts))
+            parts.append((j, gim[name]))
+        return moving_parts_term(g, row_value_t, parts, cross, n_basis, ln_d_t, rgb_basis,
+                                 7, -6.0)
 
     img = spectral_step(g, n_basis, cross, row_value, log_d,
                         lambda j, gim, r0: gim[names[j]],
                         lambda j: f"{names[j]}: c_j ⊙ R_j(D)",
                         rgb_basis=rgb_basis, log_doppler=ln_d,
-                        extra=varying_term if varying else None)
+                        extra=combine_extras(g, varying_term if varying else None,
+                                             moving_term if moving_bases else None))
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
-    g.set(go["Doppler Factor"], dop)
+    g.set(go["Doppler Factor"], dop_total if moving else dop)
     return finish(tree, spec, f"Starbow Doppler–searchlight step of the direct method, "
                               f"{n_basis} basis channel(s): D from each pixel's own ray")
 

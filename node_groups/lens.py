@@ -82,11 +82,12 @@ from ..addon.core import optics
 from ..addon.core.remap import EFFECTS
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
-                     motion_panel, rgb_panel, varying_panel)
+                     motion_panel, moving_part_socket, rgb_panel, varying_panel)
 from .images import lut_layout
 from .subgroups import (PackedRows, aberration, camera_ray, equirect_uv, euler_rows, lut_position,
                         lut_uv, rotate_by_rows)
-from .terms import emitter_doppler_factor, spectral_step, varying_temperature_term
+from .terms import (combine_extras, emitter_doppler_factor, moving_parts_term,
+                    spectral_step, varying_temperature_term)
 from .toolkit import Graph, apply_interface, finish, panel, reset_tree, set_inputs, sock
 
 __all__ = [
@@ -242,7 +243,7 @@ def _map_lookup(g, d_rest, col, row):
 
 
 def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_terms=True,
-                     rgb_basis=None, varying=False, moving=False):
+                     rgb_basis=None, varying=False, moving=False, moving_bases=()):
     """Build (or rebuild in place) the compositor node group "Starbow Lens".
 
     Parameters
@@ -269,9 +270,14 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         (:func:`.terms.varying_temperature_term`).
     moving : bool
         Add the *Moving Objects* panel (:func:`.panels.motion_panel`): the map of ln D_e of
-        objects that move, sampled like the basis maps; every pixel's D becomes
-        ``D_obs · D_e`` (:func:`.terms.emitter_doppler_factor`).  Without it the group is
+        objects that move, sampled like the basis maps, and the total ``D = D_obs · D_e``
+        (:func:`.terms.emitter_doppler_factor`) of their light.  Without it the group is
         exactly the static one.
+    moving_bases : sequence of int
+        With ``moving``: the bases whose light from moving objects seen directly is a map of
+        its own (input ``"<basis name> Moving"``), shifted at the total D
+        (:func:`.terms.moving_parts_term`); the basis maps hold the rest, at D_obs.  The
+        driven-temperature light is shifted at the total D too.
 
     Returns
     -------
@@ -322,7 +328,9 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
             raise ValueError(f"cross_terms needs one flag per basis ({n_basis}), got {cross}")
 
     spec = _lens_spec(map_names, rgb=rgb_basis is not None) + (
-        [varying_panel()] if varying else []) + ([motion_panel()] if moving else [])
+        [varying_panel()] if varying else []) + (
+        [motion_panel([map_names[j] for j in moving_bases], rgb_basis in moving_bases)]
+        if moving else [])
     tree = reset_tree(name)
     apply_interface(tree, spec)
     g = Graph(tree)
@@ -340,7 +348,7 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         gim = g.group_input("Group Input Motion", -6, -3.2)
         log_d_e = g.map_uv("Sample Motion Log D", gim["Motion Log D"], uv, gim["Interpolation"],
                            "Repeat", "Extend", -5, -3.2, label="Motion Log D (Repeat × Extend)")
-        dop = emitter_doppler_factor(g, dop, log_d_e, -4, -3.2)
+        dop_total = emitter_doppler_factor(g, dop, log_d_e, -4, -3.2)
 
     g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", -9, 1.2)
     gil = g.group_input("Group Input LUT", -9, 1.2)
@@ -348,12 +356,26 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
         u, log_d, ln_d = lut_position(g, gil["LUT"], dop, gil["LUT log D min"],
                                       gil["LUT log D max"])
     row_uv = lut_uv(g, u, "LUT Row UV", 0, 1.2)
+    if moving:  # the moving parts' and the varying light's D: D_obs · D_e
+        with g.scope("LUT Position Total", -8, 2.4):
+            u_t, log_d_t, ln_d_t = lut_position(g, gil["LUT"], dop_total, gil["LUT log D min"],
+                                                gil["LUT log D max"])
+        row_uv_t = lut_uv(g, u_t, "LUT Row UV Total", 0, 2.4)
     g.end_frame()
 
     lut_rows = PackedRows(g, gil["LUT"], row_uv, lut_layout(2 * n_basis), "LUT", 5, 0.6)
 
     def row_value(index, col, r, label):
         return lut_rows.value(index, label)
+
+    if moving:
+        lut_rows_t = PackedRows(g, gil["LUT"], row_uv_t, lut_layout(2 * n_basis), "LUT Total",
+                                5, -8.0)
+
+        def row_value_t(index, col, r, label):
+            return lut_rows_t.value(index, label)
+    else:
+        log_d_t, row_value_t = log_d, row_value
 
     # -- per basis, effects and exposure ----------------------------------------------------
     def sample(j, gim, r0):
@@ -367,16 +389,28 @@ def build_lens_group(n_basis, name=LENS_GROUP_NAME, basis_names=None, cross_term
                      "Extend", 6, 0.6, label="Varying (Repeat × Extend)")
         a = g.map_uv("Sample Varying Log T", giv["Varying Log T"], uv, giv["Interpolation"],
                      "Repeat", "Extend", 6, 1.0, label="Varying Log T (Repeat × Extend)")
-        return varying_temperature_term(g, c, a, log_d, 7, -4.0)
+        return varying_temperature_term(g, c, a, log_d_t, 7, -4.0)
+
+    def moving_term():
+        parts = []
+        for j in moving_bases:
+            name = moving_part_socket(map_names[j])
+            gim = g.group_input(f"Group Input {name}", 5, -6.0 - 1.8 * len(parts))
+            parts.append((j, g.map_uv(f"Sample {name}", gim[name], uv, gim["Interpolation"],
+                                      "Repeat", "Extend", 6, -6.0 - 1.8 * len(parts),
+                                      label=f"{name} (Repeat × Extend)")))
+        return moving_parts_term(g, row_value_t, parts, cross, n_basis, ln_d_t, rgb_basis,
+                                 7, -6.0)
 
     img = spectral_step(g, n_basis, cross, row_value, log_d, sample,
                         lambda j: f"{map_names[j]}: c_j(d_rest) ⊙ R_j(D)",
                         rgb_basis=rgb_basis, log_doppler=ln_d,
-                        extra=varying_term if varying else None)
+                        extra=combine_extras(g, varying_term if varying else None,
+                                             moving_term if moving_bases else None))
 
     go = g.group_output("Group Output", 15, 2.6)
     g.set(go["Image"], img)
-    g.set(go["Doppler Factor"], dop)
+    g.set(go["Doppler Factor"], dop_total if moving else dop)
     return finish(tree, spec, f"Starbow relativistic lens, {n_basis} basis map(s): "
                               "aberration, Doppler shift and searchlight effect")
 

@@ -35,7 +35,8 @@ from support.run import eevee_job, jobs_main  # noqa: E402
 from support.scenes import scene_settings  # noqa: E402
 from support.spectral_scenes import (EEVEE_MIX_T, FOV, LAT_EDGE, PLAIN_T, RES,  # noqa: E402
                                      big_sphere, camera_directions, camera_scene,
-                                     eevee_mixed_scene, ordinary_render, pipeline_render)
+                                     eevee_mixed_scene, ordinary_render, pipeline_render,
+                                     reopened, saved)
 
 SKY_T = (3500.0, 5900.0, 10000.0)
 #: name -> β (the camera looks along +x)
@@ -151,13 +152,19 @@ def sky_checks(img, d_obs, beta, y_rest, what):
 
 
 @pytest.fixture(scope="module")
-def sky(tmp_path_factory):
+def sky_file(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("sky")
     sc, cam = sky_scene()
     sc.frame_set(1)
     ref = ordinary_render(sc, tmp / "ordinary.exr")
     d = camera_directions(cam)
-    return dict(scene=sc, tmp=tmp, ref=ref, d=d, y_rest=sky_rest_luminance(ref, d))
+    return dict(blend=saved(tmp, "sky"), tmp=tmp, ref=ref, d=d,
+                y_rest=sky_rest_luminance(ref, d))
+
+
+@pytest.fixture
+def sky(sky_file):
+    return dict(sky_file, scene=reopened(sky_file["blend"]))
 
 
 @pytest.mark.parametrize("method", ["cubemap", "direct"])

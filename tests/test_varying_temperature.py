@@ -31,7 +31,7 @@ from support.references import (check_pixels, planck_xyz, rest_direction_and_d, 
                                  rgb_to_xyz)
 from support.run import eevee_job, jobs_main, run_script  # noqa: E402
 from support.spectral_scenes import (T_HI, T_LO, camera_directions, lava_scene,  # noqa: E402
-                                     ordinary_render, pipeline_render)
+                                     ordinary_render, pipeline_render, reopened, saved)
 
 VELOCITIES = {
     "0.3 ahead": (0.3, 0.0, 0.0),
@@ -65,15 +65,20 @@ def scene_fingerprint():
 
 
 @pytest.fixture(scope="module")
-def lava(tmp_path_factory):
+def lava_file(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("lava")
     sc, cam = lava_scene()
     sc.frame_set(1)
     ref = ordinary_render(sc, tmp / "ordinary.exr")
     y = rgb_to_xyz(ref)[..., 1]
-    return dict(scene=sc, tmp=tmp, ref=ref, d=camera_directions(cam),
+    return dict(blend=saved(tmp, "lava"), tmp=tmp, ref=ref, d=camera_directions(cam),
                 y_rest=float(np.median(y)), y_spread=float(np.ptp(y) / np.median(y)),
                 before=scene_fingerprint())
+
+
+@pytest.fixture
+def lava(lava_file):
+    return dict(lava_file, scene=reopened(lava_file["blend"]))
 
 
 def test_the_analysis_finds_the_driven_temperature(lava):

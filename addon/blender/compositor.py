@@ -21,12 +21,14 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..core import vartemp
+from ..core import exr, vartemp
 from ..core.errors import StarbowError
 from ..core.files import atomic_write
 from ..core.radiance_map import LAYER
 from ...node_groups import images as node_images
 from ...node_groups import lens
+from ...node_groups.panels import moving_part_socket
+from ...node_groups.terms import MOVING_RGB_MENU
 from ...node_groups.toolkit import set_inputs
 from . import camera_bridge, compat
 from .quiet import quiet_blender
@@ -34,8 +36,8 @@ from .scene_state import Changes, set_image_format
 
 __all__ = ["Compositor", "KeptLens", "lens_compositor", "rgb_basis", "feed_rgb_table",
            "feed_lut", "feed_varying", "feed_planck_table", "planck_table", "feed_log_doppler",
-           "clear_kept_parts", "write_composite", "tuned_allocator", "free_name", "PART_TAG",
-           "IDLE_S", "ALLOCATOR_TUNING"]
+           "feed_moving_parts", "follow_rgb_model", "clear_kept_parts", "write_composite",
+           "tuned_allocator", "free_name", "PART_TAG", "IDLE_S", "ALLOCATOR_TUNING"]
 
 
 #: Custom property marking the node group and images a compositor keeps for the next frame
@@ -161,6 +163,7 @@ class Compositor:
         self._groups_before = set(bpy.data.node_groups.keys())
         self._images = []
         self.tree = None
+        self.inputs_finite = True  # every array fed is finite (see write_composite)
         try:
             if reuse is not None:
                 self.group = _PARTS.group_for(reuse, group)
@@ -209,6 +212,8 @@ class Compositor:
     def feed_array(self, socket, name, array):
         """Feed a float image made from ``array`` (``(H, W, C)``, top row first); with
         ``reuse``, the kept image of that input, its pixels rewritten."""
+        self.inputs_finite = self.inputs_finite and bool(np.isfinite(array).all())
+
         def fill(img):
             parts = _PARTS
             parts.staging[socket] = node_images.set_float_pixels(img, array,
@@ -251,7 +256,8 @@ class Compositor:
 
     def write(self, scene, output, overlay_text=None):
         """Render the tree as ``scene``'s compositor into ``output`` (see :func:`write_composite`)."""
-        return write_composite(scene, self.tree, output, overlay_text)
+        return write_composite(scene, self.tree, output, overlay_text,
+                               finite_inputs=self.inputs_finite)
 
     def render(self, scene, values, output, overlay_text=None, socket="Image"):
         """Set the group's inputs to ``values``, output its ``socket`` and write ``output``.
@@ -261,7 +267,7 @@ class Compositor:
         dict
             :func:`write_composite`'s timings.
         """
-        set_inputs(self.node, values)
+        set_inputs(self.node, follow_rgb_model(self.node, values))
         self.show(socket)
         return self.write(scene, output, overlay_text)
 
@@ -328,6 +334,22 @@ def feed_log_doppler(comp, log_doppler, prefix):
                     np.concatenate([ld[..., :2], np.zeros_like(ld[..., :1])], axis=-1))
 
 
+def follow_rgb_model(node, values):
+    """``values`` with the moving part's *Moving RGB Model* set as *RGB Model* where the
+    group ``node`` has one (:data:`...node_groups.terms.MOVING_RGB_MENU`)."""
+    if "RGB Model" in values and MOVING_RGB_MENU in node.inputs:
+        return {**values, MOVING_RGB_MENU: values["RGB Model"]}
+    return values
+
+
+def feed_moving_parts(comp, temperatures, names, parts, prefix):
+    """Feed each basis's moving part (``parts``: ``{temperature: (H, W, 3)}``) to its
+    ``"<basis name> Moving"`` input, as the image ``<prefix> <basis name> Moving``."""
+    for t, m in parts.items():
+        socket = moving_part_socket(names[list(temperatures).index(t)])
+        comp.feed_array(socket, f"{prefix} {socket}", m)
+
+
 @dataclass(frozen=True)
 class KeptLens:
     """A lens compositor that stays in the file (Set Up Relativistic Compositor's), for
@@ -359,11 +381,13 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
     basis = rgb_basis(rgb)
     varying = getattr(rmap, "varying", None)
     log_doppler = getattr(rmap, "log_doppler", None)
+    parts = getattr(rmap, "moving", None) or {}
+    moving_bases = [rmap.temperatures.index(t) for t in parts]
     cross = [bool(c) for c in lut.flagged.any(axis=1)]
     key = None
     if reuse and kept is None:
         key = ("lens", tuple(names), tuple(cross), basis, varying is not None,
-               log_doppler is not None)
+               log_doppler is not None, tuple(moving_bases))
 
     def build():
         # A frame's group gets a name no group has (build_lens_group rebuilds one of its name
@@ -372,7 +396,8 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
             bpy.data.node_groups, "Starbow Frame Lens")
         return lens.build_lens_group(
             len(names), name=group_name, basis_names=names, cross_terms=cross,
-            rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None)
+            rgb_basis=basis, varying=varying is not None, moving=log_doppler is not None,
+            moving_bases=moving_bases)
 
     comp = Compositor(name, build, node_name=None if kept is None else kept.node_name,
                       reuse=key)
@@ -405,8 +430,13 @@ def lens_compositor(scene, rmap, lut, *, name="Starbow Frame", rgb=None, kept=No
                               label="Starbow Planck Table")
         if log_doppler is not None and kept is None:
             feed_log_doppler(comp, log_doppler, "Starbow Map")
+            feed_moving_parts(comp, rmap.temperatures, names, parts, "Starbow Map")
         elif log_doppler is not None:
             _link_pass(comp, src, "MotionLogD", "Motion Log D", kept.map_path)
+            for t, pass_name in zip(parts, rmap.moving_names()):
+                _link_pass(comp, src, pass_name,
+                           moving_part_socket(names[rmap.temperatures.index(t)]),
+                           kept.map_path)
     except BaseException:
         comp.remove()
         raise
@@ -529,17 +559,33 @@ def tuned_allocator():
             libc.malloc_trim(0)
 
 
+def _refuse_non_finite(path, output):
+    """A StarbowError when the EXR ``path`` (the temporary of ``output``) has a pixel that is
+    infinite or NaN."""
+    channels, _ = exr.read_exr(path)
+    bad = None
+    for arr in channels.values():
+        wrong = ~np.isfinite(arr)
+        bad = wrong if bad is None else bad | wrong
+    n = int(bad.sum()) if bad is not None else 0
+    if n:
+        raise StarbowError(f"{n} pixel{'s' * (n != 1)} of {output} came out infinite or NaN, "
+                           "beyond 32-bit floats: lower the exposure (nothing written)")
+
+
 #: The stamp fields turned off for the overlay (only the note, Starbow's text, is shown).
 _STAMP_FIELDS = ("date", "time", "render_time", "frame", "frame_range", "memory", "hostname",
                  "camera", "lens", "scene", "marker", "filename", "sequencer_strip")
 
 
-def write_composite(scene, tree, output, overlay_text=None):
+def write_composite(scene, tree, output, overlay_text=None, *, finite_inputs=False):
     """Render ``tree`` as ``scene``'s (compositor-only) node group into ``output``, atomically.
 
     PNG goes through the scene's view transform; EXR is scene-linear float.  The file is
     written under a temporary name in its folder and renamed when complete, so it is never
-    half-written; every scene setting changed for it is restored.
+    half-written; every scene setting changed for it is restored.  With ``finite_inputs``
+    (every image the tree reads is finite) an EXR with an infinite or NaN pixel is refused, not
+    written: 32-bit floats overflowed (an exposure too high for the frame's brightest light).
 
     Returns
     -------
@@ -588,6 +634,8 @@ def write_composite(scene, tree, output, overlay_text=None):
                     result.save_render(filepath=tmp, scene=scene)
                 if not os.path.getsize(tmp):
                     raise StarbowError(f"Blender wrote an empty file for {output}")
+                if ext == ".exr" and finite_inputs:
+                    _refuse_non_finite(tmp, output)
 
             atomic_write(output, save)
             return {"composite": t1 - t0, "write": time.perf_counter() - t1}

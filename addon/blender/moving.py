@@ -16,8 +16,8 @@ world-frame β (docs/physics.md, "Objects that move"; the physics is
 * **Colour**: every material of a moving object writes two value AOVs at the first camera
   hit: :data:`LOG_DOPPLER_AOV` = ``ln D_e = ln γ_e + ln(1 − β_e·I)``, ``I`` the shading
   point's *Incoming* vector (the photon's direction toward the camera, in S), and
-  :data:`MASK_AOV` = 1, with β_e and ln γ_e read from temporary object properties (so a
-  material shared with objects at rest writes 0 for those).  An object without a material gets
+  :data:`MASK_AOV` = 1, with β_e, ln γ_e and that 1 read from temporary object properties (so
+  a material shared with objects at rest writes 0 for those, both AOVs).  An object without a material gets
   a temporary grey diffuse one (Blender's default look) for the same reason.  The pixel filter
   averages both over the pixel, so their ratio is the mean ``ln D_e`` of the moving objects in
   the pixel, antialiased edges included; the map keeps both (and resampling averages them
@@ -32,16 +32,14 @@ original's displacement).  Lights that move are not moved (their light is not sh
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
-from bpy_extras import anim_utils
 
 from ...node_groups import motion as motion_group
 from ..core import moving as phys
-from ..core import velocity as vel
-from ..core.errors import StarbowError
 from . import compat, scene_state
 from .props import evaluate_velocity
 
@@ -56,6 +54,7 @@ MASK_AOV = "starbow_mmask"
 #: Temporary object properties read by the materials' AOV nodes.
 BETA_PROP = "starbow_motion_beta"
 LOG_GAMMA_PROP = "starbow_motion_log_gamma"
+MASK_PROP = "starbow_motion_mask"
 #: Object types the motion modifier applies to.
 MOVABLE_TYPES = ("MESH", "CURVE", "SURFACE", "FONT", "CURVES", "POINTCLOUD")
 #: The most faces the subdivision of all moving objects may make together.
@@ -76,23 +75,6 @@ class Mover:
     @property
     def speed(self):
         return math.sqrt(sum(b * b for b in self.beta))
-
-
-def _animated(ob):
-    """Whether ``ob``'s Starbow velocity can change from frame to frame (keys or drivers)."""
-    s = ob.starbow
-    if s.velocity_mode == "MOTION":
-        return True
-    paths = {"starbow.velocity", "starbow.speed"}
-    ad = ob.animation_data
-    if ad is None:
-        return False
-    if any(d.data_path in paths for d in ad.drivers):
-        return True
-    if ad.action is None:
-        return False
-    bag = anim_utils.action_get_channelbag_for_slot(ad.action, ad.action_slot)
-    return bag is not None and any(fc.data_path in paths for fc in bag.fcurves)
 
 
 def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
@@ -118,7 +100,7 @@ def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
     StarbowError
         A velocity that is not finite, or above the limit 0.9999 where it is set directly
         (not keyed): one line naming the object.  A keyed value that overshoots is limited to
-        the limit like the camera's, with a warning.
+        the limit like the camera's, with a warning (:func:`..core.velocity.settle`).
     """
     if frame is not None:  # evaluates the animation, even at the current frame
         scene.frame_set(frame)
@@ -137,19 +119,11 @@ def moving_objects(scene, view_layer, frame=None, *, light_speed=None):
             continue
         if s.velocity_mode == "VIEW" and s.speed == 0.0:
             continue
-        try:
-            v = evaluate_velocity(scene, ob, light_speed=light_speed)
-        except StarbowError as e:
-            raise StarbowError(f"{ob.name!r}: {e}") from None
+        v = evaluate_velocity(scene, ob, light_speed=light_speed)  # the one limit rule
         if v.speed == 0.0:
             continue
-        if v.limited:
-            if not _animated(ob):
-                raw = np.asarray(s.velocity, dtype=np.float64)
-                raise StarbowError(f"{ob.name!r}: |velocity| = {np.linalg.norm(raw):.4g} is "
-                                   f"above the limit {vel.BETA_LIMIT}")
-            warnings.append(f"{ob.name!r}: the keyed velocity reaches c; limited to "
-                            f"|β| = {vel.BETA_LIMIT}")
+        if v.warning:
+            warnings.append(v.warning)
         movers.append(Mover(ob.name, tuple(float(b) for b in v.beta), float(v.gamma)))
     movers.sort(key=lambda m: m.name)
     return movers, warnings
@@ -218,8 +192,11 @@ class MotionCapture:
         self.group = group
         depsgraph = vl.depsgraph
         depsgraph.update()
+        # instanced by another object (a curve's or text's own evaluated mesh is an instance
+        # of itself, and moves with it)
         instanced = {inst.object.original.name for inst in depsgraph.object_instances
-                     if inst.is_instance}
+                     if inst.is_instance and inst.parent is not None
+                     and inst.parent.original != inst.object.original}
         cannot = {}
         plans = []
         for m in movers:
@@ -262,6 +239,11 @@ class MotionCapture:
                             f"{'…' if len(names) > 5 else ''}: {why}, so "
                             f"{'it is' if len(names) == 1 else 'they are'} shown where "
                             "it is at the frame's time, without its own Doppler shift")
+
+    def holdout_objects(self):
+        """The objects that show moving geometry: the moved ones and the capture's temporary
+        stand-ins for them (which copy their custom properties, :data:`BETA_PROP` included)."""
+        return [ob for ob in self.scene.objects if BETA_PROP in ob.keys()]
 
     # -- set-up pieces -------------------------------------------------------------------------
     def _add_aov(self, wanted):
@@ -323,7 +305,8 @@ class MotionCapture:
             compat.set_modifier_input(mod, key, value)
 
     def _tag(self, ob, m):
-        for key, value in ((BETA_PROP, list(m.beta)), (LOG_GAMMA_PROP, math.log(m.gamma))):
+        for key, value in ((BETA_PROP, list(m.beta)), (LOG_GAMMA_PROP, math.log(m.gamma)),
+                           (MASK_PROP, 1.0)):
             had = key in ob.keys()
             old = ob[key] if had else None
             ob[key] = value
@@ -340,7 +323,10 @@ class MotionCapture:
         mat = bpy.data.materials.get(_DEFAULT_MATERIAL)
         if mat is None:
             mat = bpy.data.materials.new(_DEFAULT_MATERIAL)
-            mat.use_nodes = True  # noqa: deprecated in 5.x but harmless (node tree exists)
+            if mat.node_tree is None:  # 5.0: no node tree until use_nodes (deprecated later)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", DeprecationWarning)
+                    mat.use_nodes = True
             self.changes.push(lambda: bpy.data.materials.remove(mat))
             nt = mat.node_tree
             nt.nodes.clear()
@@ -392,7 +378,8 @@ class MotionCapture:
         nt.links.new(add.outputs[0], aov.inputs["Value"])
         mask = new("ShaderNodeOutputAOV")
         mask.aov_name = self.aov_names[1]
-        mask.inputs["Value"].default_value = 1.0
+        moves = new("ShaderNodeAttribute", attribute_type="OBJECT", attribute_name=MASK_PROP)
+        nt.links.new(moves.outputs["Fac"], mask.inputs["Value"])
 
         def remove(nt=nt, names=tuple(nodes)):
             for name in names:

@@ -18,8 +18,7 @@ import time
 from dataclasses import replace
 
 from ...node_groups import lens
-from ..core import velocity as vel
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
 from . import adaptive, cache, camera_bridge, direct, frame
@@ -54,13 +53,13 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
             rmap = cache.cached_capture(
                 scene, frame=frame, face_size=n, engine=engine, samples=samples,
                 method=settings.capture_method, default_temperature=default_t,
-                cache_dir=settings.cache_dir, progress=progress)
+                cache_dir=settings.cache_dir, progress=progress, beta=beta)
     except ValueError as e:
         raise StarbowError(str(e)) from None
     except RuntimeError as e:
         raise StarbowError(f"the capture render failed: {e}") from None
     except OSError as e:
-        raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
+        raise StarbowError(f"cannot write the radiance-map cache ({os_reason(e)})") from None
     return rmap
 
 
@@ -105,9 +104,8 @@ def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
         result = direct.render(ctx, output, settings, progress)
     else:
         result = _render_cubemap(ctx, output, settings, progress)
-    if ctx.velocity.limited:
-        result.warnings.append(f"frame {frame}: the keyed velocity reaches c; limited to "
-                               f"|β| = {vel.BETA_LIMIT}")
+    if ctx.velocity.warning:  # a keyed velocity limited (core.velocity.settle)
+        result.warnings.append(f"frame {frame}: {ctx.velocity.warning}")
     result.timings["total"] = time.perf_counter() - t0
     return result
 
@@ -148,7 +146,7 @@ def _render_cubemap(ctx, output, settings, progress):
     t0 = time.perf_counter()
     rmap, extra_inputs = capture_map(ctx, settings, progress)
     t1 = time.perf_counter()
-    lut = _frame_lut(rmap.temperatures, ctx.movers)
+    lut = frame.build_lut(rmap.temperatures, rmap.log_doppler)
     rgb = frame.rgb_choice(ctx.rgb_model, rmap.temperatures, rmap.default_temperature)
     t2 = time.perf_counter()
     if progress:
@@ -172,23 +170,6 @@ def _render_cubemap(ctx, output, settings, progress):
         warnings.append(black)
     return FrameResult(ctx.frame, ctx.velocity.beta, ctx.velocity.gamma, ctx.velocity.limited,
                        output, timings, warnings, bool(rmap.info.get("cache", {}).get("hit")))
-
-
-#: The LUTs of the last frames (the frames of a render share theirs): key → DopplerLUT.
-_LUTS = {}
-
-
-def _frame_lut(temperatures, movers):
-    """:func:`.frame.build_lut`, remembered for the next frames with the same bases, working
-    space and fastest mover (a LUT depends on nothing else)."""
-    key = (tuple(float(t) for t in temperatures), frame.working_space(),
-           max((m.speed for m in movers), default=None))
-    lut = _LUTS.get(key)
-    if lut is None:
-        if len(_LUTS) >= 4:
-            _LUTS.clear()
-        lut = _LUTS[key] = frame.build_lut(temperatures, movers=movers)
-    return lut
 
 
 def load_map(path):

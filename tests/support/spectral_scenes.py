@@ -163,3 +163,17 @@ def pipeline_render(sc, tmp_path, name, beta, method, face_size=48):
                                           cache_dir=str(tmp_path / "cache"), **kw)
     result = pipeline.render_frame(sc, 1, str(path), settings)
     return read_rgb(path), result
+
+
+def saved(folder, name):
+    """Save the open file as ``folder/name.blend`` (a copy) for :func:`reopened`."""
+    path = str(folder / f"{name}.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, copy=True)
+    return path
+
+
+def reopened(path):
+    """The scene of ``path``, opened afresh: a module's scene for each of its tests, whatever
+    an earlier test (in any order) did to ``bpy.data``."""
+    bpy.ops.wm.open_mainfile(filepath=path)
+    return bpy.context.scene
