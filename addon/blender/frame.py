@@ -292,13 +292,18 @@ def rgb_choice(model, temperatures, default_temperature, space=None):
 working_space = compat.working_space
 
 
+#: LUTs already built, by bases, working space and reach (:func:`build_lut`; a few at most).
+_LUTS = {}
+
+
 def build_lut(temperatures, log_doppler=None):
     """The Doppler–searchlight LUT of the bases ``temperatures`` in the file's working space.
 
     With ``log_doppler`` (a map's or render's ``(…, 2)`` moving-object channel: ln D_e ×
     coverage, coverage; :mod:`.moving`) its ln D range reaches the product of the observer's
     factor and the largest of those D_e, at the usual node density
-    (:func:`..core.moving.lut_reach`).
+    (:func:`..core.moving.lut_reach`).  A LUT depends on nothing else, so one built before for
+    the same bases, working space and reach is returned again (the frames of a range share it).
     """
     reach = {}
     if log_doppler is not None:
@@ -309,10 +314,18 @@ def build_lut(temperatures, log_doppler=None):
         speed = min(vel.BETA_LIMIT, math.tanh(top))  # the boost with that rapidity
         beta_max, size = core_moving.lut_reach(speed)
         reach = dict(beta_max=beta_max, size=size)
-    try:
-        return lut_mod.build_lut(temperatures, working_space=working_space(), **reach)
-    except ValueError as e:
-        raise StarbowError(str(e)) from None
+    space = working_space()
+    key = (tuple(float(t) for t in temperatures), space, tuple(sorted(reach.items())))
+    lut = _LUTS.get(key)
+    if lut is None:
+        try:
+            lut = lut_mod.build_lut(temperatures, working_space=space, **reach)
+        except ValueError as e:
+            raise StarbowError(str(e)) from None
+        if len(_LUTS) >= 4:
+            _LUTS.clear()
+        _LUTS[key] = lut
+    return lut
 
 
 #: Below this every basis is darker than float32 can lift back by any exposure (2^-24 of rest).
