@@ -39,11 +39,10 @@ from __future__ import annotations
 
 from ..addon.core.rgb_model import DEFAULT_MODEL as DEFAULT_RGB_MODEL
 from .lens import basis_socket_names, lens_inputs
-from .images import lut_layout
 from .panels import (MOTION_INPUTS, RGB_INPUTS, look_and_camera_sockets, lut_panel,
                      motion_panel, moving_part_socket, rgb_panel, varying_panel)
-from .subgroups import PackedRows, aberration, camera_ray, lut_position, lut_uv
-from .terms import (combine_extras, emitter_doppler_factor, moving_parts_term,
+from .subgroups import aberration, camera_ray
+from .terms import (combine_extras, emitter_doppler_factor, lut_lookups, moving_parts_term,
                     spectral_step, varying_temperature_term)
 from .toolkit import Graph, apply_interface, finish, reset_tree, set_inputs, sock
 
@@ -156,32 +155,8 @@ def build_doppler_group(n_basis, name=DOPPLER_GROUP_NAME, basis_names=None, cros
         gim = g.group_input("Group Input Motion", -6, -3.2)
         dop_total = emitter_doppler_factor(g, dop, gim["Motion Log D"], -5, -3.2)
 
-    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", -9, 1.2)
-    gil = g.group_input("Group Input LUT", -9, 1.2)
-    with g.scope("LUT Position", -8, 1.2):
-        u, log_d, ln_d = lut_position(g, gil["LUT"], dop, gil["LUT log D min"],
-                                      gil["LUT log D max"])
-    row_uv = lut_uv(g, u, "LUT Row UV", 0, 1.2)
-    if moving:  # the moving parts' and the varying light's D: D_obs · D_e
-        with g.scope("LUT Position Total", -8, 2.4):
-            u_t, log_d_t, ln_d_t = lut_position(g, gil["LUT"], dop_total, gil["LUT log D min"],
-                                                gil["LUT log D max"])
-        row_uv_t = lut_uv(g, u_t, "LUT Row UV Total", 0, 2.4)
-    g.end_frame()
-
-    lut_rows = PackedRows(g, gil["LUT"], row_uv, lut_layout(2 * n_basis), "LUT", 5, 0.6)
-
-    def row_value(index, col, r, label):
-        return lut_rows.value(index, label)
-
-    if moving:
-        lut_rows_t = PackedRows(g, gil["LUT"], row_uv_t, lut_layout(2 * n_basis), "LUT Total",
-                                5, -8.0)
-
-        def row_value_t(index, col, r, label):
-            return lut_rows_t.value(index, label)
-    else:
-        log_d_t, row_value_t = log_d, row_value
+    (log_d, ln_d, row_value), (log_d_t, ln_d_t, row_value_t) = lut_lookups(
+        g, n_basis, dop, dop_total if moving else None)
 
     # -- per basis, effects and exposure (shared with the lens) -------------------------------
     def varying_term():

@@ -15,10 +15,11 @@ from __future__ import annotations
 import math
 
 from ..addon.core import lut as lut_mod
-from .images import PLANCK_LAYOUT
+from .images import PLANCK_LAYOUT, lut_layout
 from .subgroups import PackedRows, lut_position, lut_uv
 
 __all__ = [
+    "lut_lookups",
     "rgb_spectral_term",
     "rgb_switch",
     "spectral_step",
@@ -551,3 +552,48 @@ def combine_extras(g, *makers):
         return c, term
 
     return extra
+
+
+def lut_lookups(g, n_basis, doppler, doppler_total=None):
+    """Where the pixel's D falls on the Doppler LUT, and the LUT's rows read there.
+
+    One :func:`.subgroups.lut_position` of ``doppler`` (D_obs) and the packed LUT's rows read
+    once at it (:class:`.subgroups.PackedRows`); with ``doppler_total`` (D_obs·D_e, moving
+    objects: :func:`emitter_doppler_factor`) a second position and read for the moving parts
+    and the varying light.
+
+    Parameters
+    ----------
+    g : Graph
+        The group being built; it needs the inputs of :func:`.panels.lut_panel`.
+    n_basis : int
+    doppler, doppler_total : bpy.types.NodeSocket
+        D_obs, and the total D (None: nothing moves).
+
+    Returns
+    -------
+    tuple
+        ``(at_obs, at_total)``, each ``(log_d, ln_d, row_value)``: ln D clamped to the LUT's
+        range, ln D unclamped, and ``row_value(index, col, row, label)`` → LUT row
+        ``index`` (:func:`spectral_step`'s); ``at_total`` is ``at_obs`` without
+        ``doppler_total``.
+    """
+    g.frame("Frame LUT Position", "Where D falls on the LUT's ln D grid", -9, 1.2)
+    gil = g.group_input("Group Input LUT", -9, 1.2)
+    places = [("", doppler, 1.2, 0.6)]
+    if doppler_total is not None:  # the moving parts' and the varying light's D: D_obs · D_e
+        places.append((" Total", doppler_total, 2.4, -8.0))
+    found = []
+    for suffix, d, r, _ in places:
+        with g.scope(f"LUT Position{suffix}", -8, r):
+            u, log_d, ln_d = lut_position(g, gil["LUT"], d, gil["LUT log D min"],
+                                          gil["LUT log D max"])
+        found.append((log_d, ln_d, lut_uv(g, u, f"LUT Row UV{suffix}", 0, r)))
+    g.end_frame()
+    result = []
+    for (suffix, _, _, rows_row), (log_d, ln_d, uv) in zip(places, found):
+        rows = PackedRows(g, gil["LUT"], uv, lut_layout(2 * n_basis), f"LUT{suffix}", 5,
+                          rows_row)
+        result.append((log_d, ln_d, lambda index, col, r, label, rows=rows:
+                       rows.value(index, label)))
+    return result[0], result[-1]
