@@ -74,15 +74,7 @@ def edge_error(tmp):
     cam.data.lens, cam.data.sensor_width = 30.0, 36.0
 
     def emitter(ob):
-        mat = bpy.data.materials.new(ob.name)
-        nt = mat.node_tree
-        nt.nodes.clear()
-        bb = nt.nodes.new("ShaderNodeBlackbody")
-        bb.inputs["Temperature"].default_value = T
-        em = nt.nodes.new("ShaderNodeEmission")
-        nt.links.new(bb.outputs[0], em.inputs["Color"])
-        nt.links.new(em.outputs[0], nt.nodes.new("ShaderNodeOutputMaterial").inputs["Surface"])
-        ob.data.materials.append(mat)
+        ob.data.materials.append(scene_kit.emission_material(ob.name, T))
 
     beta = (0.0, 0.9, 0.0)
     bpy.ops.mesh.primitive_uv_sphere_add(segments=96, ring_count=48, radius=1.0,

@@ -46,16 +46,7 @@ def sphere_scene(beta_e, samples=4, engine="CYCLES"):
     ob = bpy.context.active_object
     ob.name = "Ball"
     bpy.ops.object.shade_smooth()
-    mat = bpy.data.materials.new("Ball hot")
-    nt = mat.node_tree
-    nt.nodes.clear()
-    bb = nt.nodes.new("ShaderNodeBlackbody")
-    bb.inputs["Temperature"].default_value = T
-    em = nt.nodes.new("ShaderNodeEmission")
-    nt.links.new(bb.outputs[0], em.inputs["Color"])
-    out = nt.nodes.new("ShaderNodeOutputMaterial")
-    nt.links.new(em.outputs[0], out.inputs["Surface"])
-    ob.data.materials.append(mat)
+    ob.data.materials.append(scene_kit.emission_material("Ball hot", T))
     ob.starbow.velocity = tuple(float(x) for x in b)
     return sc, cam, ob, centre
 
