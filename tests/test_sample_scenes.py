@@ -11,6 +11,12 @@ it is meant to show.
   0.99 · (3t² − 2t³)), monotone, never limited, never 1; the camera moves on every frame, in
   step with β (``MOTION`` mode agrees); the overlay prints on the frame's top band only.
 * 360°: the equirectangular camera renders a 2:1 frame.
+* Terrell (objects that move): each panel against the exact image of the moving cube and spheres
+  (``support.moving_cube``, ``support.moving_sphere``: every pixel's ray meets the objects'
+  worldlines): the objects sit where their light left them; the cube's outline and checker are
+  where the exact image puts them, its trailing face shows at β = 0.9 (hidden at rest), its face
+  centres are Planck(T/D); the abeam sphere stays a circle of the same size, its grid turned, its
+  colour the transverse T/γ; riding along, the moving objects look exactly as at rest.
 
 Everything Blender does runs in ``starbow`` subprocesses (a few seconds each, 2 cores).
 """
@@ -25,9 +31,12 @@ import pytest
 
 from starbow.addon.core import optics, remap, sphere
 from starbow.addon.core.camera import CameraModel
-from starbow.addon.core.circle_fit import outline_circle
+from starbow.addon.core.circle_fit import local_max, outline_circle
+from support import moving_cube as mc
+from support import moving_sphere as ms
 from support import run
 from support.images import read_rgb
+from support.references import planck_xyz, rgb_to_xyz, uv
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "sample_scenes"
@@ -74,6 +83,7 @@ def load_scene_constants(name):
 
 PT = load_scene_constants("penrose_terrell")
 FLY = load_scene_constants("flythrough")
+TR = load_scene_constants("terrell")
 
 
 def hero_centre():
@@ -347,3 +357,304 @@ def test_vr360_renders_an_equirectangular_frame(built):
     assert img.shape == (32, 64, 3)
     # The direction of motion (the image centre: the far end, blueshifted) is bright.
     assert img[12:20, 28:36].mean() > img.mean()
+
+
+# --------------------------------------------------------------------------------------------
+# Terrell: objects that move, against their exact image
+# --------------------------------------------------------------------------------------------
+
+TR_RES = (240, 135)
+TR_JOB = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, sys.argv[2])
+    import terrell
+    from starbow.addon.blender import pipeline
+
+    out, w, h = sys.argv[1], int(sys.argv[3]), int(sys.argv[4])
+    sc = terrell.build(f"{out}/terrell.blend", resolution=(w, h), samples=2)
+    sc.cycles.filter_width = 0.01  # every pixel its centre ray
+    cam = sc.camera
+    panels = {}
+    for frame, _, _ in terrell.PANELS:
+        path = f"{out}/panel_{frame}.exr"
+        r = pipeline.render_frame(sc, frame, path, pipeline.FrameSettings(
+            method="direct", effects="all", exposure=0.0))
+        sc.frame_set(frame)
+        state = {ob.name: {"location": list(ob.matrix_world.translation),
+                           "rotation": [list(row) for row in ob.matrix_world.to_3x3()],
+                           "velocity": list(ob.starbow.velocity)}
+                 for ob in sc.objects if ob.type == "MESH"}
+        panels[frame] = {"path": path, "beta": list(r.beta), "state": state,
+                         "camera": [list(row) for row in cam.matrix_world.to_3x3()],
+                         "location": list(cam.matrix_world.translation),
+                         "warnings": list(r.warnings)}
+    me = sc.objects[terrell.SPHERE].data
+    uvs = me.uv_layers.active.data
+    samples = [(list(me.vertices[loop.vertex_index].co), list(uvs[i].uv))
+               for i, loop in enumerate(me.loops)][::5]
+    json.dump({"panels": panels, "sphere_uv": samples, "lens": cam.data.lens},
+              open(f"{out}/info.json", "w"))
+""")
+SPHERES = (TR["SPHERE"], TR["RECEDING"])
+
+
+@pytest.fixture(scope="module")
+def terrell_renders(blender, tmp_path_factory):
+    d = tmp_path_factory.mktemp("terrell")
+    script = d / "terrell_job.py"
+    script.write_text(TR_JOB, encoding="utf-8")
+    ok(starbow("python", script, d, SCENES, *TR_RES))
+    info = json.loads((d / "info.json").read_text(encoding="utf-8"))
+    return {int(f): p for f, p in info["panels"].items()}, info
+
+
+def terrell_reference(panel, lens):
+    """The exact image of the panel's cube, spheres and lamps, per pixel centre: which object
+    (0 cube, 1 abeam sphere, 2 receding sphere, 3 lamps, −1 none), the cube's face and checker
+    cell, each sphere's hit point in its own axes, and the total Doppler factor D_obs·D_e."""
+    w, h = TR_RES
+    d_obs = ms.perspective_directions(w, h, np.array(panel["camera"]), 36.0, lens)[..., 0, :]
+    d, d_obs_factor = ms.boost_direction(d_obs, panel["beta"])
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    x_c = np.broadcast_to(np.asarray(panel["location"]), d.shape)
+    st = panel["state"]
+    cube = st[TR["CUBE"]]
+    rot = np.array(cube["rotation"])
+    s_cube, face, local = mc.box_first_hit(x_c, d, cube["location"], TR["CUBE_HALF"],
+                                           cube["velocity"], rot)
+    depth = [s_cube]
+    hits = {}
+    for name in SPHERES:
+        sp = st[name]
+        s = ms.first_hit(x_c, d, sp["location"], TR["SPHERE_RADIUS"], sp["velocity"])
+        depth.append(s)
+        p, q = mc.to_rest_affine(x_c, d, sp["location"], sp["velocity"],
+                                 np.array(sp["rotation"]))
+        hits[name] = p + np.nan_to_num(s)[..., None] * q
+    lamps = np.full(d.shape[:-1], np.nan)
+    for k in range(TR["LAMP_COUNT"]):  # at rest
+        x = TR["LAMP_X0"] + k * TR["LAMP_STEP"]
+        s, _, _ = mc.box_first_hit(x_c, d, (x, TR["LAMP_Y"], TR["LAMP_Z"]),
+                                   TR["LAMP_SIZE"] / 2, (0.0, 0.0, 0.0))
+        lamps = np.fmin(lamps, s)
+    depth.append(lamps)
+    depth = np.stack(depth, -1)
+    hit = np.isfinite(depth)
+    obj = np.where(hit.any(-1), np.argmin(np.where(hit, depth, np.inf), -1), -1)
+    d_e = np.ones(obj.shape)
+    for k, name in enumerate((TR["CUBE"], *SPHERES)):
+        d_e = np.where(obj == k, mc.emitter_doppler(d, st[name]["velocity"]), d_e)
+    i, j = mc.checker_cells(face, local, TR["CUBE_HALF"], TR["CELLS"])
+    on_cube = obj == 0
+    return {"obj": obj, "face": np.where(on_cube, face, -1),
+            "cell": (np.where(on_cube, i, -1), np.where(on_cube, j, -1)),
+            "parity": np.where(on_cube, (i + j) % 2, -1), "sphere": hits,
+            "D": d_obs_factor * d_e}
+
+
+def interior(mask):
+    """``mask`` without its border pixels (those with a 4-neighbour outside it)."""
+    p = np.pad(mask, 1)
+    return mask & p[:-2, 1:-1] & p[2:, 1:-1] & p[1:-1, :-2] & p[1:-1, 2:]
+
+
+_T_GRID = np.geomspace(1000.0, 40000.0, 6000)
+_UV_GRID = uv(planck_xyz(_T_GRID))
+
+
+def planck_temperature(xyz):
+    """The temperature of the Planck spectrum nearest the colour ``xyz`` in u'v' (0.07 % steps)."""
+    return float(_T_GRID[np.argmin(np.linalg.norm(_UV_GRID - uv(np.asarray(xyz, float)),
+                                                  axis=-1))])
+
+
+@pytest.fixture(scope="module")
+def terrell_refs(terrell_renders):
+    panels, info = terrell_renders
+    return {f: terrell_reference(p, info["lens"]) for f, p in panels.items()}
+
+
+def test_terrell_places_each_object_where_its_light_left_it(terrell_renders):
+    """The contract: an object's location at a frame is its state at that frame's time.  With the
+    camera at rest, the light its origin sends now from ``seen`` left it ``τ = |seen|`` ago,
+    so it is ``τ β`` further on; riding along, it is at its rest-frame offset contracted by 1/γ."""
+    panels, _ = terrell_renders
+    seen = {TR["CUBE"]: TR["CUBE_SEEN"], TR["SPHERE"]: TR["SPHERE_SEEN"],
+            TR["RECEDING"]: TR["RECEDING_SEEN"]}
+    assert [(f, b, c) for f, b, c in TR["PANELS"]] == [(1, 0.0, 0.0), (2, 0.5, 0.0),
+                                                      (3, 0.9, 0.0), (4, 0.9, 0.9)]
+    for frame, beta, cam_beta in TR["PANELS"]:
+        p = panels[frame]
+        assert p["location"] == [0.0, 0.0, 0.0]
+        assert p["beta"] == pytest.approx([cam_beta, 0.0, 0.0], abs=1e-6)
+        assert not p["warnings"], p["warnings"]
+        for name, where in seen.items():
+            st = p["state"][name]
+            assert st["velocity"] == pytest.approx([beta, 0.0, 0.0], abs=1e-6)
+            loc, s = np.array(st["location"]), np.array(where)
+            if cam_beta:
+                g = 1 / math.sqrt(1 - beta * beta)
+                assert loc == pytest.approx([s[0] / g, s[1], s[2]], abs=1e-5), name
+            else:  # |loc − β τ| = τ at τ = |seen|: the light-cone condition
+                tau = np.linalg.norm(s)
+                assert loc - np.array([beta * tau, 0, 0]) == pytest.approx(s, abs=1e-5), name
+
+
+def test_terrell_images_match_the_exact_ones(terrell_renders, terrell_refs):
+    """Every pixel centre shows the object the exact image shows there (but for a few on the
+    outlines: flat faces, within ¼ px of the curved image), and on the cube the checker cell
+    of the exact image: hot (12 000 K) or cool (5 000 K) as the colour says."""
+    panels, _ = terrell_renders
+    for frame, p in panels.items():
+        img = read_rgb(p["path"])
+        ref = terrell_refs[frame]
+        obj = ref["obj"]
+        lit = rgb_to_xyz(img)[..., 1] > 1e-6  # a black world: nothing else emits
+        moving = (obj >= 0) & (obj <= 2)
+        seen = lit & (obj != 3)  # the lamps may be too dim to see (riding along)
+        wrong = int((seen != moving).sum())
+        perimeter = int((moving & ~interior(moving)).sum())
+        assert wrong <= 0.05 * perimeter, (frame, wrong, perimeter)
+        cube = interior(obj == 0)
+        u_img = uv(rgb_to_xyz(img[cube]))
+        dist = [np.linalg.norm(u_img - uv(planck_xyz(t / ref["D"][cube])), axis=-1)
+                for t in (TR["CUBE_HOT"], TR["CUBE_COOL"])]
+        hot = dist[0] < dist[1]
+        agree = hot == (ref["parity"][cube] == 0)
+        assert agree.mean() > 0.97, (frame, agree.mean())
+        assert np.median(np.minimum(*dist)) < 1e-3, frame
+
+
+def test_terrell_cube_shows_its_trailing_face_at_0_9(terrell_renders, terrell_refs):
+    """At rest the camera sees the cube's front (−Y) and, by perspective, its right side (+X);
+    at β = 0.5 only its front; at β = 0.9 its trailing face (−X), which faces away from the
+    camera, fills about half of its image: and the render shows that face's checker there."""
+    panels, _ = terrell_renders
+    faces = {f: np.bincount(r["face"][r["face"] >= 0], minlength=6)
+             for f, r in terrell_refs.items()}
+    assert faces[1][0] == 0 and faces[1][1] > 0.1 * faces[1][2]
+    assert faces[2][0] == faces[2][1] == 0
+    assert faces[3][0] > 0.4 * faces[3].sum() and faces[3][1] == 0
+    ref = terrell_refs[3]
+    img = read_rgb(panels[3]["path"])
+    trailing = interior(ref["face"] == 0)
+    y = rgb_to_xyz(img)[..., 1]
+    assert trailing.sum() > 200 and (y[trailing] > 1e-6).all()
+    u_img = uv(rgb_to_xyz(img[trailing]))
+    dist = [np.linalg.norm(u_img - uv(planck_xyz(t / ref["D"][trailing])), axis=-1)
+            for t in (TR["CUBE_HOT"], TR["CUBE_COOL"])]
+    parity = ref["parity"][trailing]
+    assert ((dist[0] < dist[1]) == (parity == 0)).mean() > 0.97
+    assert (parity == 0).sum() > 50 and (parity == 1).sum() > 50  # both cells of its checker
+
+
+def test_terrell_face_centres_are_planck_of_t_over_d(terrell_renders, terrell_refs):
+    """The hot centre cell of each face the camera sees: the colour of Planck(12 000 K / D) with
+    D = D_obs·D_e of the exact image there (to 0.5 %); at β = 0.9 the trailing face is seen
+    at 9 460 K, the front at 7 200 K; riding along, at rest, 12 000 K."""
+    panels, _ = terrell_renders
+    seen = {}
+    for frame, p in panels.items():
+        img = read_rgb(p["path"])
+        ref = terrell_refs[frame]
+        i, j = ref["cell"]
+        for face in np.unique(ref["face"][ref["face"] >= 0]):
+            sel = interior((ref["face"] == face) & (i == 1) & (j == 1))
+            if sel.sum() < 10:
+                continue
+            t = planck_temperature(rgb_to_xyz(img[sel]).mean(axis=0))
+            want = TR["CUBE_HOT"] / float(np.median(ref["D"][sel]))
+            assert abs(t / want - 1) < 0.005, (frame, int(face), t, want)
+            seen[frame, int(face)] = t
+    assert {(1, 1), (1, 2), (2, 2), (3, 0), (3, 2), (4, 2)} <= set(seen), sorted(seen)
+    assert seen[2, 2] > 12500 and 9000 < seen[3, 0] < 10000 and 6900 < seen[3, 2] < 7500
+    assert abs(seen[4, 2] / 12000 - 1) < 0.005
+
+
+def _sphere_uv_convention(info):
+    """``(sign, u0)`` with the sphere's u = sign·longitude/2π + u0 (mod 1), from its mesh."""
+    co = np.array([c for c, _ in info["sphere_uv"]])
+    u = np.array([t[0] for _, t in info["sphere_uv"]])
+    lon = np.arctan2(co[:, 1], co[:, 0])
+    keep = np.abs(co[:, 2]) < 0.95 * TR["SPHERE_RADIUS"]
+    for sign in (1.0, -1.0):
+        z = np.exp(2j * np.pi * (u[keep] - sign * lon[keep] / (2 * math.pi)))
+        if abs(z.mean()) > 0.999:  # the same offset everywhere (the seam's loops included)
+            return sign, float(np.angle(z.mean()) / (2 * math.pi))
+    raise AssertionError("the sphere's u is not its longitude")
+
+
+def grid_lines(local, hit, convention):
+    """Where the exact image puts the grid's lines (``penrose_terrell.grid_material``: 12
+    meridians, 6 parallels, 0.07 of a cell each side)."""
+    sign, u0 = convention
+    n = local / np.maximum(np.linalg.norm(local, axis=-1, keepdims=True), 1e-12)
+    u = sign * np.arctan2(n[..., 1], n[..., 0]) / (2 * math.pi) + u0
+    v = np.arccos(np.clip(n[..., 2], -1.0, 1.0)) / math.pi
+
+    def on(c, k):
+        return np.abs((c * k + 0.5) % 1.0 - 0.5) < 0.07
+
+    return hit & (on(u, 12) | on(v, 6))
+
+
+def test_terrell_abeam_sphere_stays_round_turns_and_shows_the_transverse_shift(
+        terrell_renders, terrell_refs):
+    """The sphere straight ahead: its outline is a circle at every speed, the circle of the exact
+    image (the same as at rest, to a fraction of a pixel), while its grid shows it turned: the
+    render's grid lines are where the exact image of the moving sphere has them, not where the
+    sphere at rest has them.  Its light leaves at right angles to its motion: T/γ."""
+    panels, info = terrell_renders
+    convention = _sphere_uv_convention(info)
+    fits, lines = {}, {}
+    for frame in (1, 2, 3):
+        img = read_rgb(panels[frame]["path"])
+        y = rgb_to_xyz(img)[..., 1]
+        fit = outline_circle(y, level=0.3, local=9)
+        ref = terrell_refs[frame]
+        mine = ref["obj"] == 1
+        rfit = outline_circle(mine.astype(float), level=0.5, subpixel=False)
+        assert fit.rms < 0.4 and fit.axis_ratio > 0.99, (frame, fit)
+        assert math.hypot(fit.cx - rfit.cx, fit.cy - rfit.cy) < 0.4, (frame, fit, rfit)
+        assert abs(fit.radius - rfit.radius) < 0.6, (frame, fit, rfit)
+        fits[frame] = fit
+        inside = interior(mine)
+        rel = y / np.maximum(local_max(y, 5), 1e-12)
+        lines[frame] = (inside, inside & (rel < 0.7),
+                        grid_lines(ref["sphere"][TR["SPHERE"]], mine, convention))
+        # the centre column's colour: light leaving at right angles to the motion, D = γ
+        g = 1 / math.sqrt(1 - TR["PANELS"][frame - 1][1] ** 2)
+        h, w = y.shape
+        column = np.zeros_like(inside)
+        column[:, w // 2 - 1:w // 2 + 1] = True
+        near_line = ~interior(~lines[frame][2])
+        sel = column & interior(inside) & ~near_line
+        assert sel.sum() >= 10, sel.sum()
+        t = planck_temperature(rgb_to_xyz(img[sel]).mean(axis=0))
+        assert abs(t / (TR["SPHERE_T"] / g) - 1) < 0.005, (frame, t, TR["SPHERE_T"] / g)
+    assert abs(fits[3].radius - fits[1].radius) < 0.5
+    inside, got, moving = lines[3]
+    _, _, resting = lines[1]
+    agree = (got == moving)[inside].mean()
+    agree_rest = (got == resting)[inside].mean()
+    assert agree > 0.78 and agree > agree_rest + 0.15, (agree, agree_rest)
+    inside, got, moving = lines[1]
+    assert (got == moving)[inside].mean() > 0.78
+
+
+def test_terrell_riding_along_looks_as_at_rest(terrell_renders, terrell_refs):
+    """Frame 4: the camera moves with the objects.  Their image is that of frame 1, colours and
+    brightness included (D_obs·D_e = 1), while the lamps at rest in the world are not."""
+    panels, _ = terrell_renders
+    a, d = read_rgb(panels[1]["path"]), read_rgb(panels[4]["path"])
+    obj = terrell_refs[1]["obj"]
+    assert np.array_equal(obj[(obj >= 0) & (obj <= 2)], terrell_refs[4]["obj"][(obj >= 0)
+                                                                              & (obj <= 2)])
+    objects = interior((obj >= 0) & (obj <= 2))
+    rel = np.abs(d[objects] - a[objects]).max(-1) / a[objects].max(-1)
+    assert np.quantile(rel, 0.99) < 0.01, np.quantile(rel, [0.5, 0.99, 1.0])
+    ref4 = terrell_refs[4]
+    lamps1, lamps4 = obj == 3, ref4["obj"] == 3
+    assert lamps1.sum() > 100 and lamps4.sum() > 100
+    assert (lamps1 != lamps4).sum() > 0.5 * lamps1.sum()  # moved: crowded toward the motion
+    assert ref4["D"][lamps4].max() > 2.0 > 1.1 > ref4["D"][lamps4].min()

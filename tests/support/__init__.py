@@ -14,6 +14,8 @@ module                    what it holds
 :mod:`.images`            EXR readers (``read_rgb``, ``read_rgba``) and ``psnr``
 :mod:`.sky`               the analytic sky (detail in every direction), views and camera aiming
 :mod:`.colour_refs`       the independent colour references (colour-science, Planck's law)
+:mod:`.moving_sphere`     the exact image of a sphere moving past a camera (its worldline)
+:mod:`.moving_cube`       the same for a box (the Terrell cube): faces, checker cells
 :mod:`.scenes`            bpy scene builders of the capture tests (emitters, the world field)
 :mod:`.spectral_scenes`   bpy scenes around the camera of the spectral tests (lava, Eevee mix)
 :mod:`.compositor_harness` a compositor-only scene to evaluate node groups (bpy)
