@@ -7,6 +7,9 @@ What it writes (``--quick``: smaller images and a fly-through of 7 frames instea
 * Penrose–Terrell (spheres passed sideways at β = 0.9): ``penrose_terrell_{a,b,c,d}.png``, the
   sheet ``penrose_terrell.png`` and ``penrose_terrell_fit.png``, the centre sphere's outline with
   the circle fitted to it (:func:`outline_circle`);
+* Terrell (a checkered cube and two gridded spheres passing a camera at rest at β = 0, 0.5, 0.9,
+  then with the camera riding along): ``terrell_{a,b,c,d}.png``, the sheet ``terrell.png``, the
+  abeam sphere's circle fits and the colours the physics predicts for each object;
 * the tunnel in 360° (equirectangular, β = 0.9): ``vr360_{a,b,c,d}.png`` and ``vr360_tunnel.png``;
 * the colour shift (red, green, blue, yellow and a checker, RGB emission, approached and left
   behind at β = 0.1 … 0.6 under both RGB models): ``colour_shift_{tint,spectral}_*.png`` and
@@ -38,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import lut
+from ..core import lut, moving, optics
 from ..core.circle_fit import outline_circle
 from ..core.errors import StarbowError
 from ..core.files import atomic_write
@@ -67,6 +70,15 @@ VR_PANELS = (
     ("b", "(b) aberration only, β = 0.9", dict(effects="geometry")),
     ("c", "(c) + Doppler shift", dict(effects="doppler")),
     ("d", "(d) + searchlight, intensity × 0.1", dict(effects="all", exposure=math.log2(0.1))),
+)
+
+#: The Terrell panels: (key, caption, frame of ``sample_scenes/terrell.py``, FrameSettings
+#: overrides).  Each frame keys the objects' (and in frame 4 the camera's) velocities.
+TERRELL_PANELS = (
+    ("a", "(a) at rest", 1, dict(exposure=0.0)),
+    ("b", "(b) objects at β = 0.5 (→), camera at rest", 2, dict(exposure=0.0)),
+    ("c", "(c) objects at β = 0.9, intensity × 4", 3, dict(exposure=2.0)),
+    ("d", "(d) β = 0.9, the camera riding along", 4, dict(exposure=0.0)),
 )
 
 #: The colour-shift panel's speeds, top row first: (label, β toward the row; negative: away).
@@ -170,6 +182,7 @@ SIZES = {
     "fig3": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(16, 4)),
     "penrose_terrell": dict(resolution=((640, 360), (320, 180)), face=(512, 256),
                             samples=(16, 4)),
+    "terrell": dict(resolution=((640, 360), (320, 180)), face=(512, 256), samples=(16, 4)),
     "vr360": dict(resolution=((1024, 512), (512, 256)), face=(512, 256), samples=(16, 4)),
     "flythrough": dict(resolution=((480, 270), (240, 135)), face=(192, 128), samples=(4, 2)),
     "colour_shift": dict(resolution=((320, 96), (160, 48)), face=(256, 128), samples=(16, 4)),
@@ -188,6 +201,7 @@ FLY_QUICK_STEP = 12  # --quick renders every 12th frame: 1, 13, ..., 73
 RENDER = {
     "fig3": dict(method="direct"),
     "penrose_terrell": dict(method="direct"),
+    "terrell": dict(method="direct"),
     "vr360": dict(method="direct"),
     "flythrough": dict(method="direct"),
     "colour_shift": dict(method="direct"),
@@ -262,10 +276,11 @@ def load_scene_module(name):
         raise StarbowError(f"sample scene script not found: {path} (run from a Starbow checkout)")
     # Lazily: the scene scripts import bpy (start_bpy starts it first) and exist only in a
     # checkout (neither the extension nor an installed package has sample_scenes/).
-    from ...sample_scenes import colour_shift, flythrough, penrose_terrell, tunnel, vr360
+    from ...sample_scenes import (colour_shift, flythrough, penrose_terrell, terrell, tunnel,
+                                  vr360)
 
     scenes = {m.__name__.rsplit(".", 1)[-1]: m
-              for m in (colour_shift, flythrough, penrose_terrell, tunnel, vr360)}
+              for m in (colour_shift, flythrough, penrose_terrell, terrell, tunnel, vr360)}
     if name not in scenes:
         raise StarbowError(f"not a sample scene: {name!r} (one of {', '.join(sorted(scenes))})")
     return scenes[name]
@@ -284,18 +299,19 @@ def read_gray(path):
 # --------------------------------------------------------------------------------------------
 
 def render_panels(scene, panels, prefix, out_dir, *, name, quick, progress=None, label="",
-                  render=None):
+                  render=None, frames=None):
     """Render one still per panel ``(key, caption, FrameSettings overrides)``, each with the
-    settings of gallery image ``name`` (:func:`frame_settings`)."""
+    settings of gallery image ``name`` (:func:`frame_settings`), at the scene's current frame
+    or, with ``frames``, at each panel's own."""
     from ..blender import pipeline  # Blender glue: bpy, started by start_bpy
 
     paths, seconds = [], []
-    for key, _, kw in panels:
+    frames = [scene.frame_current] * len(panels) if frames is None else list(frames)
+    for (key, _, kw), frame in zip(panels, frames, strict=True):
         path = str(out_dir / f"{prefix}_{key}.png")
         settings = pipeline.FrameSettings(**frame_settings(
             name, quick, str(out_dir / "cache"), render, **kw))
-        res = pipeline.render_frame(scene, scene.frame_current, path, settings,
-                                    progress=progress)
+        res = pipeline.render_frame(scene, frame, path, settings, progress=progress)
         paths.append(path)
         seconds.append(round(res.timings["total"], 2))
         if progress:
@@ -383,6 +399,66 @@ def _fit_figure(png, fit, output):
     ax.set_xticks([])
     ax.set_yticks([])
     _save_figure(fig, output)
+
+
+def terrell_colours(module):
+    """What the physics predicts for each object of the Terrell scene (``module``: the scene
+    script), panel by panel (:data:`TERRELL_PANELS`): the Doppler factor of the light from its
+    origin, ``D = D_obs·D_e`` (docs/physics.md: ``D_e = γ_e (1 − β_e·k)`` for the photon's
+    direction ``k`` in the world, ``D_obs = γ (1 − β·d)`` for the camera's view direction ``d``),
+    and the temperatures it is seen at (``T/D``).
+
+    Returns
+    -------
+    dict
+        ``{panel key: {object name: {"D", "D_e", "D_obs", "seen_K": {rest K: seen K}}}}``.
+    """
+    temps = {module.CUBE: (module.CUBE_HOT, module.CUBE_COOL),
+             module.SPHERE: (module.SPHERE_T,), module.RECEDING: (module.SPHERE_T,)}
+    seen = {module.CUBE: module.CUBE_SEEN, module.SPHERE: module.SPHERE_SEEN,
+            module.RECEDING: module.RECEDING_SEEN}
+    out = {}
+    for key, _, frame in ((k, c, f) for k, c, f, _ in TERRELL_PANELS):
+        _, _, cam_beta = next(p for p in module.PANELS if p[0] == frame)
+        b_obs = (cam_beta, 0.0, 0.0)
+        row = {}
+        for name, where in seen.items():
+            loc, beta = module.object_states(where)[frame]
+            # where the camera (at the origin) sees the origin, in the world; the photon's way
+            x = moving.seen_positions([loc], loc, beta, (0.0, 0.0, 0.0))[0]
+            d_world = x / np.linalg.norm(x)
+            d_e = float(moving.emitter_doppler(beta, [-d_world])[0])
+            d_obs = float(optics.doppler_factor(optics.rest_to_obs(d_world, b_obs), b_obs))
+            d = d_e * d_obs
+            row[name] = {"D": round(d, 4), "D_e": round(d_e, 4), "D_obs": round(d_obs, 4),
+                         "seen_K": {f"{t:.0f}": round(t / d) for t in temps[name]}}
+        out[key] = row
+    return out
+
+
+def terrell(out_dir, *, quick=False, progress=None):
+    """The Terrell panels (:data:`TERRELL_PANELS`, one frame each), the sheet, the abeam
+    sphere's circle fits and the predicted colours (:func:`terrell_colours`)."""
+    module, scene, blend, res, _ = _build("terrell", "terrell", out_dir, "terrell.blend", quick)
+    panels = [(k, c, kw) for k, c, _, kw in TERRELL_PANELS]
+    paths, seconds = render_panels(scene, panels, "terrell", out_dir, name="terrell",
+                                   quick=quick, progress=progress, label="Terrell",
+                                   frames=[f for _, _, f, _ in TERRELL_PANELS])
+    # the abeam sphere is straight ahead, at the view's centre (the fit's default seed)
+    fits = {key: _rounded(outline_circle(read_gray(path), **FIT))
+            for (key, *_), path in zip(TERRELL_PANELS, paths)}
+    sheet = out_dir / "terrell.png"
+    c = fits["c"]
+    contact_sheet(paths, [p[1] for p in TERRELL_PANELS], sheet,
+                  "A checkered cube (12 000 / 5 000 K) and 10 000 K spheres fly past: the cube "
+                  "looks turned, the abeam sphere stays a circle (to "
+                  f"{c['rms']:.2f} px rms at β = 0.9); riding along, all look as at rest")
+    return [*paths, str(sheet), str(blend)], {
+        "resolution": res, **_render_info("terrell", quick), "seconds": seconds,
+        "panels": [{"key": k, "caption": cap, "frame": f, **kw}
+                   for k, cap, f, kw in TERRELL_PANELS],
+        "abeam_sphere": module.SPHERE, "circle_fit": fits,
+        "predicted": terrell_colours(module)}
 
 
 def vr360(out_dir, *, quick=False, progress=None):
@@ -645,11 +721,11 @@ def main(out_dir="out", *, quick=False):
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     n_fly = len(range(1, 74)[::FLY_QUICK_STEP]) if quick else 73
-    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(VR_PANELS)
-                        + len(COLOUR_PANELS) + n_fly + 1)
+    prog = ProgressLine(len(FIG3_PANELS) + len(PT_PANELS) + len(TERRELL_PANELS)
+                        + len(VR_PANELS) + len(COLOUR_PANELS) + n_fly + 1)
     written, report = [], {"quick": quick}
     for name, job in (("fig3", _fig3), ("penrose_terrell", penrose_terrell),
-                      ("vr360", vr360), ("colour_shift", colour_shift),
+                      ("terrell", terrell), ("vr360", vr360), ("colour_shift", colour_shift),
                       ("flythrough", flythrough)):
         t = time.perf_counter()
         paths, info = job(out, quick=quick, progress=prog)
@@ -669,7 +745,8 @@ def main(out_dir="out", *, quick=False):
     sys.stderr.write(
         f"starbow: demo done in {report['seconds_total']:.0f} s "
         f"(Fig. 3 {report['fig3']['seconds_total']:.0f} s, Penrose–Terrell "
-        f"{report['penrose_terrell']['seconds_total']:.0f} s, 360° "
+        f"{report['penrose_terrell']['seconds_total']:.0f} s, Terrell "
+        f"{report['terrell']['seconds_total']:.0f} s, 360° "
         f"{report['vr360']['seconds_total']:.0f} s, colour shift "
         f"{report['colour_shift']['seconds_total']:.0f} s, fly-through "
         f"{report['flythrough']['seconds_total']:.0f} s); the centre sphere's outline is a "
