@@ -15,10 +15,18 @@ mode to ``MOTION`` gives the same β to about 10⁻³).  The camera covers about
 24 of the tunnel's 40 units.  The overlay (``show_overlay``) prints β, γ and the time on every
 frame.
 
+A ship passes it: a 9 000 K glowing hull with a 3 500 K engine ring (``SHIP``), keyed to fly down
+the tunnel at ``SHIP_BETA`` = 0.6 (its y keyed linearly, 9.6 units/s, from 2 units behind the
+camera), in the ``MOTION`` velocity mode: Starbow takes its β from its own animation over the
+camera's speed of light.  It overtakes the camera while the camera is still slow.
+
 What to look at: as β rises the view widens (the rest-frame sky is squeezed forward: at β = 0.99
 the light of the walls at 90° arrives from 8° off the axis), the far end shrinks, turns blue and
 brightens (D = γ (1 − β) = 0.071 forward at 0.99: 10 000 K is seen as 140 000 K, D⁻⁴ = 4 × 10⁴),
-while the walls beside the camera redden and fade.
+while the walls beside the camera redden and fade.  The ship overtakes the camera
+at frame 13, then pulls away, orange and dimmer (its light leaves it backward: D = D_obs·D_e = 1.7
+at frame 17); it regains its own colour when the camera reaches its speed (β = 0.6, frame 42:
+D = 1) and turns blue as the camera gains on it, shrinking into the centre.
 
 Build it and render the animation with::
 
@@ -27,9 +35,12 @@ Build it and render the animation with::
         --output out/flythrough/frame_####.png
 """
 
+import math
 import os
 import sys
 
+import bmesh
+import bpy
 from bpy_extras import anim_utils
 
 if (_HERE := os.path.dirname(os.path.abspath(__file__))) not in sys.path:
@@ -43,6 +54,12 @@ FRAME_END = 73  # 3 s at 24 fps
 BETA_END = 0.99
 LIGHT_SPEED = 16.0  # scene units per second: the "c" that ties the camera's motion to β
 Y_START = 0.5
+SHIP = "Ship"
+SHIP_BETA = 0.6  # the ship's velocity along +Y, over c
+SHIP_START = (0.9, -1.5, -0.9)  # where it is at frame 1 (behind the camera, off the axis)
+SHIP_HULL_T = 9000.0
+SHIP_ENGINE_T = 3500.0
+SHIP_STRENGTH = 4.0  # bright: it is mostly seen redshifted, and the searchlight dims it
 
 
 def _fcurve(obj, data_path, index=0):
@@ -90,8 +107,59 @@ def key_motion(cam, speed_curve, *, light_speed=LIGHT_SPEED, y_start=Y_START,
     return ys
 
 
-def build(path=None, *, resolution=(480, 270), samples=8, beta_end=BETA_END, overlay=True):
-    """Build the fly-through in a fresh file; save it to ``path`` when given."""
+def build_ship(name=SHIP, length=2.0, radius=0.3, nose=0.6, segments=24):
+    """A small ship pointing along +Y: a cylindrical hull with a conical nose (9 000 K) and an
+    engine ring at its tail (3 500 K), one mesh with two material slots."""
+    bm = bmesh.new()
+    ring = []
+    for k, y in enumerate((-length / 2, -length / 2 + 0.12, length / 2)):
+        ring.append([bm.verts.new((radius * math.cos(a), y, radius * math.sin(a)))
+                     for a in (2 * math.pi * i / segments for i in range(segments))])
+    tip = bm.verts.new((0.0, length / 2 + nose, 0.0))
+    tail = bm.verts.new((0.0, -length / 2, 0.0))
+    faces = []
+    for r0, r1, slot in ((ring[0], ring[1], 1), (ring[1], ring[2], 0)):
+        for i in range(segments):
+            j = (i + 1) % segments
+            faces.append((bm.faces.new((r0[i], r0[j], r1[j], r1[i])), slot))
+    for i in range(segments):
+        j = (i + 1) % segments
+        faces.append((bm.faces.new((ring[2][i], ring[2][j], tip)), 0))
+        faces.append((bm.faces.new((ring[0][j], ring[0][i], tail)), 1))
+    for f, slot in faces:
+        f.material_index = slot
+    bmesh.ops.recalc_face_normals(bm, faces=bm.faces[:])
+    me = bpy.data.meshes.new(name)
+    bm.to_mesh(me)
+    bm.free()
+    for t in (SHIP_HULL_T, SHIP_ENGINE_T):
+        me.materials.append(scene_kit.emission_material(f"{name} {t:.0f}K", t,
+                                                        strength=SHIP_STRENGTH))
+    ob = bpy.data.objects.new(name, me)
+    bpy.context.scene.collection.objects.link(ob)
+    return ob
+
+
+def key_ship(ship, *, beta=SHIP_BETA, start=SHIP_START, light_speed=LIGHT_SPEED,
+             frame_start=FRAME_START, frame_end=FRAME_END, fps=FPS):
+    """Key the ship's y linearly (``beta`` × ``light_speed`` units per second from ``start``,
+    extrapolated) and let Starbow take its velocity from that motion (``MOTION`` mode)."""
+    ship.location = start
+    for f in (frame_start, frame_end):
+        ship.location.y = start[1] + beta * light_speed * (f - frame_start) / fps
+        ship.keyframe_insert("location", index=1, frame=f)
+    fc = _fcurve(ship, "location", index=1)
+    for k in fc.keyframe_points:
+        k.interpolation = "LINEAR"
+    fc.extrapolation = "LINEAR"
+    fc.update()
+    ship.starbow.velocity_mode = "MOTION"
+
+
+def build(path=None, *, resolution=(480, 270), samples=8, beta_end=BETA_END, overlay=True,
+          ship=True):
+    """Build the fly-through in a fresh file; save it to ``path`` when given (``ship``: with
+    the passing ship)."""
     scene = tunnel.build(None, resolution=resolution, samples=samples, beta=0.0)
     scene.name = "Fly-through"
     scene.render.fps = FPS
@@ -105,6 +173,8 @@ def build(path=None, *, resolution=(480, 270), samples=8, beta_end=BETA_END, ove
         curve = key_speed(cam, beta_end)
         key_motion(cam, curve)
         cam.starbow.show_overlay = overlay
+        if ship:
+            key_ship(build_ship())
     scene.frame_set(FRAME_START)
     scene_kit.save(path)
     return scene
@@ -114,9 +184,10 @@ def main(argv=None):
     p = scene_kit.scene_parser(__doc__)
     p.add_argument("--beta-end", type=float, default=BETA_END, help="β reached at the end")
     p.add_argument("--no-overlay", action="store_true", help="no β/γ/time text on the frames")
+    p.add_argument("--no-ship", action="store_true", help="without the passing ship")
     a = p.parse_args(argv)
     build(a.output, resolution=tuple(a.resolution), samples=a.samples, beta_end=a.beta_end,
-          overlay=not a.no_overlay)
+          overlay=not a.no_overlay, ship=not a.no_ship)
     print(f"saved {a.output}")
 
 

@@ -256,7 +256,7 @@ FLY_PROBE = textwrap.dedent("""
     import json, sys
     import bpy
     from bpy_extras import anim_utils
-    from starbow.addon.blender import frame, pipeline
+    from starbow.addon.blender import frame, moving, pipeline
     from starbow.addon.blender.props import evaluate_velocity
 
     blend, out_dir = sys.argv[1], sys.argv[2]
@@ -278,6 +278,12 @@ FLY_PROBE = textwrap.dedent("""
         cam.starbow.velocity_mode = "VIEW"
         rows.append(dict(frame=f, beta=list(v.beta), speed=v.speed, limited=v.limited,
                          motion=m.speed, y=cam.matrix_world.translation.y))
+    ship = sc.objects["Ship"]
+    movers = {}
+    for f in (1, 13, 42, 73):
+        found, lines = moving.moving_objects(sc, sc.view_layers[0], f)
+        movers[f] = dict(movers=[(m.name, list(m.beta)) for m in found], warnings=lines,
+                         y=ship.matrix_world.translation.y, cam_y=cam.matrix_world.translation.y)
     renders = {}
     for on in (False, True):
         path = f"{out_dir}/overlay_{int(on)}.png"
@@ -286,7 +292,8 @@ FLY_PROBE = textwrap.dedent("""
         renders[on] = path
     info = dict(fps=sc.render.fps / sc.render.fps_base, start=sc.frame_start, end=sc.frame_end,
                 mode=cam.starbow.velocity_mode, overlay=cam.starbow.show_overlay,
-                light_speed=cam.starbow.light_speed, keys=keys, rows=rows,
+                light_speed=cam.starbow.light_speed, keys=keys, rows=rows, movers=movers,
+                ship_mode=ship.starbow.velocity_mode,
                 font=sc.render.stamp_font_size, text=frame.overlay_text(
                     sc, sc.frame_end, evaluate_velocity(sc, cam, sc.frame_end)))
     json.dump(info, open(f"{out_dir}/probe.json", "w"))
@@ -324,6 +331,20 @@ def test_flythrough_beta_follows_the_keys(fly_probe):
     assert np.all(np.diff(y[1:]) > 0) and 20 < y[-1] - y[0] < 30
     motion = np.array([r["motion"] for r in rows])
     assert np.abs(motion[1:] - speed[1:]).max() < 2e-3, np.abs(motion - speed).max()
+
+
+def test_flythrough_ship_overtakes_at_its_keyed_speed(fly_probe):
+    """The passing ship: ``MOTION`` mode, so its β is its keyed motion over the camera's speed of
+    light, 0.6 along the tunnel on every frame; it starts behind the camera and is ahead of it
+    from frame 13 on, and the camera (reaching β = 0.6 at frame 42) gains on it at the end."""
+    info, _ = fly_probe
+    assert info["ship_mode"] == "MOTION"
+    for f, m in info["movers"].items():
+        assert m["warnings"] == [], (f, m)
+        ((name, beta),) = m["movers"]
+        assert name == "Ship" and beta == pytest.approx([0.0, FLY["SHIP_BETA"], 0.0], abs=1e-4)
+    gap = {int(f): m["y"] - m["cam_y"] for f, m in info["movers"].items()}
+    assert gap[1] < 0 < gap[13] and 0 < gap[73] < gap[42]
 
 
 def test_flythrough_overlay_prints_on_the_top_band(fly_probe):

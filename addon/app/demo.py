@@ -14,7 +14,7 @@ What it writes (``--quick``: smaller images and a fly-through of 7 frames instea
 * the colour shift (red, green, blue, yellow and a checker, RGB emission, approached and left
   behind at β = 0.1 … 0.6 under both RGB models): ``colour_shift_{tint,spectral}_*.png`` and
   the sheet ``colour_shift.png``;
-* the fly-through (β from 0 to 0.99 in 3 s, with the β/γ/time overlay):
+* the fly-through (β from 0 to 0.99 in 3 s, with the β/γ/time overlay, and a ship at β = 0.6):
   ``flythrough/frame_####.png``, ``flythrough.gif``, ``flythrough.mp4`` (when Blender has FFmpeg)
   and the sheet ``flythrough.png``;
 * each scene's ``.blend`` and ``measurements.json`` (how each image was rendered, circle fits,
@@ -542,7 +542,8 @@ def flythrough(out_dir, *, quick=False, progress=None):
     contact_sheet([paths[rows.index(p)] for p in pick],
                   [f"frame {p['frame']}: β = {p['beta']:.3f}, γ = {p['gamma']:.2f}"
                    for p in pick], sheet,
-                  "Fly-through: the camera accelerates down the tunnel, β = 0 → 0.99 in 3 s")
+                  "Fly-through: the camera accelerates down the tunnel, β = 0 → 0.99 in 3 s; "
+                  "a ship at β = 0.6 overtakes it, pulls away orange, then falls behind")
     written += [str(sheet), str(blend)]
     secs = [r["seconds"] for r in rows]
     if progress:
