@@ -543,7 +543,8 @@ def flythrough(out_dir, *, quick=False, progress=None):
                   [f"frame {p['frame']}: β = {p['beta']:.3f}, γ = {p['gamma']:.2f}"
                    for p in pick], sheet,
                   "Fly-through: the camera accelerates down the tunnel, β = 0 → 0.99 in 3 s; "
-                  "a ship at β = 0.6 overtakes it and pulls away orange; then the camera gains on it")
+                  "a ship at β = 0.6 overtakes it and pulls away orange; then the camera gains "
+                  "on it")
     written += [str(sheet), str(blend)]
     secs = [r["seconds"] for r in rows]
     if progress:
