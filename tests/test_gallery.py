@@ -319,3 +319,85 @@ def test_gallery_method_keeps_the_detail_a_full_capture_blurs_where_d_exceeds_1(
         # measured (Blender 5.0 and 5.3): full 0.04 / 0.36, the demo's 0.90 / 1.01
         assert full["detail"] < 0.5 and mine["detail"] > 0.75, (name, full, mine)
         assert mine["grad"] > 1.5 * full["grad"] and mine["hf"] > 2 * full["hf"], (name, v)
+
+
+# --------------------------------------------------------------------------------------------
+# Rendered: the Terrell panels (--quick size), and what the demo says of them
+# --------------------------------------------------------------------------------------------
+
+TERRELL_JOB = textwrap.dedent("""
+    import json, sys
+    from pathlib import Path
+    from starbow.addon.app import demo
+    out = Path(sys.argv[1])
+    paths, info = demo.terrell(out, quick=True)
+    json.dump({"paths": paths, "info": info}, open(out / "job.json", "w"))
+""")
+
+
+@pytest.fixture(scope="module")
+def terrell_panel(blender, tmp_path_factory):
+    pytest.importorskip("matplotlib")
+    out = tmp_path_factory.mktemp("terrell")
+    _run(TERRELL_JOB, out)
+    return out, json.loads((out / "job.json").read_text())
+
+
+def test_terrell_panels_are_the_scenes_frames(terrell_panel):
+    """One panel per frame of ``sample_scenes/terrell.py`` (the objects at rest, at 0.5, at 0.9,
+    and the camera riding along), rendered like every gallery image (``RENDER``), with a sheet."""
+    out, job = terrell_panel
+    info = job["info"]
+    assert [p["frame"] for p in info["panels"]] == [1, 2, 3, 4]
+    assert [p["key"] for p in info["panels"]] == ["a", "b", "c", "d"]
+    assert info["render"] == demo.frame_settings("terrell", True)
+    from PIL import Image
+
+    (w, h), _, _ = demo.image_size("terrell", True)
+    for key in "abcd":
+        with Image.open(out / f"terrell_{key}.png") as im:
+            assert im.size == (w, h)
+    with Image.open(out / "terrell.png") as im:
+        assert im.width >= 2 * w and im.height >= 2 * h
+    assert (out / "terrell.blend").is_file()
+
+
+def test_terrell_abeam_sphere_is_the_same_circle_in_every_panel(terrell_panel):
+    """The sphere straight ahead: a circle in every panel (Penrose), of one size, and riding
+    along the very circle of the panel at rest."""
+    _, job = terrell_panel
+    fits = job["info"]["circle_fit"]
+    for key, fit in fits.items():
+        assert fit["rms"] < 0.5 and fit["axis_ratio"] > 0.99, (key, fit)
+    radii = [fit["radius"] for fit in fits.values()]
+    assert max(radii) - min(radii) < 0.6, radii
+    a, d = fits["a"], fits["d"]
+    assert math.hypot(a["cx"] - d["cx"], a["cy"] - d["cy"]) < 0.2
+    assert abs(a["radius"] - d["radius"]) < 0.2
+
+
+def test_terrell_predictions_are_the_doppler_factors_of_the_seen_light(terrell_panel):
+    """``terrell_colours``: with the camera at rest, D = γ (1 + β·d) for the direction d in which
+    each object's origin is seen (its light's photon runs along −d; written out here); riding
+    along, D_obs·D_e = 1 for every object; the seen temperatures are T/D."""
+    _, job = terrell_panel
+    pred = job["info"]["predicted"]
+    import terrell  # sample_scenes/terrell.py (conftest puts it on sys.path)
+
+    seen = {terrell.CUBE: terrell.CUBE_SEEN, terrell.SPHERE: terrell.SPHERE_SEEN,
+            terrell.RECEDING: terrell.RECEDING_SEEN}
+    for key, frame in (("a", 1), ("b", 2), ("c", 3)):
+        beta = terrell.PANELS[frame - 1][1]
+        g = 1 / math.sqrt(1 - beta * beta)
+        for name, where in seen.items():
+            d = np.asarray(where) / np.linalg.norm(where)
+            want = g * (1 + beta * d[0])
+            got = pred[key][name]
+            assert got["D"] == pytest.approx(want, abs=1e-4) and got["D_obs"] == 1.0
+            for t, t_seen in got["seen_K"].items():
+                assert t_seen == pytest.approx(float(t) / want, abs=1.0)
+    assert pred["c"][terrell.SPHERE]["D"] == pytest.approx(1 / math.sqrt(1 - 0.81), abs=1e-4)
+    assert pred["b"][terrell.CUBE]["D"] < 1 < pred["b"][terrell.RECEDING]["D"]  # blue, red
+    for name in seen:
+        got = pred["d"][name]
+        assert got["D"] == pytest.approx(1.0, abs=1e-4) and got["D_e"] < 1 < got["D_obs"]
