@@ -274,3 +274,23 @@ def test_radiance_map_round_trips_the_motion_channel(tmp_path):
     with pytest.raises(ValueError, match="log_doppler"):
         RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
                     observer=(0, 0, 0), face_size=4, log_doppler=ld[:4])
+
+
+def test_view_pixel_angle_is_the_smallest_angle_a_pixel_spans():
+    """``view_pixel_angle`` promises "the smallest angle one output pixel spans" (the angle a flat
+    face may stray by, :func:`refinement_level`).  In a perspective view the pixels away from the
+    centre span less than the centre's (radially by 1/(1 + x² + y²) on the image plane at
+    z = −1): half at the corners of a 90° view.  Measured from the camera's own pixel
+    directions, it returns the centre's angle, 1.96 × the smallest (found by the gallery's
+    refinement benchmark: its off-centre outline errors in px exceed the chord estimate)."""
+    from starbow.addon.core.camera import CameraModel
+
+    cam = CameraModel(width=64, height=36, lens=18.0, sensor_width=36.0)
+    d = cam.world_directions()
+
+    def angle(a, b):
+        return np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0))
+
+    smallest = min(angle(d[:, 1:], d[:, :-1]).min(), angle(d[1:], d[:-1]).min())
+    assert moving.view_pixel_angle(cam) <= 1.02 * smallest, (moving.view_pixel_angle(cam),
+                                                             smallest)
