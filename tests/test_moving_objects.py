@@ -266,3 +266,26 @@ def test_an_object_faster_than_the_limit_is_one_line(tmp_path):
     with pytest.raises(StarbowError, match=r"^'Ball': \|velocity\| = 1.131 is above the limit"):
         render(sc, tmp_path, "fast", "direct")
     assert not any(tmp_path.glob("fast*"))
+
+
+def test_an_objects_velocity_is_part_of_the_map_cache_key():
+    """A full capture's map holds the moving objects as the camera sees them (moved, with their
+    ln D_e), so its cache key must change with an object's velocity.  It does not:
+    ``cache._neutralise_look_settings`` resets the *look settings* (velocity, velocity mode,
+    speed …) of every object's ``starbow`` settings before fingerprinting the state, which is
+    right for the scene camera (they change how a map is looked at) but not for a moving object
+    (found by the gallery's cost benchmark: a moving frame reused the at-rest map, and the full
+    capture of the fly-through's moving ship rendered the ship at rest)."""
+    from starbow.addon.blender import cache
+
+    sc, cam, ob, centre = sphere_scene((0.0, 0.0, 0.0))
+
+    def key():
+        return cache.capture_key(sc, frame=1, face_size=32, margin=1, engine="CYCLES",
+                                 samples=1, method="cube", default_temperature=6504.0)[0]
+
+    rest = key()
+    cam.starbow.velocity = (0.3, 0.0, 0.0)  # the camera's: how the map is looked at
+    assert key() == rest
+    ob.starbow.velocity = (0.0, 0.5, 0.0)  # the object's: what the map holds
+    assert key() != rest
