@@ -658,9 +658,10 @@ def test_terrell_abeam_sphere_stays_round_turns_and_shows_the_transverse_shift(
     _, _, resting = lines[1]
     agree = (got == moving)[inside].mean()
     agree_rest = (got == resting)[inside].mean()
-    assert agree > 0.78 and agree > agree_rest + 0.15, (agree, agree_rest)
+    # measured (5.3.1): 99 % where the turned sphere has its lines, 66 % for the sphere at rest
+    assert agree > 0.95 and agree > agree_rest + 0.2, (agree, agree_rest)
     inside, got, moving = lines[1]
-    assert (got == moving)[inside].mean() > 0.78
+    assert (got == moving)[inside].mean() > 0.95
 
 
 def test_terrell_riding_along_looks_as_at_rest(terrell_renders, terrell_refs):
@@ -673,7 +674,7 @@ def test_terrell_riding_along_looks_as_at_rest(terrell_renders, terrell_refs):
                                                                               & (obj <= 2)])
     objects = interior((obj >= 0) & (obj <= 2))
     rel = np.abs(d[objects] - a[objects]).max(-1) / a[objects].max(-1)
-    assert np.quantile(rel, 0.99) < 0.01, np.quantile(rel, [0.5, 0.99, 1.0])
+    assert np.quantile(rel, 0.99) < 1e-3, np.quantile(rel, [0.5, 0.99, 1.0])  # 7.6e-5
     ref4 = terrell_refs[4]
     lamps1, lamps4 = obj == 3, ref4["obj"] == 3
     assert lamps1.sum() > 100 and lamps4.sum() > 100
