@@ -93,8 +93,8 @@ def test_overlong_output_name(scenes, tmp_path):
 @pytest.mark.parametrize("args, pattern", [
     (("--frame", "999999999999"), "outside Blender's frame range"),
     (("--frames", "1-9999999"), "outside Blender's frame range"),
-    (("--velocity", "1e308", "0", "0"), "Starbow supports |β| ≤ 0.9999"),
-    (("--velocity", "0.99995", "0", "0"), "Starbow supports |β| ≤ 0.9999"),
+    (("--velocity", "1e308", "0", "0"), "|velocity| = 1e+308 is above the limit 0.9999"),
+    (("--velocity", "0.99995", "0", "0"), "|velocity| = 0.99995 is above the limit 0.9999"),
     (("--face-size", "99999"), "at most 16384"),
 ])
 def test_out_of_range_values(scenes, tmp_path, args, pattern):
@@ -359,3 +359,13 @@ def test_static_scene_reuses_one_map(scenes, tmp_path):
     assert p.returncode == 0, p.stderr
     done = [line for line in p.stderr.splitlines() if "→" in line]
     assert len(done) == 3 and not any("cached map" in line for line in done), done
+
+
+def test_placeholders_into_a_folder_that_does_not_exist_yet(scenes, tmp_path):
+    # The folder is made, as without --placeholders (the claim needs it first).
+    out = tmp_path / "new" / "deeper" / "f_####.png"
+    p = starbow("render", scenes / "sky.blend", "--output", out, "--frames", "1-2",
+                "--face-size", "16", "--samples", "1", "--placeholders")
+    assert p.returncode == 0, p.stderr
+    assert files_in(out.parent) == ["f_0001.png", "f_0002.png"]
+    assert all(sb.output_complete(out.parent / n) for n in files_in(out.parent))
