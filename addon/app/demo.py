@@ -73,12 +73,17 @@ VR_PANELS = (
 )
 
 #: The Terrell panels: (key, caption, frame of ``sample_scenes/terrell.py``, FrameSettings
-#: overrides).  Each frame keys the objects' (and in frame 4 the camera's) velocities.
+#: overrides).  Each frame keys the objects' (and in frame 4 the camera's) velocities.  The
+#: captions say what to look for (docs/gallery.md says why).
 TERRELL_PANELS = (
-    ("a", "(a) at rest", 1, dict(exposure=0.0)),
-    ("b", "(b) objects at β = 0.5 (→), camera at rest", 2, dict(exposure=0.0)),
-    ("c", "(c) objects at β = 0.9, intensity × 4", 3, dict(exposure=2.0)),
-    ("d", "(d) β = 0.9, the camera riding along", 4, dict(exposure=0.0)),
+    ("a", "(a) at rest: the cube's front and a sliver of its right side", 1,
+     dict(exposure=0.0)),
+    ("b", "(b) objects at β = 0.5 (→): the cube turns, the pole swings 30°; "
+          "approaching blue, receding red", 2, dict(exposure=0.0)),
+    ("c", "(c) β = 0.9, intensity × 4: the trailing face shows, the sphere stays round; "
+          "all redder", 3, dict(exposure=2.0)),
+    ("d", "(d) the camera riding along at β = 0.9: all as at rest but the lamps, "
+          "which rush by", 4, dict(exposure=0.0)),
 )
 
 #: The colour-shift panel's speeds, top row first: (label, β toward the row; negative: away).
@@ -450,7 +455,8 @@ def terrell(out_dir, *, quick=False, progress=None):
     sheet = out_dir / "terrell.png"
     c = fits["c"]
     contact_sheet(paths, [p[1] for p in TERRELL_PANELS], sheet,
-                  "A checkered cube (12 000 / 5 000 K) and 10 000 K spheres fly past: the cube "
+                  "A checkered cube (12 000 / 5 000 K) and 10 000 K spheres fly past a camera "
+                  "at rest; the light of their far parts left earlier, so the cube "
                   "looks turned, the abeam sphere stays a circle (to "
                   f"{c['rms']:.2f} px rms at β = 0.9); riding along, all look as at rest")
     return [*paths, str(sheet), str(blend)], {
@@ -502,10 +508,47 @@ def fly_frames(scene, quick):
     return frames
 
 
+def ship_note(ahead, beta, ship_beta, tol=0.02):
+    """What the fly-through's sheet says of its ship on a frame: behind the camera (``ahead``
+    False: not in view), or ahead of it and seen red while it is faster than the camera, in its
+    own colours at the camera's speed, blue once the camera is faster.  Along the tunnel the
+    product D = D_obs·D_e of the ship's light is the Doppler factor of their relative speed
+    (docs/physics.md, "Objects that move"), above 1 while the ship pulls away.
+
+    Examples
+    --------
+    >>> ship_note(False, 0.0, 0.6)
+    'the ship is behind you'
+    >>> ship_note(True, 0.35, 0.6)
+    'the ship pulls away: red'
+    >>> ship_note(True, 0.59, 0.6), ship_note(True, 0.9, 0.6)
+    ('the ship at your speed: its own colours', 'you gain on the ship: blue')
+    """
+    if not ahead:
+        return "the ship is behind you"
+    if beta < ship_beta - tol:
+        return "the ship pulls away: red"
+    if beta <= ship_beta + tol:
+        return "the ship at your speed: its own colours"
+    return "you gain on the ship: blue"
+
+
+def _ship_ahead(scene, module, frames):
+    """``{frame: whether the ship is ahead of the camera along the tunnel}`` (none without it)."""
+    ship = scene.objects.get(module.SHIP)
+    if ship is None:
+        return {}
+    out = {}
+    for f in frames:
+        scene.frame_set(f)
+        out[f] = ship.matrix_world.translation.y > scene.camera.matrix_world.translation.y
+    return out
+
+
 def flythrough(out_dir, *, quick=False, progress=None):
     """Render the fly-through animation, then the GIF, the MP4 and a sheet of six frames."""
-    _, scene, blend, res, face = _build("flythrough", "flythrough", out_dir,
-                                        "flythrough.blend", quick)
+    module, scene, blend, res, face = _build("flythrough", "flythrough", out_dir,
+                                             "flythrough.blend", quick)
     from ..blender import pipeline  # Blender glue: bpy, started by _build
     frames = fly_frames(scene, quick)
     folder = out_dir / "flythrough"
@@ -539,9 +582,12 @@ def flythrough(out_dir, *, quick=False, progress=None):
         sys.stderr.write(f"starbow: note: no MP4 ({e}); the PNG frames and the GIF are there\n")
     pick = [rows[i] for i in np.linspace(0, len(rows) - 1, min(6, len(rows))).round().astype(int)]
     sheet = out_dir / "flythrough.png"
+    ahead = _ship_ahead(scene, module, [p["frame"] for p in pick])
+    notes = {p["frame"]: "; " + ship_note(ahead[p["frame"]], p["beta"], module.SHIP_BETA)
+             for p in pick if p["frame"] in ahead}
     contact_sheet([paths[rows.index(p)] for p in pick],
                   [f"frame {p['frame']}: β = {p['beta']:.3f}, γ = {p['gamma']:.2f}"
-                   for p in pick], sheet,
+                   f"{notes.get(p['frame'], '')}" for p in pick], sheet,
                   "Fly-through: the camera accelerates down the tunnel, β = 0 → 0.99 in 3 s; "
                   "a ship at β = 0.6 overtakes it and pulls away orange; then the camera gains "
                   "on it")
