@@ -20,12 +20,16 @@ and the same for the cube at rest (frame 1: the mesh is exact there), which is t
 floor (sampling noise, ``--samples``).  Also the render time at each level.
 
 **Cost** (``--part cost``): the time of a frame (``pipeline.render_frame``: the direct method,
-and the full capture's cubemap, each run into a fresh cache folder so that it captures) of a scene with moving objects against the same scene with them
-at rest, repeated and interleaved (medians), and where the extra time goes: four variants of
+and the full capture's cubemap, each run into a fresh cache folder so that it captures) of a
+scene with moving objects against the same scene with them at rest, repeated and interleaved (medians), and where the extra time goes: four variants of
 each frame, *rest* (no object moves), *aov* (the moving objects' ``ln D_e`` AOVs and their
 materials' nodes, but no geometry modifier: ``MotionCapture._add_modifier`` skipped), *level 0*
 (the motion modifier without subdivision) and *auto* (as Starbow renders it: the level
-``refinement_level`` picks).  Scenes: the fly-through at frame 25 (the tunnel and one moving
+``refinement_level`` picks).  Every moving variant includes the holdout render that splits the
+moving objects from the rest (``CaptureSession._render_static``: a border render of each view
+that sees a moving object); its time is recorded too (``holdout``, inside ``render`` /
+``capture``), and so are the steps whose data the moving part and its ``ln D_e`` add channels
+to (``stitch``, ``split``, ``map_write``: the map's cache file, inside ``capture``).  Scenes: the fly-through at frame 25 (the tunnel and one moving
 object, the ship) and Terrell at frame 3 (three moving objects, little else).
 
 Nothing here is a test: it prints figures (and ``--json`` writes them).
@@ -55,9 +59,12 @@ import flythrough  # noqa: E402
 import scene_kit  # noqa: E402
 import terrell  # noqa: E402
 from starbow.addon import registration  # noqa: E402
+from starbow.addon.blender import capture  # noqa: E402
 from starbow.addon.blender import moving as blender_moving  # noqa: E402
 from starbow.addon.blender import pipeline  # noqa: E402
 from starbow.addon.core import moving as core_moving  # noqa: E402
+from starbow.addon.core import sphere  # noqa: E402
+from starbow.addon.core.radiance_map import RadianceMap  # noqa: E402
 from support import moving_cube as mc  # noqa: E402
 from support.images import read_rgb  # noqa: E402
 
@@ -66,6 +73,8 @@ from support.images import read_rgb  # noqa: E402
 # --------------------------------------------------------------------------------------------
 
 _SETUP = []  # seconds of each MotionCapture set-up
+_HOLDOUT = []  # seconds of each view's holdout (border) render and its read
+_PARTS = {}  # seconds of the data handling that moving objects add channels to, per step
 
 
 @contextlib.contextmanager
@@ -109,7 +118,32 @@ def _timed_init(original):
     return init
 
 
+def _timed_static(original):
+    def static(self, *args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return original(self, *args, **kw)
+        finally:
+            _HOLDOUT.append(time.perf_counter() - t0)
+    return static
+
+
+def _timed_part(key, original):
+    def part(*args, **kw):
+        t0 = time.perf_counter()
+        try:
+            return original(*args, **kw)
+        finally:
+            _PARTS[key] = _PARTS.get(key, 0.0) + time.perf_counter() - t0
+    return part
+
+
 blender_moving.MotionCapture.__init__ = _timed_init(blender_moving.MotionCapture.__init__)
+capture.CaptureSession._render_static = _timed_static(capture.CaptureSession._render_static)
+# the steps whose data the moving part and ln D_e add channels to
+capture.CaptureSession.split = _timed_part("split", capture.CaptureSession.split)
+sphere.stitch_cube_to_equirect = _timed_part("stitch", sphere.stitch_cube_to_equirect)
+RadianceMap.save = _timed_part("map_write", RadianceMap.save)
 
 
 def registered():
@@ -311,6 +345,8 @@ def cost(scenes, methods, repeats, quick, log):
                         set_moving(variant != "rest")
                         chosen = []
                         _SETUP.clear()
+                        _HOLDOUT.clear()
+                        _PARTS.clear()
                         ctx = (without_modifier() if variant == "aov"
                                else forced_level(0 if variant == "level 0" else None, chosen))
                         run += 1
@@ -325,6 +361,9 @@ def cost(scenes, methods, repeats, quick, log):
                             t = {key: round(v, 4) for key, v in r.timings.items()
                                  if isinstance(v, float)}
                             t["motion_setup"] = round(sum(_SETUP), 4)
+                            t["holdout"] = round(sum(_HOLDOUT), 4)
+                            t["holdout_views"] = len(_HOLDOUT)
+                            t.update({key: round(v, 4) for key, v in _PARTS.items()})
                             runs[method, variant].append(t)
             res = {}
             for method in methods:
@@ -339,7 +378,8 @@ def cost(scenes, methods, repeats, quick, log):
                     stage = "render" if method == "direct" else "capture"
                     log(f"{name} {method:6s} {variant:8s}: {med['total']:.2f} s "
                         f"({med['ratio']:.3f} × at rest; {stage} {med.get(stage, 0):.2f} s, "
-                        f"motion set-up {med['motion_setup']:.3f} s)")
+                        f"motion set-up {med['motion_setup']:.3f} s, holdout render "
+                        f"{med['holdout']:.2f} s in {med['holdout_views']:.0f} views)")
             out[name] = {"frame": frame, "resolution": [sc.render.resolution_x,
                                                         sc.render.resolution_y],
                          "samples": sc.cycles.samples, "face_size": face,
