@@ -78,8 +78,8 @@ VR_PANELS = (
 TERRELL_PANELS = (
     ("a", "(a) at rest: the cube's front and a sliver of its right side", 1,
      dict(exposure=0.0)),
-    ("b", "(b) objects at β = 0.5 (→): the cube turns, the pole swings 30°; "
-          "approaching blue, receding red", 2, dict(exposure=0.0)),
+    ("b", "(b) β = 0.5 (→): the cube turns, the pole swings 30°; approaching blue, "
+          "receding red", 2, dict(exposure=0.0)),
     ("c", "(c) β = 0.9, intensity × 4: the trailing face shows, the sphere stays round; "
           "all redder", 3, dict(exposure=2.0)),
     ("d", "(d) the camera riding along at β = 0.9: all as at rest but the lamps, "
@@ -522,7 +522,7 @@ def ship_note(ahead, beta, ship_beta, tol=0.02):
     >>> ship_note(True, 0.35, 0.6)
     'the ship pulls away: red'
     >>> ship_note(True, 0.59, 0.6), ship_note(True, 0.9, 0.6)
-    ('the ship at your speed: its own colours', 'you gain on the ship: blue')
+    ('the ship at your speed: its own colours', 'you gain on the ship (far ahead): blue')
     """
     if not ahead:
         return "the ship is behind you"
@@ -530,7 +530,7 @@ def ship_note(ahead, beta, ship_beta, tol=0.02):
         return "the ship pulls away: red"
     if beta <= ship_beta + tol:
         return "the ship at your speed: its own colours"
-    return "you gain on the ship: blue"
+    return "you gain on the ship (far ahead): blue"
 
 
 def _ship_ahead(scene, module, frames):
