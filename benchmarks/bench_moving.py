@@ -1,7 +1,7 @@
 """Objects that move: how finely their meshes must be refined, and what moving costs.
 
 Run: ``.venv/bin/python benchmarks/bench_moving.py [--part refinement|cost|all] [--quick]
-[--json FILE]``.
+[--scenes flythrough terrell] [--json FILE]``.
 
 **Refinement** (``--part refinement``): the Terrell cube (``sample_scenes/terrell.py``, frame 3:
 β = 0.9, the camera at rest) alone, one white emission, rendered by the direct method with a
@@ -21,16 +21,18 @@ floor (sampling noise, ``--samples``).  Also the render time at each level.
 
 **Cost** (``--part cost``): the time of a frame (``pipeline.render_frame``: the direct method,
 and the full capture's cubemap, each run into a fresh cache folder so that it captures) of a
-scene with moving objects against the same scene with them at rest, repeated and interleaved (medians), and where the extra time goes: four variants of
-each frame, *rest* (no object moves), *aov* (the moving objects' ``ln D_e`` AOVs and their
-materials' nodes, but no geometry modifier: ``MotionCapture._add_modifier`` skipped), *level 0*
-(the motion modifier without subdivision) and *auto* (as Starbow renders it: the level
-``refinement_level`` picks).  Every moving variant includes the holdout render that splits the
-moving objects from the rest (``CaptureSession._render_static``: a border render of each view
-that sees a moving object); its time is recorded too (``holdout``, inside ``render`` /
-``capture``), and so are the steps whose data the moving part and its ``ln D_e`` add channels
-to (``stitch``, ``split``, ``map_write``: the map's cache file, inside ``capture``).  Scenes: the fly-through at frame 25 (the tunnel and one moving
-object, the ship) and Terrell at frame 3 (three moving objects, little else).
+scene with moving objects against the same scene with them at rest, repeated and interleaved
+(medians), and where the extra time goes: four variants of each frame, *rest* (no object
+moves), *aov* (the moving objects' ``ln D_e`` AOVs and their materials' nodes, but no geometry
+modifier: ``MotionCapture._add_modifier`` skipped), *level 0* (the motion modifier without
+subdivision) and *auto* (as Starbow renders it: the level ``refinement_level`` picks).  Every
+moving variant includes the holdout render that splits the moving objects from the rest
+(``CaptureSession._render_static``: a border render of each view that sees a moving object);
+its time is recorded too (``holdout``, inside ``render`` / ``capture``), and so are the steps
+whose data the moving part and its ``ln D_e`` add channels to (``stitch``, ``split``,
+``map_write``: the map's cache file, inside ``capture``).  Scenes (``--scenes``): the
+fly-through at frame 25 (the tunnel and one moving object, the ship) and Terrell at frame 3
+(three moving objects, little else).
 
 Nothing here is a test: it prints figures (and ``--json`` writes them).
 """
@@ -398,6 +400,8 @@ def main(argv=None):
     p.add_argument("--levels", type=int, default=None,
                    help="refinement: levels 0 … N−1 (default 5, --quick 3)")
     p.add_argument("--repeats", type=int, default=None, help="cost rounds (default 5, quick 1)")
+    p.add_argument("--scenes", nargs="+", choices=("flythrough", "terrell"),
+                   default=["flythrough", "terrell"], help="cost: the scenes (default both)")
     p.add_argument("--json", help="write the figures here")
     a = p.parse_args(argv)
 
@@ -417,7 +421,7 @@ def main(argv=None):
         out["refinement_samples"] = samples
     if a.part in ("cost", "all"):
         repeats = a.repeats or (1 if a.quick else 5)
-        out["cost"] = cost(("flythrough", "terrell"), ("direct", "full"), repeats, a.quick, log)
+        out["cost"] = cost(a.scenes, ("direct", "full"), repeats, a.quick, log)
     out["seconds"] = round(time.perf_counter() - t0, 1)
     if a.json:
         with open(a.json, "w", encoding="utf-8") as f:
