@@ -7,12 +7,15 @@ appended without the add-on.  The add-on itself builds its groups with
 :func:`starbow.node_groups.lens.build_lens_group`; ``tests/test_lens_nodes.py`` checks that
 this file still matches that code.
 
-Run from the repository root (the file is committed; rebuild it after changing ``lens.py``,
-``subgroups.py``, ``terms.py`` or ``panels.py``)::
+Run from the repository root with the **oldest supported Blender** (the file is committed;
+rebuild it after changing ``lens.py``, ``subgroups.py``, ``terms.py`` or ``panels.py``)::
 
-    .venv/bin/python -m starbow.node_groups.build_library [OUTPUT.blend]
+    .venv-5.0/bin/python -m starbow.node_groups.build_library [OUTPUT.blend]
 
-(``.venv/bin/python node_groups/build_library.py`` does the same: the repository is installed
+Newer Blenders read a 5.0 file as written; Blender 5.0 reading a file saved by 5.3 drops
+links into Separate XYZ nodes (measured), so a library built with 5.3 differs in 5.0.
+
+(``.venv-5.0/bin/python node_groups/build_library.py`` does the same: the repository is installed
 editable as the package ``starbow``, and the lens module needs its package for its imports.)
 """
 

@@ -15,6 +15,7 @@ import bpy
 import numpy as np
 import pytest
 
+from starbow.addon.core import blendfile
 from starbow.addon.core import lut as lut_mod
 from starbow.addon.core import optics, remap, sphere
 from starbow.addon.core.camera import CameraModel
@@ -494,6 +495,19 @@ def _tree_signature(tree):
                     lk.to_socket.identifier) for lk in tree.links)
     return {"interface": iface, "nodes": nodes, "links": links,
             "description": tree.description}
+
+
+def test_asset_library_is_written_by_the_oldest_supported_blender():
+    # A library saved by 5.3 loses links when 5.0 reads it (Image Info's Resolution and Image
+    # Coordinates' Pixel into Separate XYZ, measured): it must be built with the oldest
+    # Blender the manifest admits, which every newer one reads as written.
+    import tomllib
+
+    manifest = tomllib.loads((ROOT / "blender_manifest.toml").read_text())
+    oldest = tuple(int(x) for x in manifest["blender_version_min"].split(".")[:2])
+    head = blendfile.read_blend_header(LIBRARY)
+    assert blendfile.blend_file_version(head) == oldest, \
+        "rebuild node_groups/starbow_nodes.blend with .venv-5.0/bin/python"
 
 
 def test_asset_library_matches_the_code():
