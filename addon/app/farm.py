@@ -65,6 +65,7 @@ import threading
 import time
 import uuid
 
+from ..core import cleanup
 from ..core.errors import StarbowError, first_line, os_reason
 from ..core.frame_files import clean_stale_temporaries, output_complete
 from ..core.progress import ProgressLine
@@ -156,10 +157,13 @@ def _render_here(blend, frame, output, settings, expected):
 
 
 def _watch_parent(parent):
-    """Stop this Blender when its worker is gone (killed: no one wants the frame any more)."""
+    """Stop this Blender when its worker is gone (killed: no one wants the frame any more),
+    removing what its frame in progress left unfinished (its temporary, placeholder and claim:
+    :func:`..core.cleanup.remove_all`, as a signal does)."""
     while True:
         time.sleep(1.0)
         if os.getppid() != parent:
+            cleanup.remove_all()  # nothing is renamed into place after this
             os._exit(3)
 
 
