@@ -135,20 +135,24 @@ def test_the_capture_setting_resolves():
         assert rna.default == "auto"
     finally:
         bpy.utils.unregister_class(props.StarbowCameraSettings)
-    r, fs = pipeline.resolve_capture, pipeline.FrameSettings
-    for cam in (object(), SimpleNamespace(starbow=SimpleNamespace(capture="auto"))):
-        assert r(cam, fs()) == "adaptive"  # Cycles
-        assert r(cam, fs(), "BLENDER_EEVEE") == "full"  # per-render overhead
-        assert r(cam, fs(face_size=64)) == "full"  # faces mean full
-        assert r(cam, fs(capture="auto", face_size=64)) == "full"  # --capture auto too
-        assert r(cam, fs(capture="adaptive"), "BLENDER_EEVEE") == "adaptive"
-    cam = SimpleNamespace(starbow=SimpleNamespace(capture="full"))
-    assert r(cam, fs()) == "full"
-    assert r(cam, fs(capture="adaptive")) == "adaptive"
-    cam.starbow.capture = "adaptive"
-    assert r(cam, fs(), "BLENDER_EEVEE") == "adaptive"
+    # The capture is the shot's plan's (tests/test_shot_plan.py has every kind of shot): one
+    # frame with the radiance-map method is adaptive with Cycles, full with Eevee.
+    from starbow.addon.core import shot_plan as sp
+
+    def capture(engine=sp.CYCLES, **kw):
+        facts = sp.ShotFacts(engine=engine, frames=(1,), width=W, height=H, samples=1,
+                             method=kw.pop("method", "cubemap"), **kw)
+        return sp.plan_shot(facts).capture
+
+    assert capture() == "adaptive"
+    assert capture(sp.EEVEE) == "full"  # per-render overhead
+    assert capture(face_size=64) == "full"  # faces mean full
+    assert capture(capture="auto", face_size=64) == "full"  # --capture auto too
+    assert capture(sp.EEVEE, capture="adaptive") == "adaptive"
+    assert capture(capture="full") == "full"
+    assert capture(method="auto", capture="adaptive") == "adaptive"  # a capture means a map
     with pytest.raises(pipeline.StarbowError, match="face-size"):
-        fs(capture="adaptive", face_size=64)
+        pipeline.FrameSettings(capture="adaptive", face_size=64)
 
 
 def test_engine_costs_and_the_faces_alternative():
@@ -186,7 +190,8 @@ def test_expensive_render_calls_fall_back_to_faces(sky, tmp_path, monkeypatch):
     assert rmap.width == 4 * n and rmap.info["adaptive_choice"]["faces"] == n
     path = tmp_path / "o.exr"
     res = pipeline.render_frame(sky, 1, str(path), pipeline.FrameSettings(
-        velocity=tuple(beta), effects="geometry", samples=1, cache_dir=str(tmp_path)))
+        velocity=tuple(beta), method="cubemap", effects="geometry", samples=1,
+        cache_dir=str(tmp_path)))
     assert res.cache_hit  # the same faces, from the cache
     exact = field(optics.obs_to_rest(model.world_directions(), beta))
     bound_full = 2 * 2 * (2.0 / n) ** 2 * SKY_CURVATURE / 8 + 1e-3

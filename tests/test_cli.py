@@ -169,14 +169,15 @@ def test_a_physically_black_view_is_reported(scenes, tmp_path):
     assert "black at any exposure" not in p.stderr
 
 
-def test_adaptive_is_the_default_and_agrees_with_full_and_direct(scenes, tmp_path):
-    """The default capture is adaptive; converged, it agrees with the full capture and with
-    the direct method (the accuracy reference) on the sharp-edged checker sky.  At 2 samples
-    per pixel each differs from its converged self by 5-7 % here (pixel-filter noise on the
-    checker's edges): two such renders differ by ≈ 10 %, which is noise, not the capture."""
+def test_adaptive_full_and_the_default_direct_method_agree(scenes, tmp_path):
+    """Converged, the adaptive capture agrees with the full capture and with the direct method
+    (the accuracy reference, and the default for one Cycles frame) on the sharp-edged checker
+    sky.  At 2 samples per pixel each differs from its converged self by 5-7 % here
+    (pixel-filter noise on the checker's edges): two such renders differ by ≈ 10 %, which is
+    noise, not the capture."""
     v = ("--velocity", "0", "0.6", "0")
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "a.exr", *v,
-                "--samples", "48")
+                "--samples", "48", "--capture", "adaptive")
     assert p.returncode == 0, p.stderr
     assert "adaptive capture, 1 tile," in p.stderr
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "f.exr", *v,
@@ -184,8 +185,9 @@ def test_adaptive_is_the_default_and_agrees_with_full_and_direct(scenes, tmp_pat
     assert p.returncode == 0, p.stderr
     assert "adaptive capture" not in p.stderr
     p = starbow("render", scenes / "sky.blend", "--output", tmp_path / "d.exr", *v,
-                "--samples", "128", "--method", "direct")
+                "--samples", "128")
     assert p.returncode == 0, p.stderr
+    assert "plan: direct method" in p.stderr
     for out in (p.stdout, p.stderr):  # Blender's own chatter stays hidden (quiet.py)
         assert "Saved:" not in out and "Fra:" not in out, out
     a, f, d = (read_rgb(tmp_path / n) for n in ("a.exr", "f.exr", "d.exr"))

@@ -78,6 +78,9 @@ def test_frames_match_the_local_render(farm_scenes, reference, cluster, tmp_path
     elapsed = time.perf_counter() - t0
     assert p.returncode == 0, p.stderr + cluster.log_tail()
     assert f"{FRAMES} frames sent to {cluster.address} (2 workers)" in p.stderr
+    # one plan, decided on a worker before the frames: the box moves, a map per frame
+    assert "plan: full capture per frame, 16-px faces (as asked: --face-size 16; the scene " \
+           "is animated: a map per frame)" in p.stderr
     assert f"[{FRAMES}/{FRAMES}]" in p.stderr
     assert "β = (0.0000, 0.5000, 0.0000)" in p.stderr
     assert_frames(tmp_path / "out", reference)
@@ -85,6 +88,19 @@ def test_frames_match_the_local_render(farm_scenes, reference, cluster, tmp_path
     assert sorted(used) == list(range(1, FRAMES + 1)), p.stderr
     assert len(set(used.values())) == 2, f"both workers should have rendered frames: {used}"
     print(f"farm render of {FRAMES} frames: {elapsed:.1f} s")
+
+
+def test_a_shared_map_is_captured_once_before_the_frames(farm_scenes, cluster, tmp_path):
+    """Nothing moves in sky.blend: the plan's one map is captured by the planning task, and
+    every frame, on either worker, reads it from the cache next to the .blend."""
+    blend = copy_scene(farm_scenes, "sky.blend", tmp_path / "scene")
+    p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png", "--frames",
+                "1-3", "--face-size", "16", "--samples", "1", "--scheduler", cluster.address)
+    assert p.returncode == 0, p.stderr + cluster.log_tail()
+    assert "plan: one full map, 16-px faces, for every frame" in p.stderr
+    done = [ln for ln in p.stderr.splitlines() if "] frame " in ln and " on " in ln]
+    assert len(done) == 3 and all("cached map" in ln for ln in done), done
+    assert len(list((tmp_path / "scene" / "starbow_cache").rglob("frame_*.exr"))) == 1
 
 
 def test_worker_killed_mid_frame(farm_scenes, reference, tmp_path):
@@ -138,16 +154,17 @@ def test_worker_killed_mid_frame(farm_scenes, reference, tmp_path):
           f"all {FRAMES} frames done at {elapsed:.1f} s")
 
 
-def test_scene_errors_come_back_once_per_frame(farm_scenes, cluster, tmp_path):
+def test_scene_errors_come_back_once_before_any_frame(farm_scenes, cluster, tmp_path):
+    """The shot is planned on a worker before its frames are sent (farm.plan_task): a scene
+    error is one line, and no frame is sent."""
     blend = copy_scene(farm_scenes, "nocam.blend", tmp_path / "scene")
     p = starbow("render", blend, "--output", tmp_path / "out" / "f_####.png",
                 "--frames", "1-3", "--face-size", "16", "--scheduler", cluster.address)
     assert p.returncode == 2, p.stderr
     lines = [l for l in p.stderr.splitlines() if l.strip()]
-    assert lines[-1].startswith("starbow: error: 3 of 3 frames failed: frames 1-3: "), lines
-    assert "no camera" in lines[-1]
-    assert sum("failed: " in l and "no camera" in l for l in lines) == 4, lines  # 3 + summary
-    assert "Traceback" not in p.stderr
+    assert lines[-1].startswith("starbow: error: ") and "no camera" in lines[-1], lines
+    assert sum("no camera" in l for l in lines) == 1, lines
+    assert "frames sent" not in p.stderr and "Traceback" not in p.stderr
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
 
 

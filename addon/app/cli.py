@@ -112,11 +112,15 @@ def build_parser():
     r.add_argument("--velocity", nargs=3, type=_finite_float, default=None,
                    metavar=("BX", "BY", "BZ"),
                    help="world-frame velocity over c; overrides the scene's (animated) velocity")
-    r.add_argument("--method", choices=("cubemap", "direct"), default="cubemap")
+    r.add_argument("--method", choices=("auto", "cubemap", "direct"), default=None,
+                   help="direct: an aberrating Cycles camera (exact); cubemap: a radiance map "
+                        "and the compositor lens (any engine); auto (default, or the camera's "
+                        "Method): the cheapest exact path for the shot, named on the progress "
+                        "line")
     r.add_argument("--capture", choices=("auto", "adaptive", "full"), default=None,
-                   help="adaptive: render only what the view needs; full: six cube faces; "
-                        "auto (default): adaptive with Cycles, full with Eevee or with "
-                        "--face-size")
+                   help="the radiance map's capture (implies --method cubemap): adaptive: "
+                        "only what the view needs; full: six cube faces, one face size for "
+                        "the whole range; auto (default): chosen per shot")
     r.add_argument("--effects", choices=("geometry", "doppler", "all"), default="all")
     r.add_argument("--exposure", type=_finite_float, default=None,
                    help="exposure in stops (default: the camera's Starbow setting)")

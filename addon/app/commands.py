@@ -36,11 +36,14 @@ def run(args):
         return farm.render_distributed(args, settings, blend, output)
     scene = open_blend(blend)
     # Blender glue: imports bpy (started by open_blend).
-    from ..blender import camera_bridge, frame, pipeline
+    from ..blender import camera_bridge, frame, pipeline, shot
 
     camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
-    frame.resolve_engine(scene, settings)
     frames = frame_list(frames_arg, args.frame, scene.frame_current)
+    if render:  # one plan for the shot, before anything renders: method, capture, face size
+        plan = shot.plan_shot(scene, frames, settings)
+    else:
+        frame.resolve_engine(scene, settings)
     for w in missing_files():
         sys.stderr.write(f"starbow: warning: {w}\n")
     if frames_arg and (frames[0] < scene.frame_start or frames[-1] > scene.frame_end) \
@@ -59,6 +62,9 @@ def run(args):
         prog.step_done(f"wrote {output} ({rmap.width}×{rmap.height}, bases "
                        f"{', '.join(f'{t:.0f} K' for t in rmap.temperatures)})")
         return 0
+    prog.note(plan.describe())
+    for w in plan.warnings:
+        sys.stderr.write(f"starbow: warning: {w}\n")
     skip = getattr(args, "skip_existing", False) or getattr(args, "placeholders", False)
     holders = getattr(args, "placeholders", False)
     for folder in sorted({os.path.dirname(frame_path(output, f)) for f in frames}):
@@ -71,7 +77,7 @@ def run(args):
             prog.step_done(f"frame {f}: skipped, {claim} ({path})")
             continue
         try:
-            res = pipeline.render_frame(scene, f, path, settings, progress=prog)
+            res = pipeline.render_frame(scene, f, path, settings, progress=prog, plan=plan)
         finally:
             if claim is not None:
                 claim.release()

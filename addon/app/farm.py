@@ -8,8 +8,9 @@ worker process (:class:`_Blender`), started on the first frame and kept while th
 which imports bpy once, keeps the .blend open between frames while the file is unchanged and
 calls :func:`..blender.pipeline.render_frame` with the client's
 :class:`~..core.settings.FrameSettings` (the same the local ``starbow render`` would use, checked
-on the client before any frame is sent); that writes each frame atomically (temporary name,
-then rename).  Frames are deterministic and independent, so a frame rendered twice is the same
+on the client before any frame is sent) and the shot's plan (decided once, by a first task,
+:func:`plan_task`, which also captures a map that all the frames share); that writes each
+frame atomically (temporary name, then rename).  Frames are deterministic and independent, so a frame rendered twice is the same
 file: tasks are submitted ``pure=False`` (a fresh key per run) but are idempotent.
 
 Why a child process: Dask runs tasks in threads, its event loop owns the main thread, and
@@ -107,8 +108,32 @@ def _open_cached(blend, expected):
     return scene, False
 
 
-def _render_here(blend, frame, output, settings, expected):
-    """Render one frame in this process; StarbowErrors come back as values."""
+def _plan_here(blend, frames, settings, expected):
+    """Plan the shot in this process (and capture the map its frames share, into the cache
+    next to the .blend, so that every worker reads it); StarbowErrors come back as values."""
+    try:
+        try:
+            scene, _ = _open_cached(blend, expected)
+            # The Blender glue imports bpy (started by _open_cached): only the worker's Blender
+            # child does.
+            from ..blender import pipeline, shot
+        except ImportError as e:
+            raise StarbowError(f"this worker cannot import bpy: {e}") from None
+        plan = shot.plan_shot(scene, [scene.frame_current if f is None else int(f)
+                                      for f in frames], settings)
+        pipeline.prepare_shot(scene, plan, settings)
+    except StarbowError as e:
+        _LOADED["key"] = None
+        return {"ok": False, "error": str(e)}
+    except BaseException:
+        _LOADED["key"] = None
+        raise
+    return {"ok": True, "plan": plan}
+
+
+def _render_here(blend, frame, output, settings, expected, plan=None):
+    """Render one frame in this process (following the shot's ``plan``); StarbowErrors come
+    back as values."""
     t0 = time.perf_counter()
     try:
         try:
@@ -120,7 +145,7 @@ def _render_here(blend, frame, output, settings, expected):
             raise StarbowError(f"this worker cannot import bpy: {e}") from None
         f = scene.frame_current if frame is None else int(frame)
         path = frame_path(output, f)
-        res = pipeline.render_frame(scene, f, path, settings)
+        res = pipeline.render_frame(scene, f, path, settings, plan=plan)
     except StarbowError as e:
         _LOADED["key"] = None  # open the file afresh for the next frame
         return {"ok": False, "frame": frame, "error": str(e)}
@@ -131,6 +156,10 @@ def _render_here(blend, frame, output, settings, expected):
             "gamma": float(res.gamma), "warnings": list(res.warnings),
             "cache_hit": bool(res.cache_hit), "reused_file": reused,
             "seconds": time.perf_counter() - t0}
+
+
+#: What a request to the Blender child asks for: its first element.
+_HANDLERS = {"render": _render_here, "plan": _plan_here}
 
 
 def _watch_parent(parent):
@@ -163,7 +192,7 @@ def _child_main():
         except EOFError:
             return 0
         try:
-            reply = ("ok", _render_here(*request))
+            reply = ("ok", _HANDLERS[request[0]](*request[1:]))
         except BaseException as e:
             tb = traceback.format_exc(limit=-3)
             reply = ("error", f"{type(e).__name__}: {e}\n{tb}")
@@ -213,13 +242,14 @@ class _Blender:
 _BLENDER = _Blender()
 
 
-def render_task(blend, frame, output, settings, expected=None):
-    """The Dask task of one frame (runs in a worker's task thread).
+def render_task(blend, frame, output, settings, expected=None, plan=None):
+    """The Dask task of one frame (runs in a worker's task thread), following the shot's
+    ``plan`` (:func:`plan_task`).
 
     Returns a dict: ``ok``, ``frame``, and ``error`` or the frame's ``output``, ``beta``,
     ``gamma``, ``warnings``, ``seconds``; ``worker`` is the worker's address.
     """
-    result = _BLENDER.call(blend, frame, output, settings, expected)
+    result = _BLENDER.call("render", blend, frame, output, settings, expected, plan)
     try:
         from distributed import get_worker
 
@@ -227,6 +257,14 @@ def render_task(blend, frame, output, settings, expected=None):
     except (ImportError, ValueError):
         result["worker"] = f"pid {os.getpid()}"
     return result
+
+
+def plan_task(blend, frames, settings, expected=None):
+    """The Dask task that plans the shot once, before its frames are submitted
+    (:func:`..blender.shot.plan_shot`), and captures the map its frames share into the cache
+    next to the .blend.  Returns ``{'ok': True, 'plan': ShotPlan}`` or ``{'ok': False,
+    'error': ...}``."""
+    return _BLENDER.call("plan", blend, frames, settings, expected)
 
 
 def dask_setup(worker):
@@ -342,9 +380,23 @@ def render_distributed(args, settings, blend, output):
     try:
         n_workers = _check_workers(client, args.scheduler)
         token = uuid.uuid4().hex[:8]
+        # One plan for the shot, decided on a worker (the client has no Blender) before any
+        # frame is sent; a map the frames share is captured there once.
+        try:
+            planned = client.submit(plan_task, blend, frames, settings, expected,
+                                    key=f"starbow-plan-{token}", pure=False,
+                                    retries=RETRIES).result()
+        except Exception as e:  # retries used up, or KilledWorker
+            raise StarbowError(f"planning the shot failed: {_one_line(e)}") from None
+        if not planned["ok"]:
+            raise StarbowError(planned["error"])
+        plan = planned["plan"]
+        sys.stderr.write(f"starbow: {plan.describe()}\n")
+        for w in plan.warnings:
+            sys.stderr.write(f"starbow: warning: {w}\n")
         futures = {}
         for i, f in enumerate(frames):
-            fut = client.submit(render_task, blend, f, output, settings, expected,
+            fut = client.submit(render_task, blend, f, output, settings, expected, plan,
                                 key=f"starbow-frame-{'current' if f is None else f}-{token}",
                                 pure=False, retries=RETRIES, priority=len(frames) - i)
             futures[fut.key] = (f, fut)

@@ -36,7 +36,6 @@ from ..core import capture_plan
 from ..core.errors import StarbowError
 from ..core.radiance_map import RadianceMap
 from . import cache, capture, scene_state
-from .frame import capture_defaults, resolve_engine
 from .quiet import quiet_blender
 from .scene_analysis import DEFAULT_TEMPERATURE
 
@@ -233,8 +232,7 @@ def capture_frame(ctx, settings, plan, progress=None):
         (the *Map* panel and Bilinear interpolation).
     """
     scene = ctx.scene
-    engine = resolve_engine(scene, settings)
-    default_t, samples = capture_defaults(ctx.camera_object, settings)
+    engine, default_t, samples = ctx.engine, ctx.default_temperature, ctx.samples
     if progress:
         n = len(plan.tiles)
         progress(0.0, f"frame {ctx.frame}: adaptive capture, {n} tile{'s' * (n != 1)}, "

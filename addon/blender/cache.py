@@ -24,7 +24,8 @@ from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
 from . import capture, compat, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for",
+__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "may_move",
+           "cache_dir_for",
            "remember_state",
            "scene_state_fingerprint", "mark_file_backed", "LOOK_SETTINGS",
            "CACHE_ENTRIES_PER_FRAME"]
@@ -175,6 +176,16 @@ def _fcurves(action):
     yield from getattr(action, "fcurves", ())  # legacy actions, where the API still has them
 
 
+def may_move(ob):
+    """Whether ``ob`` (not the scene camera) can be a moving object: a Starbow velocity set, or
+    *Object Motion* (:mod:`.moving`): the map then depends on that velocity, which the state
+    fingerprint leaves out with the other look settings (:func:`_movers_key` keys it)."""
+    s = getattr(ob, "starbow", None)
+    if s is None:
+        return False
+    return s.velocity_mode == "MOTION" or any(s.velocity) or s.speed != 0.0
+
+
 def scene_is_static(scene):
     """True when provably nothing the capture sees changes from frame to frame, so one full map
     serves every frame (:func:`capture_key` then leaves the frame out).
@@ -214,6 +225,18 @@ def scene_is_static(scene):
             if getattr(idb, "is_sequence", False):
                 return False
     return True
+
+
+def _movers_key(scene):
+    """The Starbow velocity settings of the objects that may move (:func:`may_move`): the state
+    fingerprint leaves every object's look settings out, but a mover's change the map."""
+    out = []
+    for ob in bpy.data.objects:
+        if ob != scene.camera and may_move(ob):
+            s = ob.starbow
+            out.append([ob.name, s.velocity_mode, [round(float(b), 12) for b in s.velocity],
+                        round(float(s.speed), 12), round(float(s.light_speed), 12)])
+    return sorted(out)
 
 
 def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
@@ -263,6 +286,9 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         "format": FORMAT_VERSION,
         "blender": bpy.app.version_string,
     }
+    movers = _movers_key(scene)
+    if movers:
+        desc["movers"] = movers
     if extra is not None:
         desc["extra"] = extra
     text = json.dumps(desc, sort_keys=True)
@@ -338,6 +364,30 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
                   lambda: capture.capture_radiance_map(scene, progress=progress, **args))
 
 
+#: The map file read last, kept while its file is unchanged: a shot whose frames share one
+#: map (:mod:`.shot`) reads it from disk once, not once per frame.
+_LAST = {}
+
+
+def _file_state(path):
+    st = os.stat(path)
+    return path, st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def _load(path):
+    """:meth:`RadianceMap.load`, or the map read last while its file is unchanged."""
+    if _LAST.get("state") == _file_state(path):
+        return _LAST["rmap"]
+    return RadianceMap.load(path)
+
+
+def _remember(path, rmap):
+    try:
+        _LAST.update(state=_file_state(path), rmap=rmap)
+    except OSError:
+        _LAST.clear()
+
+
 def cached(scene, args, cache_dir, make, valid=None):
     """The map keyed by :func:`capture_key` of ``args`` from ``cache_dir``, else ``make()``'s,
     stored there (and checked by ``valid(rmap)`` when read back, if given).
@@ -369,7 +419,7 @@ def cached(scene, args, cache_dir, make, valid=None):
     path = os.path.join(folder, _entry_name(frame, key))
     if os.path.isfile(path):
         try:
-            rmap = RadianceMap.load(path)
+            rmap = _load(path)
         except ValueError:
             rmap = None
         stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
@@ -379,12 +429,16 @@ def cached(scene, args, cache_dir, make, valid=None):
                 os.utime(path)  # most recently used
             except OSError:
                 pass
+            _remember(path, rmap)
             rmap.info["cache"] = {"hit": True, "path": path, "key": key, "args": args,
                                   "folder": folder}
             return rmap
+    _LAST.clear()  # not held while another map is made
     rmap = make()
     os.makedirs(folder, exist_ok=True)
     rmap.save(path, attributes={"starbow/extra/cache_key": key})
+    rmap.info.setdefault("attributes", {})["starbow/extra/cache_key"] = key
+    _remember(path, rmap)
     keep = {os.path.basename(path)}
     # The capture itself may leave traces in the saved state (Blender creates its
     # 'Render Result' image on the first render): file the map under the state after it too.

@@ -58,11 +58,11 @@ from ...node_groups import doppler
 from ...node_groups import images as node_images
 from ..core import optics
 from ..core.errors import StarbowError
-from ..core.settings import FrameResult
+from ..core.settings import FrameResult, check_engine
 from . import capture, compat, scene_analysis, scene_state
 from .compositor import Compositor, feed_log_doppler, feed_rgb_table, feed_varying, rgb_basis
 from . import frame
-from .frame import black_frame_warning, capture_defaults, resolve_engine
+from .frame import black_frame_warning
 from .quiet import captured_output, quiet_blender
 
 __all__ = [
@@ -304,8 +304,8 @@ def render_passes(ctx, settings, progress=None):
         The frame (:func:`.frame.frame_context`: the scene at that frame, its camera model
         and velocity).
     settings : FrameSettings
-        ``engine`` and ``samples`` are used (default: the camera's Starbow sample count if
-        set, else the scene's).
+        Not used beyond the frame's context: ``ctx.engine`` and ``ctx.samples`` (the
+        settings', else the camera's Starbow sample count, else the scene's).
 
     Returns
     -------
@@ -320,10 +320,10 @@ def render_passes(ctx, settings, progress=None):
         Not Cycles; the shader does not compile; the render failed.
     """
     scene = ctx.scene
-    engine = resolve_engine(scene, settings)
+    engine = check_engine(ctx.engine, method="direct", where=f"the engine {ctx.engine!r}")
     camera = ctx.camera
     w, h = camera.width, camera.height
-    default_t, samples = capture_defaults(ctx.camera_object, settings)
+    default_t, samples = ctx.default_temperature, ctx.samples
     vl = scene_state.pick_view_layer(scene, None)
 
     def configure(session):
@@ -407,7 +407,7 @@ def doppler_compositor(scene, temperatures, basis, lut, rgb=None, varying=None,
 def render(ctx, output, settings, progress=None):
     """Render one frame with the direct method into ``output`` (``.png`` or ``.exr``).
 
-    Called by :func:`.pipeline.render_frame` for ``settings.method == 'direct'``; the face size,
+    Called by :func:`.pipeline.render_frame` where the shot's plan says direct; the face size,
     capture and interpolation settings of the cubemap method do not apply.
 
     Returns
@@ -421,14 +421,13 @@ def render(ctx, output, settings, progress=None):
         Not Cycles, the OSL camera does not compile, or a render failed; nothing is written
         then.
     """
-    resolve_engine(ctx.scene, settings)  # before the first progress line
+    check_engine(ctx.engine, method="direct", where=f"the engine {ctx.engine!r}")
     if progress:
         progress(0.0, f"frame {ctx.frame}: direct (OSL camera)")
     passes = render_passes(ctx, settings, progress)
     t0 = time.perf_counter()
     lut = frame.build_lut(passes["temperatures"], movers=ctx.movers)
-    default_t, _ = capture_defaults(ctx.camera_object, settings)
-    rgb = frame.rgb_choice(ctx.rgb_model, passes["temperatures"], default_t)
+    rgb = frame.rgb_choice(ctx.rgb_model, passes["temperatures"], ctx.default_temperature)
     t1 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")

@@ -17,6 +17,7 @@ from ..core import lut as lut_mod
 from ..core import moving as core_moving
 from ..core import optics
 from ..core import rgb_model
+from ..core import shot_plan
 from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.settings import FrameSettings, check_engine, engine_id
@@ -25,7 +26,7 @@ from .props import evaluate_velocity
 from .scene_analysis import DEFAULT_TEMPERATURE
 
 __all__ = ["FrameContext", "frame_context", "frame_settings", "check_scene_engine",
-           "resolve_engine", "resolve_capture", "resolve_face_size", "resolve_velocity",
+           "resolve_engine", "resolve_face_size", "resolve_velocity", "starbow_settings",
            "auto_face_size", "capture_defaults",
            "build_lut", "working_space", "black_frame_warning", "overlay_text",
            "RGBChoice", "resolve_rgb_model", "rgb_choice",
@@ -41,7 +42,8 @@ def frame_settings(cam, *, map_only=False):
     """The :class:`~..core.settings.FrameSettings` of the camera's Starbow settings.
 
     ``map_only``: for baking a radiance map (the radiance-map method with a full capture,
-    whatever the camera's Method and Capture say).
+    whatever the camera's Method and Capture say).  Method and Capture ``'auto'`` leave the
+    choice to the shot's plan (:mod:`.shot`).
     """
     s = starbow_settings(cam)
     if s is None:
@@ -86,33 +88,10 @@ def capture_defaults(cam, settings):
     return default_t, samples
 
 
-#: Bounds of the automatic face size.
-AUTO_FACE_MIN, AUTO_FACE_MAX = 64, 2048
-
-
-def auto_face_size(camera, beta):
-    """The cube-face size whose texels match the output's pixels at the view's centre.
-
-    A 90° face of N pixels has texels of 90°/N; an output pixel at the view centre spans
-    ``fov_x / W`` in the observer's frame, which is ``1/D`` times larger in the rest frame
-    (the aberration map's local scale factor is D).  So N = W · (90°/fov_x) · D_centre,
-    rounded up to a power of two and kept in [64, 2048].  Larger faces do not help: forward at
-    high β bilinear lookups then point-sample a squeezed sky and alias
-    (docs/accuracy-and-speed.md, "Speed against accuracy": at β = 0.9 forward, face 1024 is
-    1.7–3.5× worse than 128–256 for a 320-px output).
-    """
-    if camera.projection == "EQUIRECT":
-        n_rest = camera.width / 4.0
-        d_centre = 1.0
-    else:
-        sx, _, ox, _ = camera.plane_params()
-        half = max(abs(ox), abs(camera.width * sx + ox))
-        fov_x = 2.0 * math.atan(half)
-        n_rest = camera.width * (math.pi / 2) / fov_x
-        d_centre = float(optics.doppler_factor(camera.view_direction, beta))
-    # A power of two: at most 2× the texels needed, and nearby velocities share one map.
-    n = 2 ** math.ceil(math.log2(max(1.0, n_rest * min(1.0, d_centre))))
-    return int(min(AUTO_FACE_MAX, max(AUTO_FACE_MIN, n)))
+#: Bounds of the automatic face size (:mod:`..core.shot_plan`).
+AUTO_FACE_MIN, AUTO_FACE_MAX = shot_plan.AUTO_FACE_MIN, shot_plan.AUTO_FACE_MAX
+#: The cube-face size matched to the view (:func:`..core.shot_plan.auto_face_size`).
+auto_face_size = shot_plan.auto_face_size
 
 
 def resolve_face_size(scene, cam, settings, beta=(0.0, 0.0, 0.0)):
@@ -123,26 +102,6 @@ def resolve_face_size(scene, cam, settings, beta=(0.0, 0.0, 0.0)):
     if s is not None and s.face_size > 0:
         return int(s.face_size)
     return auto_face_size(camera_bridge.camera_model(scene, cam), beta)
-
-
-def resolve_capture(cam, settings, engine="CYCLES"):
-    """The frame's capture, ``'adaptive'`` or ``'full'``.
-
-    The setting's own, else ``'full'`` when a face size is given (only a full capture has
-    faces), else the camera's Starbow Capture (default ``'auto'``).  ``'auto'`` is full with
-    a face size or with Eevee, whose per-render overhead (seconds per call through a software
-    GL) makes the adaptive tiles 1.8-3.4× slower than six faces (docs/how-it-works.md,
-    "Render calls, and why Eevee defaults to full"); else adaptive.
-    """
-    choice = settings.capture
-    if not choice:
-        if settings.face_size:
-            return "full"
-        s = starbow_settings(cam)
-        choice = str(s.capture) if s is not None else "auto"
-    if choice == "auto":
-        return "adaptive" if engine == "CYCLES" and not settings.face_size else "full"
-    return choice
 
 
 def resolve_velocity(scene, cam, settings, frame):
@@ -186,13 +145,19 @@ class FrameContext:
     overlay: str | None  # the text to print on the frame, if any
     rgb_model: str = rgb_model.DEFAULT_MODEL  # 'tint' | 'spectral' (asked for; rgb_choice)
     movers: tuple = ()  # the objects that move at this frame (:func:`.moving.moving_objects`)
+    engine: str = "CYCLES"  # Blender's engine id the frame renders with
+    samples: int | None = None  # render samples asked for (None: the scene's)
+    default_temperature: float = DEFAULT_TEMPERATURE  # of the default basis
+    plan: object = None  # the shot's ShotPlan (:func:`.shot.plan_shot`), when it has one
 
 
-def frame_context(scene, frame, settings):
+def frame_context(scene, frame, settings, plan=None):
     """Evaluate the frame's camera, velocity and look settings (overrides, else the camera's).
 
+    ``plan`` (:func:`.shot.plan_shot`) gives the engine; without one it is resolved here.
     The scene is left at ``frame``.
     """
+    engine = plan.engine if plan is not None else resolve_engine(scene, settings)
     scene.frame_set(frame)
     cam = camera_bridge.camera_object(scene)
     model = camera_bridge.camera_model(scene, cam)
@@ -202,13 +167,15 @@ def frame_context(scene, frame, settings):
         overlay = bool(getattr(starbow_settings(cam), "show_overlay", False))
     # checked here, before anything renders; the capture reports the warnings
     movers, _ = moving.moving_objects(scene, scene_state.pick_view_layer(scene), frame)
+    default_t, samples = capture_defaults(cam, settings)
     return FrameContext(
         scene=scene, frame=frame, camera_object=cam, camera=model, velocity=v,
         effects=_effective(settings, cam, "effects", "all"),
         exposure=float(_effective(settings, cam, "exposure", 0.0)),
         interpolation=_effective(settings, cam, "interpolation", "Bicubic"),
         overlay=overlay_text(scene, frame, v) if overlay else None,
-        rgb_model=resolve_rgb_model(cam, settings), movers=tuple(movers))
+        rgb_model=resolve_rgb_model(cam, settings), movers=tuple(movers), engine=engine,
+        samples=samples, default_temperature=default_t, plan=plan)
 
 
 def resolve_rgb_model(cam, settings):

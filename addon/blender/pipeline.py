@@ -4,7 +4,8 @@
 This is the thin Blender glue between the capture (:mod:`.capture`, :mod:`.adaptive`, cached
 by :mod:`.cache`), the direct method (:mod:`.direct`) and the compositor (:mod:`.compositor`).
 The command line, the operators and the Dask workers all call :func:`render_frame` /
-:func:`bake_frame` with one :class:`~..core.settings.FrameSettings`.
+:func:`bake_frame` with one :class:`~..core.settings.FrameSettings` and the shot's plan
+(:func:`.shot.plan_shot`: method, capture and face size, decided once per shot).
 
 Every frame is independent and deterministic: it depends only on the .blend, the frame number
 and the settings (Cycles' seed is fixed by the scene; the lens is pure arithmetic), so a farm
@@ -22,39 +23,47 @@ from ..core import velocity as vel
 from ..core.errors import StarbowError
 from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
-from . import adaptive, cache, camera_bridge, direct, frame
+from . import adaptive, cache, camera_bridge, direct, frame, shot
 from .compositor import lens_compositor
 from .frame import (black_frame_warning, capture_defaults, check_scene_engine, frame_context,
-                    frame_settings, resolve_capture, resolve_engine, resolve_face_size,
-                    resolve_velocity)
+                    frame_settings, resolve_engine, resolve_face_size, resolve_velocity)
 from .quiet import quiet_blender
 
 __all__ = ["FrameSettings", "FrameResult", "render_frame", "bake_frame", "bake_current_frame",
-           "describe_map", "capture_map", "load_map"]
+           "describe_map", "capture_map", "prepare_shot", "load_map"]
 
 
-def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None):
+def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None,
+               face_size=None):
     """Capture (or reuse from the cache) the full radiance map of ``frame``.
 
-    ``beta`` (the frame's velocity) only chooses the automatic face size; without it the
-    camera's velocity at the frame is used.
+    ``face_size`` (a shot's plan, :mod:`.shot`) else the settings' or the camera's, else
+    automatic for ``beta`` (the frame's velocity; without it the camera's at the frame).
 
     Returns
     -------
     RadianceMap
     """
     cam = camera_bridge.camera_object(scene)
-    engine = resolve_engine(scene, settings)
-    if beta is None:
-        beta = resolve_velocity(scene, cam, settings, frame).beta
-    n = resolve_face_size(scene, cam, settings, beta)
+    engine = resolve_engine(scene, replace(settings, method=None))
+    if face_size is None:
+        if beta is None:
+            beta = resolve_velocity(scene, cam, settings, frame).beta
+        face_size = resolve_face_size(scene, cam, settings, beta)
     default_t, samples = capture_defaults(cam, settings)
+    return _capture_full(scene, frame, face_size, engine, samples, default_t, settings,
+                         progress)
+
+
+def _capture_full(scene, frame_number, face_size, engine, samples, default_t, settings,
+                  progress):
     try:
         with quiet_blender():
             rmap = cache.cached_capture(
-                scene, frame=frame, face_size=n, engine=engine, samples=samples,
-                method=settings.capture_method, default_temperature=default_t,
-                cache_dir=settings.cache_dir, progress=progress)
+                scene, frame=frame_number, face_size=int(face_size), engine=engine,
+                samples=samples, method=settings.capture_method,
+                default_temperature=default_t, cache_dir=settings.cache_dir,
+                progress=progress)
     except ValueError as e:
         raise StarbowError(str(e)) from None
     except RuntimeError as e:
@@ -66,7 +75,8 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None)
 
 def bake_current_frame(scene, progress=None):
     """Bake (or reuse from the cache) the radiance map of the scene's current frame with the
-    camera's settings (Bake Radiance Map, Set Up Relativistic Compositor)."""
+    camera's settings (Bake Radiance Map, Set Up Relativistic Compositor): always a full map,
+    whatever the camera's Method says (those keep maps)."""
     cam = camera_bridge.camera_object(scene)
     settings = frame_settings(cam, map_only=True)
     check_scene_engine(scene)
@@ -82,8 +92,11 @@ def describe_map(rmap):
             f"{' (cached)' if info.get('hit') else ''} → {where}")
 
 
-def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
+def render_frame(scene, frame, output, settings=FrameSettings(), progress=None, plan=None):
     """Render the moving camera's view of ``frame`` into ``output`` (.png or .exr).
+
+    ``plan`` is the shot's (:func:`.shot.plan_shot`, decided once for all its frames: method,
+    capture, face size, one map for every frame); without one the frame is planned alone.
 
     Returns
     -------
@@ -99,9 +112,10 @@ def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
     if ext not in OUTPUT_EXTS:
         raise StarbowError(f"output must end in .png or .exr, got {output!r}")
     t0 = time.perf_counter()
-    resolve_engine(scene, settings)  # before anything is evaluated or rendered
-    ctx = frame_context(scene, frame, settings)
-    if settings.method == "direct":
+    if plan is None:  # before anything is rendered: the engine, camera and velocities checked
+        plan = shot.plan_shot(scene, [frame], settings)
+    ctx = frame_context(scene, frame, settings, plan)
+    if plan.method == "direct":
         result = direct.render(ctx, output, settings, progress)
     else:
         result = _render_cubemap(ctx, output, settings, progress)
@@ -113,10 +127,12 @@ def render_frame(scene, frame, output, settings=FrameSettings(), progress=None):
 
 
 def capture_map(ctx, settings, progress=None):
-    """The radiance map of the frame ``ctx`` by the capture ``settings`` resolve to.
+    """The radiance map of the frame ``ctx`` by its shot's plan (``ctx.plan``; without one,
+    the frame's own plan with the radiance-map method).
 
     Adaptive (:mod:`.adaptive`; as six cube faces where the engine's per-call cost makes those
-    cheaper than the tiles) or full (:func:`bake_frame`), from the cache where possible.
+    cheaper than the tiles) or full (the plan's face size, else the frame's automatic one),
+    from the cache where possible.
 
     Returns
     -------
@@ -124,21 +140,39 @@ def capture_map(ctx, settings, progress=None):
         ``(rmap, extra_lens_inputs)``: the map and the lens inputs that say how to read it
         (none for a full map).
     """
-    engine = resolve_engine(ctx.scene, settings)
-    if resolve_capture(ctx.camera_object, settings, engine) != "adaptive":
-        return bake_frame(ctx.scene, ctx.frame, settings, progress=progress,
-                          beta=ctx.velocity.beta), {}
-    plan, faces = adaptive.plan_frame(ctx, engine)
+    plan = ctx.plan
+    if plan is None or plan.method != "cubemap":
+        plan = shot.plan_shot(ctx.scene, [ctx.frame], replace(settings, method="cubemap"))
+    if plan.capture != "adaptive":
+        n = plan.face_size or frame.auto_face_size(ctx.camera, ctx.velocity.beta)
+        return _capture_full(ctx.scene, ctx.frame, n, ctx.engine, ctx.samples,
+                             ctx.default_temperature, settings, progress), {}
+    plan_a, faces = adaptive.plan_frame(ctx, ctx.engine)
     if faces is None:
-        return adaptive.capture_frame(ctx, settings, plan, progress)
+        return adaptive.capture_frame(ctx, settings, plan_a, progress)
     # Fewer, larger renders are quicker here: the faces at the plan's finest density.
     if progress:
         progress(0.0, f"frame {ctx.frame}: adaptive capture as six {faces}-px faces "
-                      f"(cheaper than {len(plan.tiles)} tiles with this engine)")
-    rmap = bake_frame(ctx.scene, ctx.frame, replace(settings, face_size=faces, capture="full"),
-                      progress=progress, beta=ctx.velocity.beta)
-    rmap.info["adaptive_choice"] = {"faces": faces, "tiles_planned": len(plan.tiles)}
+                      f"(cheaper than {len(plan_a.tiles)} tiles with this engine)")
+    rmap = _capture_full(ctx.scene, ctx.frame, faces, ctx.engine, ctx.samples,
+                         ctx.default_temperature, settings, progress)
+    rmap.info["adaptive_choice"] = {"faces": faces, "tiles_planned": len(plan_a.tiles)}
     return rmap, {}
+
+
+def prepare_shot(scene, plan, settings=FrameSettings(), progress=None):
+    """Capture, into the cache, the map every frame of ``plan`` shares (its first frame's):
+    a farm does it once before sending the frames, so that no two workers capture it.
+
+    Returns
+    -------
+    RadianceMap or None
+        None where the plan shares no map.
+    """
+    if not plan.shared_map:
+        return None
+    ctx = frame_context(scene, plan.frames[0], settings, plan)
+    return capture_map(ctx, settings, progress)[0]
 
 
 def _render_cubemap(ctx, output, settings, progress):

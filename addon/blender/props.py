@@ -83,19 +83,27 @@ class StarbowCameraSettings(bpy.types.PropertyGroup):
                                 "does")),
         default=rgb_model.DEFAULT_MODEL,
     )
+    # Explicit numbers: files saved before "auto" existed keep their stored choice.
     method: EnumProperty(
         name="Method",
-        items=(("cubemap", "Radiance Map", "Six cube faces and a compositor lens (any engine)"),
-               ("direct", "Direct (Cycles)", "Exact: an aberrating OSL camera in Cycles")),
-        default="cubemap",
+        items=(("auto", "Automatic", "The cheapest exact path for the shot: Direct with Cycles, "
+                                     "unless one radiance map can serve many frames (a camera "
+                                     "at rest); a radiance map with Eevee", "", 2),
+               ("cubemap", "Radiance Map", "Six cube faces and a compositor lens (any engine)",
+                "", 0),
+               ("direct", "Direct (Cycles)", "Exact: an aberrating OSL camera in Cycles", "",
+                1)),
+        default="auto",
     )
     capture: EnumProperty(
         name="Capture",
-        items=(("auto", "Automatic", "Adaptive with Cycles; Full with Eevee, whose "
-                                     "per-render overhead makes many small renders slow"),
-               ("adaptive", "Adaptive", "Only the region and resolution the view needs"),
+        items=(("auto", "Automatic", "Chosen per shot: one full map where it serves every "
+                                     "frame (a camera at rest), else adaptive with Cycles and "
+                                     "full with Eevee"),
+               ("adaptive", "Adaptive", "Only the region and resolution the view needs (a map "
+                                        "for each frame's β and view)"),
                ("full", "Full", "Six full cube faces at Face Size (the seed's method; one map "
-                                "serves every velocity)")),
+                                "serves every velocity, one face size for the whole range)")),
         default="auto",
     )
     face_size: IntProperty(name="Face Size", description="Cube-face size in pixels (0: automatic)",

@@ -1,7 +1,8 @@
 # SPDX-License-Identifier: GPL-3.0-or-later
 """The frames of one Render Relativistic Image / Animation (:mod:`..ui.op_render`), one whole
-frame per step: each through :func:`.pipeline.render_frame` (capture or cached map →
-compositor lens → file) into the scene's output path, ``scene.render.filepath`` with Blender's
+frame per step, all following one plan (:func:`.shot.plan_shot`: method, capture, face size,
+decided before the first frame), each through :func:`.pipeline.render_frame` (direct render,
+or capture or cached map → compositor lens → file) into the scene's output path, ``scene.render.filepath`` with Blender's
 numbering (``####`` → the frame; no ``#``: four digits appended).  Starbow writes PNG, or
 OpenEXR (float) when the scene's file format is OpenEXR.  Blender's Output Properties ›
 Output: Overwrite off keeps complete frames, Placeholders claims each frame first
@@ -17,8 +18,8 @@ import bpy
 from ..core.errors import StarbowError
 from ..core.frame_files import clean_stale_temporaries, plan_frame
 from ..core.settings import check_output
-from . import camera_bridge, pipeline
-from .frame import check_scene_engine, frame_settings, resolve_engine
+from . import camera_bridge, pipeline, shot
+from .frame import check_scene_engine, frame_settings
 
 __all__ = ["RenderJob", "output_path"]
 
@@ -55,7 +56,8 @@ class RenderJob:
         camera_bridge.camera_model(scene, cam)
         check_scene_engine(scene)
         self.settings = frame_settings(cam)
-        resolve_engine(scene, self.settings)
+        # One plan for the frames (method, capture, face size), decided before the first.
+        self.plan = shot.plan_shot(scene, self.frames, self.settings)
         self.outputs = [output_path(scene, f) for f in self.frames]
         if len(set(self.outputs)) < len(self.outputs):
             raise StarbowError(f"the output path {scene.render.filepath!r} gives every frame "
@@ -71,7 +73,9 @@ class RenderJob:
         self.progress = progress
         self.index = 0
         self.results = []
-        self.warnings = []
+        self.warnings = list(self.plan.warnings)
+        if progress is not None and getattr(progress, "line", None) is not None:
+            progress.line.note(self.plan.describe())  # the progress line, outside the UI
         self._frame = (scene.frame_current, scene.frame_subframe)
         self._finished = False
 
@@ -97,7 +101,7 @@ class RenderJob:
             return None
         try:
             res = pipeline.render_frame(self.scene, f, path, self.settings,
-                                        progress=self.progress)
+                                        progress=self.progress, plan=self.plan)
         finally:
             if claim is not None:
                 claim.release()

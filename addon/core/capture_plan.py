@@ -484,8 +484,8 @@ def _extreme_points(x, y):
     within the hull's curvature between neighbouring directions, ~0.2 %)."""
     if x.size <= 200:
         return x, y
-    proj = np.outer(_DIR_VECS[0], x)
-    proj += np.outer(_DIR_VECS[1], y)  # (directions, points), rows contiguous
+    proj = _DIR_VECS[0][:, None] * x
+    proj += _DIR_VECS[1][:, None] * y  # (directions, points), rows contiguous
     keep = np.unique(np.concatenate([proj.argmin(axis=1), proj.argmax(axis=1)]))
     return x[keep], y[keep]
 
@@ -502,8 +502,10 @@ def _best_roll(x, y, pixel, hint=None):
         cr, sr = np.cos(rolls)[:, None], np.sin(rolls)[:, None]
         xr = cr * x + sr * y
         yr = cr * y - sr * x
-        area = (np.ptp(xr, axis=1) + pixel) * (np.ptp(yr, axis=1) + pixel)
-        return float(rolls[int(np.argmin(area))])
+        # (max - min: np.ptp's own arithmetic, without its per-call overhead)
+        area = (xr.max(axis=1) - xr.min(axis=1) + pixel) * \
+            (yr.max(axis=1) - yr.min(axis=1) + pixel)
+        return float(rolls[int(area.argmin())])
 
     coarse = np.radians(np.arange(0.0, 90.0, 7.5))
     if hint is not None:

@@ -39,6 +39,11 @@ class ProgressLine:
     def __call__(self, fraction, message):
         self.update(fraction, message)
 
+    def note(self, message):
+        """A line of its own that counts no step (``starbow: plan: …``)."""
+        self.stream.write(("\r\x1b[K" if self.tty else "") + f"starbow: {message}\n")
+        self.stream.flush()
+
     def step_done(self, message):
         self.done += 1
         line = f"starbow: [{self.done}/{self.total}] {message}"

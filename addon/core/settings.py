@@ -38,7 +38,7 @@ from .frame_files import temp_prefix
 ENGINE_IDS = {"cycles": "CYCLES", "eevee": "BLENDER_EEVEE"}
 #: The engines a capture can use.
 SUPPORTED_ENGINES = tuple(ENGINE_IDS.values())
-METHODS = ("cubemap", "direct")
+METHODS = ("auto", "cubemap", "direct")
 CAPTURES = ("auto", "adaptive", "full")
 EFFECTS = ("geometry", "doppler", "all")
 INTERPOLATIONS = ("Nearest", "Bilinear", "Bicubic", "Anisotropic")
@@ -133,10 +133,11 @@ def check_frame(frame):
 def check_method(method, capture=None, face_size=None):
     """Refuse rendering methods and capture combinations this version cannot run.
 
-    ``capture`` None is the default (``'auto'``: adaptive with Cycles, full with Eevee or with
-    a face size).
+    ``method`` and ``capture`` None are the camera's (default ``'auto'``: the shot's plan
+    chooses, :mod:`.shot_plan`).
     """
-    check_choice(method, METHODS, "method")
+    if method is not None:
+        check_choice(method, METHODS, "method")
     if capture is not None:
         check_choice(capture, CAPTURES, "capture")
     if capture == "adaptive" and face_size:
@@ -183,7 +184,7 @@ class FrameSettings:
     """
 
     velocity: tuple | None = None
-    method: str = "cubemap"
+    method: str | None = None  # 'auto' | 'cubemap' | 'direct'; None: the camera's
     capture: str | None = None  # 'auto' | 'adaptive' | 'full'; None: the camera's
     engine: str | None = None  # 'cycles' | 'eevee' | None (the scene's)
     face_size: int | None = None
@@ -330,7 +331,7 @@ def settings_from_args(args):
     velocity = getattr(args, "velocity", None)
     return FrameSettings(
         velocity=tuple(velocity) if velocity is not None else None,
-        method=getattr(args, "method", "cubemap"),
+        method=getattr(args, "method", None),
         capture=getattr(args, "capture", None),
         engine=getattr(args, "engine", None),
         face_size=getattr(args, "face_size", None),

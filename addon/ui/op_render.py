@@ -41,10 +41,13 @@ class _RenderOperator:
         scene = context.scene
         progress = Progress(context, len(self.frames(scene)))
         try:
-            return RenderJob(scene, self.frames(scene), progress), progress
+            job = RenderJob(scene, self.frames(scene), progress)
         except BaseException:
             progress.end()
             raise
+        if progress.ui:  # outside the interface the progress line says it
+            self.report({"INFO"}, f"Starbow {job.plan.describe()}")
+        return job, progress
 
     def _summary(self, job):
         for w in job.warnings:

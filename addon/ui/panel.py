@@ -59,10 +59,10 @@ class STARBOW_PT_camera(bpy.types.Panel):
         col = layout.column(heading="Capture")
         col.prop(s, "method")
         row = col.row()
-        row.active = s.method == "cubemap"
+        row.active = s.method != "direct"
         row.prop(s, "capture")
         row = col.row()
-        row.active = s.method == "cubemap" and s.capture != "adaptive"
+        row.active = s.method != "direct" and s.capture != "adaptive"
         row.prop(s, "face_size")
         col.prop(s, "samples")
         col.prop(s, "interpolation")

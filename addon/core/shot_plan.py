@@ -1,0 +1,409 @@
+# SPDX-License-Identifier: GPL-3.0-or-later
+"""One shot's plan: the method, capture and face size its frames follow, and why (pure).
+
+A *shot* is the frames one command renders (``starbow render --frames A-B``, *Render
+Animation*, a farm job, one frame).  Its plan is decided once, before the first frame, from
+what Starbow knows of the shot (:class:`ShotFacts`, gathered by ``addon/blender/shot.py``):
+the engine; what the user asked for (``auto`` or a fixed method, capture, face size); whether
+one radiance map can serve every frame (nothing in the scene changes but the camera's velocity
+and look settings, the camera stays put, no object moves); the output's
+size; each frame's automatic face size; the samples.  :func:`plan_shot` turns them into one
+:class:`ShotPlan` (docs/how-it-works.md, "What `auto` chooses"):
+
+* ``--method direct`` / ``--capture …`` / ``--face-size N`` are followed as asked;
+* otherwise the cheapest path that is exact for the shot: with Cycles the direct method (an
+  aberrating camera: exact, about one ordinary render per frame), unless one map captured once
+  at the density the whole range needs (:func:`range_face_size`) and re-composited for every
+  frame costs less (a camera at rest over many frames while β, exposure or effects change);
+  with Eevee (no direct method) a full map, one for the range where it can serve every frame,
+  else one per frame;
+* a map-only purpose (*Set Up Relativistic Compositor*, *Bake*, Live) keeps a full map;
+* a full capture whose faces make it many times dearer per frame than a render of the view is
+  named in a warning with its cost (:data:`WARN_RATIO`).
+
+The costs (:class:`CostModel`) are wall-clock estimates calibrated on this project's 2-core CPU
+machine with ``benchmarks/bench_defaults.py`` (docs/accuracy-and-speed.md, "The default
+against every fixed choice"); only their ratios decide.
+
+Examples
+--------
+>>> facts = ShotFacts(engine="CYCLES", frames=(1,), width=480, height=270, samples=32,
+...                   auto_faces=(256,))
+>>> p = plan_shot(facts)
+>>> p.method, p.capture, p.reason
+('direct', None, 'Cycles, one frame: exact, cheaper than any capture')
+>>> still = ShotFacts(engine="BLENDER_EEVEE", frames=(1, 2, 3, 4), width=480, height=270,
+...                   samples=4, auto_faces=(2048, 1024, 512, 256))
+>>> p = plan_shot(still)
+>>> p.method, p.capture, p.face_size, p.shared_map
+('cubemap', 'full', 2048, True)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from . import optics
+
+__all__ = ["ShotFacts", "ShotPlan", "CostModel", "COSTS", "plan_shot", "auto_face_size",
+           "range_face_size", "AUTO_FACE_MIN", "AUTO_FACE_MAX", "WARN_RATIO", "CYCLES",
+           "EEVEE"]
+
+CYCLES, EEVEE = "CYCLES", "BLENDER_EEVEE"
+
+#: Bounds of the automatic face size.
+AUTO_FACE_MIN, AUTO_FACE_MAX = 64, 2048
+
+#: A full capture costing more than this many renders of the view per frame it serves is named
+#: in a warning with its cost.
+WARN_RATIO = 4.0
+
+
+def auto_face_size(camera, beta):
+    """The cube-face size whose texels match the output's pixels at the view's centre.
+
+    A 90° face of N pixels has texels of 90°/N; an output pixel at the view centre spans
+    ``fov_x / W`` in the observer's frame, which is ``1/D`` times larger in the rest frame
+    (the aberration map's local scale factor is D).  So N = W · (90°/fov_x) · D_centre,
+    rounded up to a power of two and kept in [64, 2048].  Larger faces do not help: forward at
+    high β bilinear lookups then point-sample a squeezed sky and alias
+    (docs/accuracy-and-speed.md, "Speed against accuracy": at β = 0.9 forward, face 1024 is
+    1.7–3.5× worse than 128–256 for a 320-px output).
+
+    Parameters
+    ----------
+    camera : CameraModel
+    beta : sequence of float
+        The frame's world-frame β.
+
+    Returns
+    -------
+    int
+    """
+    if camera.projection == "EQUIRECT":
+        n_rest = camera.width / 4.0
+        d_centre = 1.0
+    else:
+        sx, _, ox, _ = camera.plane_params()
+        half = max(abs(ox), abs(camera.width * sx + ox))
+        fov_x = 2.0 * math.atan(half)
+        n_rest = camera.width * (math.pi / 2) / fov_x
+        d_centre = float(optics.doppler_factor(camera.view_direction, beta))
+    # A power of two: at most 2× the texels needed, and nearby velocities share one map.
+    n = 2 ** math.ceil(math.log2(max(1.0, n_rest * min(1.0, d_centre))))
+    return int(min(AUTO_FACE_MAX, max(AUTO_FACE_MIN, n)))
+
+
+def range_face_size(auto_faces):
+    """The one face size a map serving every frame needs: the largest of the frames' own
+    (:func:`auto_face_size`), so no frame is coarser than it would be on its own.
+
+    >>> range_face_size([2048, 1024, 512, 256])
+    2048
+    """
+    return int(max(auto_faces))
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """Wall-clock estimates (seconds) of the paths a frame can take.
+
+    A render call costs ``call`` (Cycles) or ``eevee_call + eevee_call_sample · samples``
+    (Eevee) plus its pixel-samples at ``pixel_sample`` / ``eevee_pixel_sample`` each; a map of
+    face N costs ``map_texel`` per texel of its 4N × 2N equirectangular map (stitch, basis
+    split, EXR write and read); a frame from a map costs the lens composite
+    (``composite`` + ``composite_pixel`` per output pixel + ``composite_texel`` per map texel);
+    a direct frame the OSL camera's set-up (``direct_frame``), one render and the Doppler
+    composite.  Calibrated with ``benchmarks/bench_defaults.py`` on this project's 2-core CPU
+    (docs/accuracy-and-speed.md, "The default against every fixed choice").
+    """
+
+    pixel_sample: float = 1.6e-6
+    call: float = 0.25
+    eevee_pixel_sample: float = 3.6e-7
+    eevee_call: float = 0.63
+    eevee_call_sample: float = 0.49
+    map_texel: float = 6.0e-7
+    composite: float = 0.35
+    composite_pixel: float = 2.0e-6
+    composite_texel: float = 3.0e-8
+    direct_frame: float = 1.2
+    adaptive_ratio: float = 1.5  # rendered pixels / output pixels, typical (bench_adaptive.py)
+    adaptive_tiles: int = 40
+
+    def render(self, engine, pixels, samples, calls=1):
+        """One or more render calls rendering ``pixels`` in all."""
+        if engine == EEVEE:
+            return calls * (self.eevee_call + self.eevee_call_sample * samples) \
+                + pixels * samples * self.eevee_pixel_sample
+        return calls * self.call + pixels * samples * self.pixel_sample
+
+    def full_capture(self, engine, face, samples):
+        """Six cube faces of ``face`` pixels (one-pixel margins) and their map."""
+        return self.render(engine, 6 * (face + 2) ** 2, samples, calls=6) \
+            + 8 * face * face * self.map_texel
+
+    def map_frame(self, width, height, face):
+        """One frame composited from a map of ``face``-pixel faces."""
+        return self.composite + width * height * self.composite_pixel \
+            + 8 * face * face * self.composite_texel
+
+    def direct(self, width, height, samples):
+        """One direct-method frame (Cycles)."""
+        return self.direct_frame + self.render(CYCLES, width * height, samples) \
+            + self.composite + width * height * self.composite_pixel
+
+    def adaptive(self, engine, width, height, samples):
+        """One adaptive-capture frame (typical pixel ratio and tile count)."""
+        px = self.adaptive_ratio * width * height
+        return self.render(engine, px, samples, calls=self.adaptive_tiles) \
+            + px * self.map_texel + self.map_frame(width, height, 0)
+
+
+COSTS = CostModel()
+
+
+@dataclass(frozen=True)
+class ShotFacts:
+    """What Starbow knows of a shot before its first frame (gathered once per shot).
+
+    Attributes
+    ----------
+    engine : str
+        Blender's engine id the frames render with (``'CYCLES'`` or ``'BLENDER_EEVEE'``).
+    frames : tuple of int
+    width, height : int
+        The output's pixels.
+    samples : int
+        The render samples a capture or a direct frame uses.
+    method : {'auto', 'cubemap', 'direct'}
+        Asked for.
+    capture : {'auto', 'adaptive', 'full'}
+        Asked for (a face size means full).
+    face_size : int or None
+        Asked for: a full capture's faces.
+    static : bool
+        Nothing the capture sees changes over the frames (only the camera's velocity and look
+        settings are animated).
+    camera_still : bool
+        The camera's position is the same at every frame.
+    movers : bool
+        Some object moves (a Starbow velocity): no map serves another frame or position.
+    auto_faces : tuple of int
+        Each frame's automatic face size (:func:`auto_face_size`), in ``frames`` order.
+    purpose : {'render', 'map'}
+        ``'map'``: a radiance map is the point (Set Up, Bake, Live), whatever the method.
+    """
+
+    engine: str
+    frames: tuple
+    width: int
+    height: int
+    samples: int
+    method: str = "auto"
+    capture: str = "auto"
+    face_size: int | None = None
+    static: bool = True
+    camera_still: bool = True
+    movers: bool = False
+    auto_faces: tuple = ()
+    purpose: str = "render"
+
+    @property
+    def one_map(self):
+        """Whether one map can serve every frame: several frames, nothing but the camera's
+        velocity changing, the camera's position the same, no mover."""
+        return len(self.frames) > 1 and self.static and self.camera_still and not self.movers
+
+    def why_not_one_map(self):
+        """A few words on why no map serves every frame (None where one can)."""
+        if len(self.frames) <= 1:
+            return "one frame"
+        if self.movers:
+            return "objects move"
+        if not self.camera_still:
+            return "the camera moves"
+        if not self.static:
+            return "the scene is animated"
+        return None
+
+
+@dataclass(frozen=True)
+class ShotPlan:
+    """How every frame of a shot renders (:func:`plan_shot`).
+
+    Attributes
+    ----------
+    engine : str
+        Blender's engine id.
+    method : {'direct', 'cubemap'}
+    capture : {'full', 'adaptive'} or None
+        None with the direct method.
+    face_size : int or None
+        A full capture's faces: the one size of every frame's map, or None for each frame's
+        own automatic size (:func:`auto_face_size`).
+    shared_map : bool
+        One map serves every frame (captured by the first, re-composited by the others).
+    frames : tuple of int
+    reason : str
+        Why, in a few words (the progress line's ``plan:``).
+    warnings : tuple of str
+        Costs worth knowing (a full capture many times dearer than a render of the view).
+    estimates : dict
+        The cost model's seconds for the paths it compared (``'direct'``, ``'one map'``, ...).
+    """
+
+    engine: str
+    method: str
+    capture: str | None
+    face_size: int | None
+    shared_map: bool
+    frames: tuple
+    reason: str
+    warnings: tuple = ()
+    estimates: dict = field(default_factory=dict, compare=False)
+
+    def describe(self):
+        """The progress line's text: what the frames do and why.
+
+        >>> ShotPlan("CYCLES", "direct", None, None, False, (1,), "one frame").describe()
+        'plan: direct method (one frame)'
+        """
+        if self.method == "direct":
+            what = "direct method"
+        elif self.capture == "adaptive":
+            what = "adaptive capture per frame"
+        elif self.shared_map:
+            what = f"one full map, {self.face_size}-px faces, for every frame"
+        elif self.face_size:
+            what = f"full capture per frame, {self.face_size}-px faces"
+        else:
+            what = "full capture per frame, each at its own face size"
+        return f"plan: {what} ({self.reason})"
+
+
+def _frames_text(frames):
+    return f"{len(frames)} frames" if len(frames) != 1 else "one frame"
+
+
+def _engine_name(engine):
+    return "Cycles" if engine == CYCLES else "Eevee"
+
+
+def _cost_warning(facts, face, frames_served, costs):
+    """A warning when a full capture at ``face`` costs many renders of the view per frame."""
+    view = costs.render(facts.engine, facts.width * facts.height, facts.samples)
+    capture = costs.full_capture(facts.engine, face, facts.samples)
+    ratio = capture / (frames_served * view)
+    if ratio < WARN_RATIO:
+        return None
+    cheaper = ("--method direct costs about one render per frame" if facts.engine == CYCLES
+               else "a smaller --face-size costs less")
+    per = "per frame" if frames_served == 1 else f"per frame of the {frames_served} it serves"
+    return (f"{face}-px cube faces: {6 * (face + 2) ** 2 / 1e6:.1f} Mpx per map, ≈ {ratio:.0f}× "
+            f"a render of the {facts.width}×{facts.height} view {per}: {cheaper}")
+
+
+def plan_shot(facts, costs=COSTS):
+    """The plan every frame of the shot ``facts`` follows (module docstring).
+
+    Parameters
+    ----------
+    facts : ShotFacts
+    costs : CostModel
+
+    Returns
+    -------
+    ShotPlan
+
+    Raises
+    ------
+    ValueError
+        Facts that contradict each other (the direct method with Eevee; no frames; not one
+        automatic face size per frame).
+    """
+    frames = tuple(int(f) for f in facts.frames)
+    if not frames:
+        raise ValueError("a shot needs at least one frame")
+    if facts.auto_faces and len(facts.auto_faces) != len(frames):
+        raise ValueError("give one automatic face size per frame")
+    engine, n = facts.engine, len(frames)
+    w, h, spp = facts.width, facts.height, facts.samples
+    faces = tuple(int(f) for f in facts.auto_faces) or (AUTO_FACE_MIN,) * n
+    one = facts.one_map
+    why_not = facts.why_not_one_map()
+    shared_face = int(facts.face_size or range_face_size(faces))
+    per_frame_faces = [int(facts.face_size or f) for f in faces]
+    est = {}
+    if engine == CYCLES:
+        est["direct"] = n * costs.direct(w, h, spp)
+    if one:
+        est["one map"] = costs.full_capture(engine, shared_face, spp) \
+            + n * costs.map_frame(w, h, shared_face)
+    est["full per frame"] = sum(costs.full_capture(engine, f, spp) + costs.map_frame(w, h, f)
+                                for f in per_frame_faces)
+    est["adaptive per frame"] = n * costs.adaptive(engine, w, h, spp)
+
+    def plan(method, capture, reason, face=None, shared=False):
+        warnings = ()
+        if capture == "full":
+            sizes = [face] if face else sorted(set(per_frame_faces), reverse=True)
+            line = _cost_warning(facts, sizes[0], n if shared else 1, costs)
+            warnings = (line,) if line else ()
+        return ShotPlan(engine, method, capture, face, shared, frames, reason, warnings, est)
+
+    def full(reason):
+        if one:
+            return plan("cubemap", "full", reason, shared_face, True)
+        return plan("cubemap", "full", reason, facts.face_size)
+
+    # What serves the frames, in a few words.
+    if one:
+        serves = "the camera stays put: one map"
+    elif n > 1:
+        serves = f"{why_not}: a map per frame"
+    else:
+        serves = ""
+    tail = f"; {serves}" if serves else ""
+    if facts.purpose == "map":
+        return full("a radiance map" + tail)
+    if facts.method == "direct":
+        if engine != CYCLES:
+            raise ValueError("the direct method needs Cycles")
+        return plan("direct", None, "as asked: --method direct")
+    capture = "full" if facts.face_size else facts.capture
+    if capture == "adaptive":
+        return plan("cubemap", "adaptive", "as asked: --capture adaptive (a map for each "
+                                           "frame's β and view)")
+    if capture == "full":
+        asked = f"--face-size {facts.face_size}" if facts.face_size else "--capture full"
+        if not facts.face_size and one:
+            tail = "; the camera stays put: one face size, one map"
+        elif not facts.face_size and n > 1:
+            tail = f"; {why_not}: each frame's own face size"
+        return full(f"as asked: {asked}{tail}")
+    if facts.method == "auto" and engine == CYCLES:
+        if one and est["one map"] < est["direct"]:
+            return full(f"the camera stays put: one map ≈ {est['one map']:.0f} s < {n} direct "
+                        f"frames ≈ {est['direct']:.0f} s")
+        if n == 1:
+            return plan("direct", None, "Cycles, one frame: exact, cheaper than any capture")
+        if one:
+            return plan("direct", None, f"Cycles: {n} direct frames ≈ {est['direct']:.0f} s < "
+                                        f"one {shared_face}-px map ≈ {est['one map']:.0f} s")
+        return plan("direct", None, f"Cycles; {why_not}: no map serves two frames")
+    # A map with the capture left to Starbow: --method cubemap, or Eevee (no direct method).
+    lead = "as asked: --method cubemap" if facts.method == "cubemap" else "Eevee"
+    if engine == EEVEE:
+        return full(lead + tail)
+    if one and est["one map"] <= est["adaptive per frame"]:
+        return full(f"{lead}; the camera stays put: one map ≈ {est['one map']:.0f} s < {n} "
+                    f"adaptive captures ≈ {est['adaptive per frame']:.0f} s")
+    if one:
+        tail = (f" ({n} captures ≈ {est['adaptive per frame']:.0f} s < one map ≈ "
+                f"{est['one map']:.0f} s)")
+    else:
+        tail = f"; {why_not}" if n > 1 else ""
+    return plan("cubemap", "adaptive", f"{lead}; adaptive renders only what the view needs"
+                                       + tail)
