@@ -15,13 +15,15 @@ Shots (an artist's lit scene: a ground plane, lit objects under a sun and an are
 * ``rest``     the camera at rest, β keyed 0 → 0.9 over ``--frames`` frames (one map can
                serve them all);
 * ``moving``   the camera flies forward (keyed location), β = 0.5 along the view;
-* ``eevee``    ``rest`` with Eevee (``--eevee-samples``);
+* ``eevee``    ``rest`` with Eevee (``--eevee-samples``, ``--eevee-frames``);
 * ``movers``   ``rest`` with one sphere moving at β = 0.5 (no map serves two frames).
 
 Variants: ``plain`` (Blender's own render), ``default`` (no option), ``direct``
 (``--method direct``; not with Eevee), ``full`` (``--capture full``, its automatic face size),
 ``full-N`` (``--capture full --face-size N``, ``--fixed-face``), ``adaptive``
-(``--capture adaptive``).  A run longer than ``--run-timeout`` is stopped and reported as such.
+(``--capture adaptive``).  The runs named in ``--slow`` (per-frame captures at each frame's
+own face size, which take many minutes on 2 cores) are made in the first round only.  A run
+longer than ``--run-timeout`` is stopped and reported as such.
 
 Run:  ``.venv/bin/python benchmarks/bench_defaults.py [--size 256 144] [--samples 16]
 [--frames 4] [--repeats 3] [--shots single rest moving eevee movers] [--variants ...]
@@ -47,6 +49,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SHOTS = ("single", "rest", "moving", "eevee", "movers")
 VARIANTS = ("plain", "default", "direct", "full", "full-N", "adaptive")
 CLI = (sys.executable, "-m", "starbow.addon.app.cli")
+#: Long runs made once (``--slow``): per-frame captures that no plan would choose.
+SLOW = ("moving:full", "movers:full", "eevee:adaptive", "eevee:full")
 
 PLAIN = r'''
 import sys, time
@@ -149,6 +153,11 @@ def build(folder, shot, size, samples, frames, eevee_samples):
 
 # ------------------------------------------------------------------------------ the runs
 
+def frames_of(args, shot):
+    """The frames a shot renders."""
+    return 1 if shot == "single" else args.eevee_frames if shot == "eevee" else args.frames
+
+
 def variant_args(variant, fixed_face):
     return {"default": [], "direct": ["--method", "direct"], "full": ["--capture", "full"],
             "full-N": ["--capture", "full", "--face-size", str(fixed_face)],
@@ -160,7 +169,7 @@ def run_one(blend, shot, variant, frames, fixed_face, timeout):
     with tempfile.TemporaryDirectory(prefix=f"starbow-bench-defaults-{shot}-") as d:
         copy = os.path.join(d, os.path.basename(blend))
         shutil.copy(blend, copy)
-        last = 1 if shot == "single" else frames
+        last = frames
         out = os.path.join(d, "out", "f_####.png")
         if variant == "plain":
             cmd = [sys.executable, "-c", PLAIN, copy, out, "1", str(last)]
@@ -177,7 +186,7 @@ def run_one(blend, shot, variant, frames, fixed_face, timeout):
             tail = p.stderr.strip().splitlines()[-1:] or ["?"]
             return {"status": "failed", "seconds": seconds, "error": tail[0]}
         log = p.stderr
-        plan = [ln.split("] ", 1)[-1] for ln in log.splitlines() if re.search(r"\bplan: ", ln)]
+        plan = [ln[ln.index("plan: "):] for ln in log.splitlines() if re.search(r"\bplan: ", ln)]
         return {"status": "ok", "seconds": seconds, "cached_frames": log.count("cached map"),
                 "plan": plan[0] if plan else None,
                 "warnings": [ln for ln in log.splitlines() if "warning:" in ln
@@ -254,11 +263,15 @@ def main(argv=None):
     ap.add_argument("--single-size", nargs=2, type=int, default=(480, 270), metavar=("W", "H"))
     ap.add_argument("--single-samples", type=int, default=32)
     ap.add_argument("--frames", type=int, default=4, help="frames of the animated shots")
+    ap.add_argument("--eevee-frames", type=int, default=3)
     ap.add_argument("--fixed-face", type=int, default=256, help="the full-N variant's faces")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--shots", nargs="+", choices=SHOTS, default=list(SHOTS))
     ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
     ap.add_argument("--run-timeout", type=float, default=1200.0)
+    ap.add_argument("--slow", nargs="*", default=list(SLOW), metavar="SHOT:VARIANT",
+                    help="runs made in the first round only (long, and not what this "
+                         "benchmark compares: a capture per frame at each frame's face size)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--chart", default=None)
     ap.add_argument("--build", default=None, help=argparse.SUPPRESS)
@@ -270,7 +283,7 @@ def main(argv=None):
         for shot in args.shots:
             single = shot == "single"
             build(args.build, shot, args.single_size if single else args.size,
-                  args.single_samples if single else args.samples, args.frames,
+                  args.single_samples if single else args.samples, frames_of(args, shot),
                   args.eevee_samples)
         return 0
     t_start = time.perf_counter()
@@ -280,7 +293,8 @@ def main(argv=None):
                         "--single-size", *map(str, args.single_size),
                         "--single-samples", str(args.single_samples),
                         "--eevee-samples", str(args.eevee_samples), "--frames",
-                        str(args.frames), "--shots", *args.shots], check=True,
+                        str(args.frames), "--eevee-frames", str(args.eevee_frames),
+                        "--shots", *args.shots], check=True,
                        capture_output=True)
         runs = []
         for rnd in range(args.repeats):
@@ -288,7 +302,10 @@ def main(argv=None):
                 for v in args.variants:
                     if v == "direct" and shot == "eevee":
                         continue
-                    r = run_one(os.path.join(scenes, f"{shot}.blend"), shot, v, args.frames,
+                    if rnd > 0 and f"{shot}:{v}" in args.slow:
+                        continue
+                    r = run_one(os.path.join(scenes, f"{shot}.blend"), shot, v,
+                                frames_of(args, shot),
                                 args.fixed_face, args.run_timeout)
                     r.update(shot=shot, variant=v, round=rnd)
                     runs.append(r)
@@ -296,7 +313,6 @@ def main(argv=None):
                     print(f"round {rnd + 1} {shot:7s} {v:9s} {r['status']:7s} {secs}"
                           f"{'  ' + r['plan'] if r.get('plan') else ''}", flush=True)
     table = summarise(runs, args.shots, args.variants)
-    frames_of = {s: 1 if s == "single" else args.frames for s in args.shots}
     print(f"\nsingle: {args.single_size[0]}×{args.single_size[1]}, {args.single_samples} spp; "
           f"others: {args.size[0]}×{args.size[1]}, {args.samples} spp (Eevee "
           f"{args.eevee_samples}), {args.frames} frames; medians of {args.repeats}; "
@@ -310,7 +326,7 @@ def main(argv=None):
             rel = f" ×{e['vs_plain']:.2f}" if e["vs_plain"] else ""
             best = f"/{e['vs_best_fixed']:.2f}" if e["vs_best_fixed"] and v != "plain" else ""
             cells.append(f"{v} {e['median']:.1f} s{rel}{best}")
-        print(f"{shot:7s} ({frames_of[shot]} fr): " + " | ".join(cells))
+        print(f"{shot:7s} ({frames_of(args, shot)} fr): " + " | ".join(cells))
         if row.get("default", {}).get("plan"):
             print(f"          default's plan: {row['default']['plan']}")
     data = {"schema": 1, "config": {k: v for k, v in vars(args).items() if k != "build"},
@@ -323,7 +339,8 @@ def main(argv=None):
     if args.chart:
         chart(table, args.chart,
               f"single: 1 frame, {args.single_size[0]}×{args.single_size[1]}, "
-              f"{args.single_samples} spp; others: {args.frames} frames, "
+              f"{args.single_samples} spp; others: {args.frames} frames (Eevee "
+              f"{args.eevee_frames}), "
               f"{args.size[0]}×{args.size[1]}, {args.samples} spp (Eevee "
               f"{args.eevee_samples}); medians of {args.repeats}")
     return 0
