@@ -1,4 +1,5 @@
-"""Test-wide setup: which tests need Blender, the shared fixtures, and the pure tests' guard.
+"""Test-wide setup: which tests need Blender, the shared fixtures, and the pure tests' guard;
+a temporary folder of its own for every test; Hypothesis's examples the same on every run.
 
 What is shared lives in the ``support`` package (``tests/support/``; its docstring lists what
 is where); this file holds the fixtures and the marking.  Importing ``support`` puts
@@ -30,8 +31,16 @@ import sys
 import tempfile
 
 import pytest
+from hypothesis import settings as hypothesis_settings
 
 from support import HELPERS, marking, run  # (importing support puts sample_scenes/ on sys.path)
+
+#: The property tests draw the same examples on every run and machine (no random seed, no
+#: database of earlier failures), so that the suite gives the same answer every time;
+#: ``HYPOTHESIS_PROFILE=explore`` draws new ones.
+hypothesis_settings.register_profile("same-every-run", derandomize=True, database=None)
+hypothesis_settings.register_profile("explore")
+hypothesis_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "same-every-run"))
 
 #: Fixtures that need Blender: a test using one (directly or through another fixture) is
 #: ``blender``.
@@ -45,6 +54,18 @@ BLENDER_LAYERS = ("starbow.node_groups", "starbow.addon.blender", "starbow.addon
 # --------------------------------------------------------------------------------------------
 # Fixtures
 # --------------------------------------------------------------------------------------------
+
+@pytest.fixture(autouse=True)
+def _own_temporary_folder(tmp_path_factory, monkeypatch):
+    """Each test gets its own temporary folder (``tempfile``'s, and ``TMPDIR`` for the Blender
+    processes it starts).  An unsaved file's maps are cached there
+    (``<temp>/starbow_cache/untitled``, :func:`starbow.addon.blender.cache.cache_dir_for`): with
+    one folder for all, a test reused the maps of an earlier test or an earlier run, or pruned
+    them, depending on what ran before."""
+    folder = str(tmp_path_factory.mktemp("temp"))
+    monkeypatch.setattr(tempfile, "tempdir", folder)
+    monkeypatch.setenv("TMPDIR", folder)
+
 
 @pytest.fixture(scope="session")
 def bpy():

@@ -13,11 +13,12 @@ import runpy
 import sys
 
 from ..core.blendfile import check_blend
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.frame_files import clean_stale_temporaries, plan_frame
 from ..core.progress import ProgressLine
 from ..core.settings import check_output, frame_list, frame_path, settings_from_args
-from .session import missing_files, open_blend, start_bpy
+from . import interrupt
+from .session import check_scene, missing_files, open_blend, start_bpy
 
 
 def run(args):
@@ -33,17 +34,19 @@ def run(args):
     if render and args.scheduler:
         from . import farm  # imports Dask only for --scheduler
 
+        interrupt.install_client()
         return farm.render_distributed(args, settings, blend, output)
     scene = open_blend(blend)
+    interrupt.install()  # from here on Ctrl-C / SIGTERM stop even a render in progress, at once
     # Blender glue: imports bpy (started by open_blend).
-    from ..blender import camera_bridge, frame, pipeline, shot
+    from ..blender import camera_bridge, pipeline, shot
 
     camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
     frames = frame_list(frames_arg, args.frame, scene.frame_current)
-    if render:  # one plan for the shot, before anything renders: method, capture, face size
-        plan = shot.plan_shot(scene, frames, settings)
-    else:
-        frame.resolve_engine(scene, settings)
+    # One plan for the shot, before anything renders: method, capture, face size (a bake
+    # always makes a map).
+    plan = shot.plan_shot(scene, frames, settings) if render else None
+    check_scene(scene, settings, method=plan.method if render else "cubemap")  # engine, cache
     for w in missing_files():
         sys.stderr.write(f"starbow: warning: {w}\n")
     if frames_arg and (frames[0] < scene.frame_start or frames[-1] > scene.frame_end) \
@@ -58,7 +61,9 @@ def run(args):
             os.makedirs(os.path.dirname(output), exist_ok=True)  # check_output allows a new one
             rmap.save(output)
         except OSError as e:
-            raise StarbowError(f"cannot write {output}: {e.strerror or e}") from None
+            raise StarbowError(f"cannot write {output} ({os_reason(e)})") from None
+        for w in rmap.info.get("warnings", ()):
+            sys.stderr.write(f"starbow: warning: {w}\n")
         prog.step_done(f"wrote {output} ({rmap.width}×{rmap.height}, bases "
                        f"{', '.join(f'{t:.0f} K' for t in rmap.temperatures)})")
         return 0

@@ -30,8 +30,11 @@ Workers
     Dask's memory limits watch the worker process, not its Blender child.
 
 Failures
-    * A :class:`StarbowError` on a worker (no camera, unsupported engine, …) is deterministic:
-      it comes back as a result value, is not retried, and is reported with its frames.
+    * What the .blend and the settings alone decide (a .blend of a newer Blender, no camera, an
+      engine that cannot render the method, an unwritable map cache) is checked once, on one
+      worker, before any frame is sent (:func:`plan_task`): one error line, exit 2.
+    * A :class:`StarbowError` of a frame on a worker is deterministic: it comes back as a
+      result value, is not retried, and is reported with its frames.
     * Anything else, a crash of the Blender child included, is retried (``retries=RETRIES``
       times, on whichever worker the scheduler picks) before the frame counts as failed.
     * A worker that dies (killed, out of memory, lost machine) is not an exception: the
@@ -42,8 +45,8 @@ Failures
       queued on a worker as well as the running one) fails with ``KilledWorker``.  Set it on
       the scheduler (``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=10 dask scheduler``), not
       on the client.
-    * Ctrl-C cancels the frames not yet started; the ones being rendered finish on their
-      workers (a render cannot be interrupted) and, like the finished ones, are complete files.
+    * Ctrl-C or SIGTERM (exit 130 / 143) cancels the frames not yet started; the ones being
+      rendered finish on their workers and, like the finished ones, are complete files.
       A worker killed mid-write may leave a ``.starbow-tmp-PID@HOST-*.png`` temporary in the
       output folder; the next run removes it (its process is gone, or it is older than
       :data:`~..core.frame_files.STALE_AFTER`), and it never counts as a frame.
@@ -63,11 +66,11 @@ import threading
 import time
 import uuid
 
-from ..core.errors import StarbowError, first_line
+from ..core.errors import StarbowError, first_line, os_reason
 from ..core.frame_files import clean_stale_temporaries, output_complete
 from ..core.progress import ProgressLine
 from ..core.settings import frame_list, frame_path
-from .session import open_blend, start_bpy
+from .session import check_scene, open_blend, start_bpy
 
 #: Re-runs of a frame whose task raised something other than a StarbowError.
 RETRIES = 3
@@ -89,8 +92,8 @@ def _open_cached(blend, expected):
     try:
         mtime_ns, size = _file_id(blend)
     except OSError as e:
-        raise StarbowError(f"this worker cannot read {blend}: {e.strerror or e} (workers need "
-                           "the .blend at the same path as the client)") from None
+        raise StarbowError(f"this worker cannot read {blend} ({os_reason(e)}): workers need "
+                           "the .blend at the same path as the client") from None
     # The client's view of the file: a worker seeing another file (a stale copy, no shared
     # storage, the .blend saved again since submitting) must not render it.  Whole seconds,
     # since file systems keep mtimes at different precisions.
@@ -109,8 +112,10 @@ def _open_cached(blend, expected):
 
 
 def _plan_here(blend, frames, settings, expected):
-    """Plan the shot in this process (and capture the map its frames share, into the cache
-    next to the .blend, so that every worker reads it); StarbowErrors come back as values."""
+    """Check and plan the shot in this process: what the .blend and the settings alone decide
+    (:func:`.session.check_scene`, and the file's Blender version), the shot's plan
+    (:func:`..blender.shot.plan_shot`), and the map its frames share, captured into the cache
+    next to the .blend so that every worker reads it; StarbowErrors come back as values."""
     try:
         try:
             scene, _ = _open_cached(blend, expected)
@@ -121,6 +126,7 @@ def _plan_here(blend, frames, settings, expected):
             raise StarbowError(f"this worker cannot import bpy: {e}") from None
         plan = shot.plan_shot(scene, [scene.frame_current if f is None else int(f)
                                       for f in frames], settings)
+        check_scene(scene, settings, method=plan.method)
         pipeline.prepare_shot(scene, plan, settings)
     except StarbowError as e:
         _LOADED["key"] = None
@@ -158,8 +164,6 @@ def _render_here(blend, frame, output, settings, expected, plan=None):
             "seconds": time.perf_counter() - t0}
 
 
-#: What a request to the Blender child asks for: its first element.
-_HANDLERS = {"render": _render_here, "plan": _plan_here}
 
 
 def _watch_parent(parent):
@@ -191,8 +195,9 @@ def _child_main():
             request = pickle.load(requests)
         except EOFError:
             return 0
+        kind, args = request
         try:
-            reply = ("ok", _HANDLERS[request[0]](*request[1:]))
+            reply = ("ok", _REQUESTS[kind](*args))
         except BaseException as e:
             tb = traceback.format_exc(limit=-3)
             reply = ("error", f"{type(e).__name__}: {e}\n{tb}")
@@ -201,6 +206,10 @@ def _child_main():
             replies.flush()
         except (BrokenPipeError, OSError):
             return 0
+
+
+#: What a worker's Blender child does: a frame, or the check before the first frame.
+_REQUESTS = {"render": _render_here, "plan": _plan_here}
 
 
 class _Blender:
@@ -217,7 +226,8 @@ class _Blender:
         self.proc = subprocess.Popen([sys.executable, "-c", code, *(["--warm"] if warm else [])],
                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
 
-    def call(self, *request):
+    def call(self, kind, *args):
+        request = (kind, args)
         with self.lock:
             self.start()
             proc = self.proc
@@ -260,10 +270,11 @@ def render_task(blend, frame, output, settings, expected=None, plan=None):
 
 
 def plan_task(blend, frames, settings, expected=None):
-    """The Dask task that plans the shot once, before its frames are submitted
-    (:func:`..blender.shot.plan_shot`), and captures the map its frames share into the cache
-    next to the .blend.  Returns ``{'ok': True, 'plan': ShotPlan}`` or ``{'ok': False,
-    'error': ...}``."""
+    """The Dask task run once before any frame is sent: the errors that the .blend and the
+    settings alone decide (a newer .blend, no camera, an engine that cannot render the method,
+    an unwritable map cache), the shot's plan (:func:`..blender.shot.plan_shot`), and the map
+    its frames share, captured into the cache next to the .blend.  Returns ``{'ok': True,
+    'plan': ShotPlan}`` or ``{'ok': False, 'error': …}``."""
     return _BLENDER.call("plan", blend, frames, settings, expected)
 
 
@@ -349,6 +360,25 @@ def _check_workers(client, address):
     return len(workers)
 
 
+def _plan_once(client, blend, frames, settings, expected, token):
+    """Run :func:`plan_task` on one worker and return its plan, or raise its error, once,
+    before the frames go out (instead of the same error coming back from every frame)."""
+    task = client.submit(plan_task, blend, frames, settings, expected,
+                         key=f"starbow-plan-{token}", pure=False, retries=RETRIES)
+    try:
+        r = task.result()
+    except KeyboardInterrupt:
+        client.cancel([task])
+        raise
+    except Exception as e:  # retries used up, or KilledWorker
+        raise StarbowError(f"the workers could not open the scene: {_one_line(e)}") from None
+    finally:
+        task.release()
+    if not r["ok"]:
+        raise StarbowError(r["error"])
+    return r["plan"]
+
+
 def render_distributed(args, settings, blend, output):
     """Render the frames of ``args`` on the Dask scheduler ``args.scheduler``; returns 0.
 
@@ -382,15 +412,7 @@ def render_distributed(args, settings, blend, output):
         token = uuid.uuid4().hex[:8]
         # One plan for the shot, decided on a worker (the client has no Blender) before any
         # frame is sent; a map the frames share is captured there once.
-        try:
-            planned = client.submit(plan_task, blend, frames, settings, expected,
-                                    key=f"starbow-plan-{token}", pure=False,
-                                    retries=RETRIES).result()
-        except Exception as e:  # retries used up, or KilledWorker
-            raise StarbowError(f"planning the shot failed: {_one_line(e)}") from None
-        if not planned["ok"]:
-            raise StarbowError(planned["error"])
-        plan = planned["plan"]
+        plan = _plan_once(client, blend, frames, settings, expected, token)
         sys.stderr.write(f"starbow: {plan.describe()}\n")
         for w in plan.warnings:
             sys.stderr.write(f"starbow: warning: {w}\n")

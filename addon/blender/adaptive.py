@@ -33,7 +33,7 @@ import numpy as np
 
 from ...node_groups import lens
 from ..core import capture_plan
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.radiance_map import RadianceMap
 from . import cache, capture, scene_state
 from .quiet import quiet_blender
@@ -158,6 +158,7 @@ def capture_adaptive_map(scene, plan, *, frame=None, engine=None, samples=None,
     return RadianceMap(temperatures=session.temps, basis=basis, combined=combined,
                        varying=session.varying_result,
                        log_doppler=session.log_doppler_result,
+                       moving=session.moving_result,
                        default_temperature=session.default, observer=session.observer,
                        face_size=max(1, plan.map.height // 2), frame=frame, engine=engine,
                        method="adaptive", residual=residual,
@@ -180,7 +181,8 @@ def cached_adaptive_capture(scene, plan, *, frame=None, engine=None, samples=Non
                                       samples)
     args = dict(frame=frame, face_size=max(2, plan.map.height // 2), margin=1, engine=engine,
                 samples=samples, method="cube", default_temperature=default_temperature,
-                view_layer=view_layer, extra=plan_key(plan))
+                view_layer=view_layer, extra=plan_key(plan),
+                beta=tuple(float(b) for b in plan.beta))
 
     def make():
         return capture_adaptive_map(scene, plan, frame=frame, engine=engine, samples=samples,
@@ -248,7 +250,7 @@ def capture_frame(ctx, settings, plan, progress=None):
     except RuntimeError as e:
         raise StarbowError(f"the capture render failed: {e}") from None
     except OSError as e:
-        raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
+        raise StarbowError(f"cannot write the radiance-map cache ({os_reason(e)})") from None
     extra = lens.map_inputs(plan.map)
     extra["Interpolation"] = INTERPOLATION
     return rmap, extra

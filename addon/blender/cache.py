@@ -15,17 +15,22 @@ import hashlib
 import json
 import os
 import shutil
+import sys
 import tempfile
+import time
 
 import bpy
 
+from ..core import blend_digest, cleanup
+from ..core.errors import StarbowError, first_line, os_reason
 from ..core.files import atomic_write, map_file_name, map_file_prefix
+from ..core.moving import view_pixel_angle
 from ..core.radiance_map import FORMAT_VERSION, STARBOW_VERSION, RadianceMap
-from . import capture, compat, scene_analysis, scene_state
+from ..core.settings import check_writable_folder
+from . import camera_bridge, capture, compat, moving, quiet, scene_analysis, scene_state
 from .scene_analysis import DEFAULT_TEMPERATURE
 
-__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "may_move",
-           "cache_dir_for",
+__all__ = ["cached_capture", "cached", "capture_key", "scene_is_static", "cache_dir_for",
            "remember_state",
            "scene_state_fingerprint", "mark_file_backed", "LOOK_SETTINGS",
            "CACHE_ENTRIES_PER_FRAME"]
@@ -41,13 +46,26 @@ def _sha256(path):
     return h.hexdigest()
 
 
+#: How long after its last change a file may change again without a new size or time: file
+#: systems keep times to 2 s (FAT), 1 s (HFS+, ext3; zip and tar archives) or a clock tick.
+_TIMESTAMP_SLACK_NS = 2 * 10**9
+
+
 def _file_sha256(path):
-    """SHA-256 of a file, remembered while its size and modification time stay the same."""
+    """SHA-256 of a file, remembered while its size, times and inode stay the same.
+
+    A hash taken within :data:`_TIMESTAMP_SLACK_NS` of the file's last change is not
+    remembered: a rewrite in the same timestamp tick keeps size and times (the next call hashes
+    the file again).
+    """
     st = os.stat(path)
-    memo = (path, st.st_size, st.st_mtime_ns)
-    if memo not in _FILE_HASHES:
-        _FILE_HASHES[memo] = _sha256(path)
-    return _FILE_HASHES[memo]
+    memo = (path, st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
+    digest = _FILE_HASHES.get(memo)
+    if digest is None:
+        digest = _sha256(path)
+        if time.time_ns() - max(st.st_mtime_ns, st.st_ctime_ns) > _TIMESTAMP_SLACK_NS:
+            _FILE_HASHES[memo] = digest
+    return digest
 
 
 _STATE = {"file_backed": None}
@@ -71,10 +89,13 @@ def scene_state_fingerprint():
       opened, :func:`mark_file_backed`): ``'file:'`` + the SHA-256 of the .blend on
       disk; valid across sessions.
     * Otherwise ``'session:'`` + the SHA-256 of a copy of the current state saved to a
-      temporary file.  Blender writes a few uninitialised bytes, so the same state gives the same
-      hash only within one Blender session; any change gives another hash.  (In the ``bpy``
-      module and in background mode ``is_dirty`` means nothing: always True in 5.0, always
-      False in 5.2 and 5.3; so this is the usual case there.)
+      temporary file (:func:`..core.blend_digest.content_digest`: not the bytes Blender leaves
+      to chance, the pointer identifiers and uninitialised bytes, so the same state gives the
+      same hash whatever ran before).  Element order in new meshes can differ between Blender
+      sessions, so the same scene built anew may hash differently in another session; any
+      change gives another hash.  (In the
+      ``bpy`` module and in background mode ``is_dirty`` means nothing: always True in 5.0,
+      always False in 5.2 and 5.3; so this is the usual case there.)
 
     ``None`` when no snapshot can be saved (then :func:`cached_capture` does not cache).
     """
@@ -82,7 +103,7 @@ def scene_state_fingerprint():
     if path and bpy.data.is_saved and os.path.isfile(path) and (
             compat.file_matches_disk() or os.path.abspath(path) == _STATE["file_backed"]):
         return "file:" + _file_sha256(path)
-    with tempfile.TemporaryDirectory(prefix="starbow_state_") as d:
+    with cleanup.temporary_folder(prefix="starbow_state_") as d:
         snap = os.path.join(d, "state.blend")
         saved = _neutralise_look_settings()
         try:
@@ -95,7 +116,7 @@ def scene_state_fingerprint():
                 setattr(settings, name, value)
         if not os.path.isfile(snap):
             return None
-        return "session:" + _sha256(snap)
+        return "session:" + blend_digest.content_digest(snap)
 
 
 #: Camera settings that change how a map is looked at, not what it holds: a new β, exposure or
@@ -124,7 +145,9 @@ def _neutralise_look_settings():
 
 
 def _external_files():
-    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...)."""
+    """(path, size, mtime) of the files the scene reads from disk (images, libraries, ...), and
+    the file's SHA-256 where its time is in whole seconds (a file system or an unpacked archive
+    that keeps no finer times: there a rewrite within the second keeps size and time)."""
     out = []
     for coll in (bpy.data.images, bpy.data.libraries, bpy.data.volumes, bpy.data.cache_files,
                  bpy.data.movieclips):
@@ -136,7 +159,10 @@ def _external_files():
             p = bpy.path.abspath(fp, library=lib)
             try:
                 st = os.stat(p)
-                out.append([p, st.st_size, st.st_mtime_ns])
+                entry = [p, st.st_size, st.st_mtime_ns]
+                if st.st_mtime_ns % 10**9 == 0 and os.path.isfile(p):
+                    entry.append(_file_sha256(p))
+                out.append(entry)
             except OSError:
                 out.append([p, None, None])
     return sorted(out, key=lambda e: e[0])
@@ -176,34 +202,32 @@ def _fcurves(action):
     yield from getattr(action, "fcurves", ())  # legacy actions, where the API still has them
 
 
-def may_move(ob):
-    """Whether ``ob`` (not the scene camera) can be a moving object: a Starbow velocity set, or
-    *Object Motion* (:mod:`.moving`): the map then depends on that velocity, which the state
-    fingerprint leaves out with the other look settings (:func:`_movers_key` keys it)."""
-    s = getattr(ob, "starbow", None)
-    if s is None:
-        return False
-    return s.velocity_mode == "MOTION" or any(s.velocity) or s.speed != 0.0
-
-
 def scene_is_static(scene):
     """True when provably nothing the capture sees changes from frame to frame, so one full map
     serves every frame (:func:`capture_key` then leaves the frame out).
 
     Conservative: False as soon as any data-block has an action, NLA track or driver — except
     keys on the scene camera's Starbow velocity settings (``starbow.velocity``, ``speed``, …,
-    which change the lens, not the map) —, or the file uses something that changes with time
-    without animation data: simulations and time-dependent modifiers, particle systems, scene-time
-    or simulation nodes, image / movie sequences, volume sequences, Alembic / USD caches, rigid
-    bodies, or Cycles' animated seed.
+    which change the lens, not the map) and the compositor's node trees (a capture renders
+    without the compositor; Set Up Relativistic Compositor drives the lens there) —, or the
+    file uses something that changes with time without animation data: simulations and
+    time-dependent modifiers, particle systems, scene-time or simulation nodes, image / movie
+    sequences, movie clips, volume sequences, Alembic / USD caches, rigid bodies, or Cycles'
+    animated seed; or any object other than the camera moves (``obj.starbow.velocity``,
+    docs/physics.md "Objects that move": where it is seen depends on the time).
+    ``tests/test_cache_static.py`` has a scene for each (``tests/test_moving_objects.py`` for
+    the moving objects).
     """
     cam = scene.camera
-    if getattr(scene, "rigidbody_world", None) is not None or len(bpy.data.particles) \
-            or len(bpy.data.cache_files) or len(bpy.data.movieclips):
+    if (getattr(scene, "rigidbody_world", None) is not None
+            or len(bpy.data.cache_files)  # Alembic / USD (Transform Cache constraints too)
+            or len(bpy.data.movieclips)):  # motion tracking (Camera Solver, Follow Track)
         return False
     if scene.render.engine == "CYCLES" and getattr(scene.cycles, "use_animated_seed", False):
         return False
     for idb in _ids():
+        if isinstance(idb, bpy.types.NodeTree) and idb.bl_idname == "CompositorNodeTree":
+            continue  # never runs in a capture
         ad = getattr(idb, "animation_data", None)
         if ad is not None:
             if len(ad.drivers) or len(ad.nla_tracks):
@@ -214,6 +238,8 @@ def scene_is_static(scene):
                     return False
         if isinstance(idb, bpy.types.Object):
             if any(m.type in _TIME_MODIFIERS for m in idb.modifiers):
+                return False
+            if idb != cam and _moves(idb):
                 return False
         elif isinstance(idb, bpy.types.NodeTree):
             if any(n.bl_idname in _TIME_NODES for n in idb.nodes):
@@ -227,27 +253,25 @@ def scene_is_static(scene):
     return True
 
 
-def _movers_key(scene):
-    """The Starbow velocity settings of the objects that may move (:func:`may_move`): the state
-    fingerprint leaves every object's look settings out, but a mover's change the map."""
-    out = []
-    for ob in bpy.data.objects:
-        if ob != scene.camera and may_move(ob):
-            s = ob.starbow
-            out.append([ob.name, s.velocity_mode, [round(float(b), 12) for b in s.velocity],
-                        round(float(s.speed), 12), round(float(s.light_speed), 12)])
-    return sorted(out)
+def _moves(ob):
+    """Whether ``ob`` has a Starbow velocity of its own (a moving object)."""
+    s = getattr(ob, "starbow", None)
+    return s is not None and (s.velocity_mode == "MOTION" or any(s.velocity)
+                              or (s.velocity_mode == "VIEW" and s.speed != 0.0))
 
 
 def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
-                default_temperature, view_layer=None, state=None, extra=None):
+                default_temperature, view_layer=None, state=None, extra=None,
+                beta=(0.0, 0.0, 0.0)):
     """The cache key (hex SHA-256) of a capture, and the JSON it hashes.
 
     It covers the scene state (:func:`scene_state_fingerprint`), the files the scene reads, the
     frame, the observer's position, the basis plan's temperatures, face size, margin, engine,
     sample count, method, default temperature, Starbow's version and map format, and Blender's
     version, and ``extra`` (JSON-able: whatever else a capture depends on, e.g. the adaptive
-    capture's plan).  ``(None, None)`` when the state cannot be fingerprinted.
+    capture's plan); with moving objects (:func:`.moving.moving_objects`) also every one's
+    name and β and the pixel angle their refinement follows (``beta``: the observer's
+    velocity, which sets it).  ``(None, None)`` when the state cannot be fingerprinted.
     """
     engine = capture.check_arguments(scene, face_size, margin, engine, method,
                                      default_temperature, samples)
@@ -258,6 +282,7 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         plan = scene_analysis.analyse_scene(scene, view_layer=vl,
                                             default_temperature=default_temperature,
                                             engine=engine)
+        movers, _ = moving.moving_objects(scene, vl, frame)
     finally:
         scene.frame_set(old_frame, subframe=old_sub)
     # The state is read after the frame round trip, which may itself touch runtime data once.
@@ -286,9 +311,10 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         "format": FORMAT_VERSION,
         "blender": bpy.app.version_string,
     }
-    movers = _movers_key(scene)
-    if movers:
-        desc["movers"] = movers
+    if movers:  # (no key changes for a scene where nothing moves)
+        desc["movers"] = [[m.name, [round(b, 9) for b in m.beta]] for m in movers]
+        angle = view_pixel_angle(camera_bridge.camera_model(scene, scene.camera), beta)
+        desc["motion_pixel_angle"] = float(f"{angle:.6g}")
     if extra is not None:
         desc["extra"] = extra
     text = json.dumps(desc, sort_keys=True)
@@ -340,7 +366,7 @@ _ALIASES = {}
 
 def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
                    method="cube", default_temperature=DEFAULT_TEMPERATURE, view_layer=None,
-                   cache_dir=None, progress=None):
+                   cache_dir=None, progress=None, beta=(0.0, 0.0, 0.0)):
     """:func:`.capture.capture_radiance_map`, reusing a map cached on disk when nothing changed.
 
     Maps are kept per frame in ``cache_dir`` (default :func:`cache_dir_for`), one file per
@@ -359,7 +385,7 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
     frame = int(scene.frame_current if frame is None else frame)
     args = dict(frame=frame, face_size=face_size, margin=margin, engine=engine,
                 samples=samples, method=method, default_temperature=default_temperature,
-                view_layer=view_layer)
+                view_layer=view_layer, beta=tuple(float(b) for b in beta))
     return cached(scene, args, cache_dir,
                   lambda: capture.capture_radiance_map(scene, progress=progress, **args))
 
@@ -375,10 +401,13 @@ def _file_state(path):
 
 
 def _load(path):
-    """:meth:`RadianceMap.load`, or the map read last while its file is unchanged."""
-    if _LAST.get("state") == _file_state(path):
-        return _LAST["rmap"]
-    return RadianceMap.load(path)
+    """:func:`_load_entry`, or the map read last while its file is unchanged."""
+    try:
+        if _LAST.get("state") == _file_state(path):
+            return _LAST["rmap"], None
+    except OSError:
+        pass
+    return _load_entry(path)
 
 
 def _remember(path, rmap):
@@ -417,11 +446,9 @@ def cached(scene, args, cache_dir, make, valid=None):
         return rmap
     folder = cache_dir or cache_dir_for(scene)
     path = os.path.join(folder, _entry_name(frame, key))
+    unreadable = None
     if os.path.isfile(path):
-        try:
-            rmap = _load(path)
-        except ValueError:
-            rmap = None
+        rmap, unreadable = _load(path)
         stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
         if rmap is not None and (stored == key or _ALIASES.get(path) == key) \
                 and (valid is None or valid(rmap)):
@@ -434,23 +461,58 @@ def cached(scene, args, cache_dir, make, valid=None):
                                   "folder": folder}
             return rmap
     _LAST.clear()  # not held while another map is made
+    check_writable_folder(folder, CACHE_WHAT)  # before the capture renders, not after
     rmap = make()
-    os.makedirs(folder, exist_ok=True)
-    rmap.save(path, attributes={"starbow/extra/cache_key": key})
-    rmap.info.setdefault("attributes", {})["starbow/extra/cache_key"] = key
-    _remember(path, rmap)
-    keep = {os.path.basename(path)}
-    # The capture itself may leave traces in the saved state (Blender creates its
-    # 'Render Result' image on the first render): file the map under the state after it too.
-    key_after, _ = capture_key(scene, **args)
-    if key_after is not None and key_after != key:
-        after = os.path.join(folder, _entry_name(frame, key_after))
-        rmap.save(after, attributes={"starbow/extra/cache_key": key_after})
-        keep.add(os.path.basename(after))
+    if unreadable:
+        rmap.info.setdefault("warnings", []).append(unreadable)
+    try:
+        os.makedirs(folder, exist_ok=True)
+        rmap.save(path, attributes={"starbow/extra/cache_key": key})
+        rmap.info.setdefault("attributes", {})["starbow/extra/cache_key"] = key
+        _remember(path, rmap)
+        keep = {os.path.basename(path)}
+        # The capture itself may leave traces in the saved state (Blender creates its
+        # 'Render Result' image on the first render): file the map under the state after it
+        # too.
+        key_after, _ = capture_key(scene, **args)
+        if key_after is not None and key_after != key:
+            after = os.path.join(folder, _entry_name(frame, key_after))
+            rmap.save(after, attributes={"starbow/extra/cache_key": key_after})
+            keep.add(os.path.basename(after))
+    except OSError as e:
+        raise StarbowError(f"cannot write {CACHE_WHAT} to {folder} ({os_reason(e)})") from None
     _prune(folder, frame, keep)
     rmap.info["cache"] = {"hit": False, "path": path, "key": key, "args": args,
                           "folder": folder}
     return rmap
+
+
+#: What the cache's messages call it (:func:`..core.settings.check_writable_folder`).
+CACHE_WHAT = "the radiance-map cache"
+
+
+def _load_entry(path):
+    """``(rmap, None)``, or ``(None, warning)`` for a cached map that cannot be read.
+
+    The OpenEXR library's C core reports a damaged file on stderr
+    (``EXR_ERR_BAD_CHUNK_LEADER …``) besides the error Starbow reads: those raw lines are
+    dropped, and the one warning says which map is recaptured and why.
+    """
+    problem = None
+    with quiet.captured_output((2,)) as said:
+        try:
+            rmap = RadianceMap.load(path)
+        except OSError as e:
+            rmap, problem = None, os_reason(e)
+        except ValueError as e:
+            rmap, problem = None, first_line(e)
+            if problem.startswith(path):
+                problem = problem[len(path):].lstrip(": ")
+    if problem is None:
+        if said():  # nothing to do with a damaged file: passed on as it came
+            sys.stderr.write(said())
+        return rmap, None
+    return None, f"the cached map {path} is unreadable ({problem}): captured again"
 
 
 def remember_state(scene, rmap):

@@ -19,8 +19,7 @@ import time
 from dataclasses import replace
 
 from ...node_groups import lens
-from ..core import velocity as vel
-from ..core.errors import StarbowError
+from ..core.errors import StarbowError, os_reason
 from ..core.radiance_map import RadianceMap
 from ..core.settings import OUTPUT_EXTS, FrameResult, FrameSettings
 from . import adaptive, cache, camera_bridge, direct, frame, shot
@@ -46,30 +45,32 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None,
     """
     cam = camera_bridge.camera_object(scene)
     engine = resolve_engine(scene, replace(settings, method=None))
+    if beta is None:
+        beta = resolve_velocity(scene, cam, settings, frame).beta
     if face_size is None:
-        if beta is None:
-            beta = resolve_velocity(scene, cam, settings, frame).beta
         face_size = resolve_face_size(scene, cam, settings, beta)
     default_t, samples = capture_defaults(cam, settings)
     return _capture_full(scene, frame, face_size, engine, samples, default_t, settings,
-                         progress)
+                         progress, beta)
 
 
 def _capture_full(scene, frame_number, face_size, engine, samples, default_t, settings,
-                  progress):
+                  progress, beta):
+    """The full map of ``frame_number`` from the cache, else captured (``beta``: the
+    observer's velocity, which sets the moving objects' refinement, :func:`.cache.capture_key`)."""
     try:
         with quiet_blender():
             rmap = cache.cached_capture(
                 scene, frame=frame_number, face_size=int(face_size), engine=engine,
                 samples=samples, method=settings.capture_method,
                 default_temperature=default_t, cache_dir=settings.cache_dir,
-                progress=progress)
+                progress=progress, beta=beta)
     except ValueError as e:
         raise StarbowError(str(e)) from None
     except RuntimeError as e:
         raise StarbowError(f"the capture render failed: {e}") from None
     except OSError as e:
-        raise StarbowError(f"cannot write the radiance-map cache: {e}") from None
+        raise StarbowError(f"cannot write the radiance-map cache ({os_reason(e)})") from None
     return rmap
 
 
@@ -119,9 +120,8 @@ def render_frame(scene, frame, output, settings=FrameSettings(), progress=None, 
         result = direct.render(ctx, output, settings, progress)
     else:
         result = _render_cubemap(ctx, output, settings, progress)
-    if ctx.velocity.limited:
-        result.warnings.append(f"frame {frame}: the keyed velocity reaches c; limited to "
-                               f"|β| = {vel.BETA_LIMIT}")
+    if ctx.velocity.warning:  # a keyed velocity limited (core.velocity.settle)
+        result.warnings.append(f"frame {frame}: {ctx.velocity.warning}")
     result.timings["total"] = time.perf_counter() - t0
     return result
 
@@ -146,7 +146,8 @@ def capture_map(ctx, settings, progress=None):
     if plan.capture != "adaptive":
         n = plan.face_size or frame.auto_face_size(ctx.camera, ctx.velocity.beta)
         return _capture_full(ctx.scene, ctx.frame, n, ctx.engine, ctx.samples,
-                             ctx.default_temperature, settings, progress), {}
+                             ctx.default_temperature, settings, progress,
+                             ctx.velocity.beta), {}
     plan_a, faces = adaptive.plan_frame(ctx, ctx.engine)
     if faces is None:
         return adaptive.capture_frame(ctx, settings, plan_a, progress)
@@ -155,7 +156,7 @@ def capture_map(ctx, settings, progress=None):
         progress(0.0, f"frame {ctx.frame}: adaptive capture as six {faces}-px faces "
                       f"(cheaper than {len(plan_a.tiles)} tiles with this engine)")
     rmap = _capture_full(ctx.scene, ctx.frame, faces, ctx.engine, ctx.samples,
-                         ctx.default_temperature, settings, progress)
+                         ctx.default_temperature, settings, progress, ctx.velocity.beta)
     rmap.info["adaptive_choice"] = {"faces": faces, "tiles_planned": len(plan_a.tiles)}
     return rmap, {}
 
@@ -182,7 +183,7 @@ def _render_cubemap(ctx, output, settings, progress):
     t0 = time.perf_counter()
     rmap, extra_inputs = capture_map(ctx, settings, progress)
     t1 = time.perf_counter()
-    lut = frame.build_lut(rmap.temperatures, movers=ctx.movers)
+    lut = frame.build_lut(rmap.temperatures, rmap.log_doppler)
     rgb = frame.rgb_choice(ctx.rgb_model, rmap.temperatures, rmap.default_temperature)
     t2 = time.perf_counter()
     if progress:
