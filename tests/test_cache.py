@@ -209,7 +209,7 @@ def test_an_unwritable_cache_is_refused_before_the_capture_renders(scenes, tmp_p
     blend = tmp_path / "sky.blend"
     shutil.copy(scenes / "sky.blend", blend)
     (tmp_path / "starbow_cache").write_text("a file where the cache folder goes")
-    for args in (["--face-size", "16"], []):  # a full capture, and the adaptive one
+    for args in (["--face-size", "16"], ["--capture", "adaptive"]):  # full, and adaptive
         p = starbow("render", blend, "--output", tmp_path / "out" / "o.png", "--samples", "1",
                     *args)
         assert p.returncode == 2, p.stderr
@@ -219,6 +219,11 @@ def test_an_unwritable_cache_is_refused_before_the_capture_renders(scenes, tmp_p
                          f"{tmp_path}/starbow_cache/sky: {tmp_path}/starbow_cache is not a "
                          "folder"], lines
         assert not (tmp_path / "out").exists()
+    # The default plans a direct render of one Cycles frame, which needs no map: it renders.
+    p = starbow("render", blend, "--output", tmp_path / "out" / "o.png", "--samples", "1")
+    assert p.returncode == 0, p.stderr
+    assert "plan: direct method" in p.stderr and (tmp_path / "out" / "o.png").is_file()
+    assert (tmp_path / "starbow_cache").is_file()
 
 
 def test_a_corrupt_cached_map_is_recaptured_and_said_once(scenes, tmp_path):
