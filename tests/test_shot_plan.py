@@ -124,6 +124,12 @@ def test_a_costly_full_capture_is_named_with_its_cost():
     assert "smaller --face-size" in eevee.warnings[0]
     # faces matched to a wide view, or a map shared by many frames: no warning
     assert not sp.plan_shot(facts(1, capture="full", auto_faces=(64,))).warnings
+    # small faces for a small view: six render calls cost more than one, but the face size
+    # is not the cause (its pixels are 3.4× the view's), so no warning
+    tiny = facts(1, capture="full", face_size=32, width=64, height=32, samples=1)
+    assert not sp.plan_shot(tiny).warnings
+    assert sp.plan_shot(facts(1, capture="full", face_size=64, width=64, height=32,
+                              samples=1)).warnings  # 12.7× the view's pixels
     assert not sp.plan_shot(facts(400, capture="full", auto_faces=(512,) * 400)).warnings
     # the automatic choice never takes a path it would warn about
     for kw in (dict(), dict(camera_still=False), dict(movers=True)):

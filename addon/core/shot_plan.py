@@ -292,11 +292,15 @@ def _engine_name(engine):
 
 
 def _cost_warning(facts, face, frames_served, costs):
-    """A warning when a full capture at ``face`` costs many renders of the view per frame."""
+    """A warning when a full capture at ``face`` costs many renders of the view per frame,
+    because of its face size: its pixels too, not only its six render calls, are many times
+    the view's (small faces for a small view cost six calls, not a dear face size)."""
     view = costs.render(facts.engine, facts.width * facts.height, facts.samples)
     capture = costs.full_capture(facts.engine, face, facts.samples)
     ratio = capture / (frames_served * view)
     if ratio < WARN_RATIO:
+        return None
+    if 6 * (face + 2) ** 2 < WARN_RATIO * frames_served * facts.width * facts.height:
         return None
     cheaper = ("--method direct costs about one render per frame" if facts.engine == CYCLES
                else "a smaller --face-size costs less")
