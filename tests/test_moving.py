@@ -15,6 +15,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from starbow.addon.core import moving
+from starbow.addon.core.camera import CameraModel
 from starbow.addon.core.errors import StarbowError
 
 
@@ -274,3 +275,22 @@ def test_radiance_map_round_trips_the_motion_channel(tmp_path):
     with pytest.raises(ValueError, match="log_doppler"):
         RadianceMap(temperatures=[5900], basis=[c], combined=c, default_temperature=6504,
                     observer=(0, 0, 0), face_size=4, log_doppler=ld[:4])
+
+
+def test_view_pixel_angle_is_the_smallest_angle_a_pixel_spans():
+    """``view_pixel_angle`` promises "the smallest angle one output pixel spans" (the angle a flat
+    face may stray by, :func:`refinement_level`).  In a perspective view the pixels away from the
+    centre span less than the centre's (radially by 1/(1 + x² + y²) on the image plane at
+    z = −1): half at the corners of a 90° view.  Measured here from the camera's own pixel
+    directions, not from the formula the function uses; the centre's angle (what it once
+    returned, found by the gallery's refinement benchmark) is 1.96 × the smallest and fails; a
+    bound far below it (0.85 × here: the corner pixel's outer edge) would refine for nothing."""
+    cam = CameraModel(width=64, height=36, lens=18.0, sensor_width=36.0)
+    d = cam.world_directions()
+
+    def angle(a, b):
+        return np.arccos(np.clip((a * b).sum(-1), -1.0, 1.0))
+
+    smallest = min(angle(d[:, 1:], d[:, :-1]).min(), angle(d[1:], d[:-1]).min())
+    got = moving.view_pixel_angle(cam)
+    assert 0.8 * smallest <= got <= 1.02 * smallest, (got, smallest)

@@ -188,7 +188,7 @@ def _render_cubemap(ctx, output, settings, progress):
     t2 = time.perf_counter()
     if progress:
         progress(0.9, f"frame {ctx.frame}: composite")
-    comp = lens_compositor(ctx.scene, rmap, lut, rgb=rgb)
+    comp = lens_compositor(ctx.scene, rmap, lut, rgb=rgb, reuse=True)
     t3 = time.perf_counter()
     try:
         values = lens.lens_inputs(ctx.camera, ctx.velocity.beta, lut, ctx.effects,
