@@ -39,10 +39,14 @@ def run(args):
     scene = open_blend(blend)
     interrupt.install()  # from here on Ctrl-C / SIGTERM stop even a render in progress, at once
     # Blender glue: imports bpy (started by open_blend).
-    from ..blender import pipeline
+    from ..blender import camera_bridge, pipeline, shot
 
-    check_scene(scene, settings)  # camera, engine, cache: before anything renders
+    camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
     frames = frame_list(frames_arg, args.frame, scene.frame_current)
+    # One plan for the shot, before anything renders: method, capture, face size (a bake
+    # always makes a map).
+    plan = shot.plan_shot(scene, frames, settings) if render else None
+    check_scene(scene, settings, method=plan.method if render else "cubemap")  # engine, cache
     for w in missing_files():
         sys.stderr.write(f"starbow: warning: {w}\n")
     if frames_arg and (frames[0] < scene.frame_start or frames[-1] > scene.frame_end) \
@@ -63,6 +67,9 @@ def run(args):
         prog.step_done(f"wrote {output} ({rmap.width}×{rmap.height}, bases "
                        f"{', '.join(f'{t:.0f} K' for t in rmap.temperatures)})")
         return 0
+    prog.note(plan.describe())
+    for w in plan.warnings:
+        sys.stderr.write(f"starbow: warning: {w}\n")
     skip = getattr(args, "skip_existing", False) or getattr(args, "placeholders", False)
     holders = getattr(args, "placeholders", False)
     for folder in sorted({os.path.dirname(frame_path(output, f)) for f in frames}):
@@ -75,7 +82,7 @@ def run(args):
             prog.step_done(f"frame {f}: skipped, {claim} ({path})")
             continue
         try:
-            res = pipeline.render_frame(scene, f, path, settings, progress=prog)
+            res = pipeline.render_frame(scene, f, path, settings, progress=prog, plan=plan)
         finally:
             if claim is not None:
                 claim.release()

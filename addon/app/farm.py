@@ -8,8 +8,9 @@ worker process (:class:`_Blender`), started on the first frame and kept while th
 which imports bpy once, keeps the .blend open between frames while the file is unchanged and
 calls :func:`..blender.pipeline.render_frame` with the client's
 :class:`~..core.settings.FrameSettings` (the same the local ``starbow render`` would use, checked
-on the client before any frame is sent); that writes each frame atomically (temporary name,
-then rename).  Frames are deterministic and independent, so a frame rendered twice is the same
+on the client before any frame is sent) and the shot's plan (decided once, by a first task,
+:func:`plan_task`, which also captures a map that all the frames share); that writes each
+frame atomically (temporary name, then rename).  Frames are deterministic and independent, so a frame rendered twice is the same
 file: tasks are submitted ``pure=False`` (a fresh key per run) but are idempotent.
 
 Why a child process: Dask runs tasks in threads, its event loop owns the main thread, and
@@ -31,7 +32,7 @@ Workers
 Failures
     * What the .blend and the settings alone decide (a .blend of a newer Blender, no camera, an
       engine that cannot render the method, an unwritable map cache) is checked once, on one
-      worker, before any frame is sent (:func:`check_task`): one error line, exit 2.
+      worker, before any frame is sent (:func:`plan_task`): one error line, exit 2.
     * A :class:`StarbowError` of a frame on a worker is deterministic: it comes back as a
       result value, is not retried, and is reported with its frames.
     * Anything else, a crash of the Blender child included, is retried (``retries=RETRIES``
@@ -111,27 +112,35 @@ def _open_cached(blend, expected):
     return scene, False
 
 
-def _check_here(blend, settings, expected):
-    """Check in this process what the .blend and the settings alone decide
-    (:func:`.session.check_scene`, and the file's Blender version); StarbowErrors come back as
-    values."""
+def _plan_here(blend, frames, settings, expected):
+    """Check and plan the shot in this process: what the .blend and the settings alone decide
+    (:func:`.session.check_scene`, and the file's Blender version), the shot's plan
+    (:func:`..blender.shot.plan_shot`), and the map its frames share, captured into the cache
+    next to the .blend so that every worker reads it; StarbowErrors come back as values."""
     try:
         try:
             scene, _ = _open_cached(blend, expected)
+            # The Blender glue imports bpy (started by _open_cached): only the worker's Blender
+            # child does.
+            from ..blender import pipeline, shot
         except ImportError as e:
             raise StarbowError(f"this worker cannot import bpy: {e}") from None
-        check_scene(scene, settings)
+        plan = shot.plan_shot(scene, [scene.frame_current if f is None else int(f)
+                                      for f in frames], settings)
+        check_scene(scene, settings, method=plan.method)
+        pipeline.prepare_shot(scene, plan, settings)
     except StarbowError as e:
         _LOADED["key"] = None
         return {"ok": False, "error": str(e)}
     except BaseException:
         _LOADED["key"] = None
         raise
-    return {"ok": True}
+    return {"ok": True, "plan": plan}
 
 
-def _render_here(blend, frame, output, settings, expected):
-    """Render one frame in this process; StarbowErrors come back as values."""
+def _render_here(blend, frame, output, settings, expected, plan=None):
+    """Render one frame in this process (following the shot's ``plan``); StarbowErrors come
+    back as values."""
     t0 = time.perf_counter()
     try:
         try:
@@ -143,7 +152,7 @@ def _render_here(blend, frame, output, settings, expected):
             raise StarbowError(f"this worker cannot import bpy: {e}") from None
         f = scene.frame_current if frame is None else int(frame)
         path = frame_path(output, f)
-        res = pipeline.render_frame(scene, f, path, settings)
+        res = pipeline.render_frame(scene, f, path, settings, plan=plan)
     except StarbowError as e:
         _LOADED["key"] = None  # open the file afresh for the next frame
         return {"ok": False, "frame": frame, "error": str(e)}
@@ -154,6 +163,8 @@ def _render_here(blend, frame, output, settings, expected):
             "gamma": float(res.gamma), "warnings": list(res.warnings),
             "cache_hit": bool(res.cache_hit), "reused_file": reused,
             "seconds": time.perf_counter() - t0}
+
+
 
 
 def _watch_parent(parent):
@@ -202,7 +213,7 @@ def _child_main():
 
 
 #: What a worker's Blender child does: a frame, or the check before the first frame.
-_REQUESTS = {"render": _render_here, "check": _check_here}
+_REQUESTS = {"render": _render_here, "plan": _plan_here}
 
 
 class _Blender:
@@ -245,13 +256,14 @@ class _Blender:
 _BLENDER = _Blender()
 
 
-def render_task(blend, frame, output, settings, expected=None):
-    """The Dask task of one frame (runs in a worker's task thread).
+def render_task(blend, frame, output, settings, expected=None, plan=None):
+    """The Dask task of one frame (runs in a worker's task thread), following the shot's
+    ``plan`` (:func:`plan_task`).
 
     Returns a dict: ``ok``, ``frame``, and ``error`` or the frame's ``output``, ``beta``,
     ``gamma``, ``warnings``, ``seconds``; ``worker`` is the worker's address.
     """
-    result = _BLENDER.call("render", blend, frame, output, settings, expected)
+    result = _BLENDER.call("render", blend, frame, output, settings, expected, plan)
     try:
         from distributed import get_worker
 
@@ -261,11 +273,13 @@ def render_task(blend, frame, output, settings, expected=None):
     return result
 
 
-def check_task(blend, settings, expected=None):
+def plan_task(blend, frames, settings, expected=None):
     """The Dask task run once before any frame is sent: the errors that the .blend and the
     settings alone decide (a newer .blend, no camera, an engine that cannot render the method,
-    an unwritable map cache), as ``{'ok': False, 'error': …}``, else ``{'ok': True}``."""
-    return _BLENDER.call("check", blend, settings, expected)
+    an unwritable map cache), the shot's plan (:func:`..blender.shot.plan_shot`), and the map
+    its frames share, captured into the cache next to the .blend.  Returns ``{'ok': True,
+    'plan': ShotPlan}`` or ``{'ok': False, 'error': …}``."""
+    return _BLENDER.call("plan", blend, frames, settings, expected)
 
 
 def dask_setup(worker):
@@ -350,22 +364,23 @@ def _check_workers(client, address):
     return len(workers)
 
 
-def _check_once(client, blend, settings, expected, token):
-    """Run :func:`check_task` on one worker and raise its error, once, before the frames go out
-    (instead of the same error coming back from every frame)."""
-    check = client.submit(check_task, blend, settings, expected, key=f"starbow-check-{token}",
-                          pure=False, retries=RETRIES)
+def _plan_once(client, blend, frames, settings, expected, token):
+    """Run :func:`plan_task` on one worker and return its plan, or raise its error, once,
+    before the frames go out (instead of the same error coming back from every frame)."""
+    task = client.submit(plan_task, blend, frames, settings, expected,
+                         key=f"starbow-plan-{token}", pure=False, retries=RETRIES)
     try:
-        r = check.result()
+        r = task.result()
     except KeyboardInterrupt:
-        client.cancel([check])
+        client.cancel([task])
         raise
     except Exception as e:  # retries used up, or KilledWorker
         raise StarbowError(f"the workers could not open the scene: {_one_line(e)}") from None
     finally:
-        check.release()
+        task.release()
     if not r["ok"]:
         raise StarbowError(r["error"])
+    return r["plan"]
 
 
 def render_distributed(args, settings, blend, output):
@@ -399,10 +414,15 @@ def render_distributed(args, settings, blend, output):
     try:
         n_workers = _check_workers(client, args.scheduler)
         token = uuid.uuid4().hex[:8]
-        _check_once(client, blend, settings, expected, token)
+        # One plan for the shot, decided on a worker (the client has no Blender) before any
+        # frame is sent; a map the frames share is captured there once.
+        plan = _plan_once(client, blend, frames, settings, expected, token)
+        sys.stderr.write(f"starbow: {plan.describe()}\n")
+        for w in plan.warnings:
+            sys.stderr.write(f"starbow: warning: {w}\n")
         futures = {}
         for i, f in enumerate(frames):
-            fut = client.submit(render_task, blend, f, output, settings, expected,
+            fut = client.submit(render_task, blend, f, output, settings, expected, plan,
                                 key=f"starbow-frame-{'current' if f is None else f}-{token}",
                                 pure=False, retries=RETRIES, priority=len(frames) - i)
             futures[fut.key] = (f, fut)

@@ -97,11 +97,13 @@ def missing_files():
     return lines
 
 
-def check_scene(scene, settings):
+def check_scene(scene, settings, method=None):
     """What the open scene and the settings alone decide, checked once before any frame renders
     (the command line, and on the farm one worker before any frame is sent): a camera Starbow
-    can model, an engine that renders ``settings.method``, and — for the radiance-map method — a
-    map cache it can write (:func:`..core.settings.check_writable_folder`: nothing is created).
+    can model, an engine that renders ``settings.method``, and — for the radiance-map method
+    (``method``: the shot's plan's, :func:`..blender.shot.plan_shot`; else
+    ``settings.method``) — a map cache it can write
+    (:func:`..core.settings.check_writable_folder`: nothing is created).
 
     Raises
     ------
@@ -113,5 +115,5 @@ def check_scene(scene, settings):
 
     camera_bridge.camera_model(scene, camera_bridge.camera_object(scene))
     frame.resolve_engine(scene, settings)
-    if settings.method != "direct":
+    if (method or settings.method) != "direct":
         check_writable_folder(settings.cache_dir or cache.cache_dir_for(scene), cache.CACHE_WHAT)

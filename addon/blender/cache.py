@@ -390,6 +390,33 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
                   lambda: capture.capture_radiance_map(scene, progress=progress, **args))
 
 
+#: The map file read last, kept while its file is unchanged: a shot whose frames share one
+#: map (:mod:`.shot`) reads it from disk once, not once per frame.
+_LAST = {}
+
+
+def _file_state(path):
+    st = os.stat(path)
+    return path, st.st_size, st.st_mtime_ns, st.st_ino
+
+
+def _load(path):
+    """:func:`_load_entry`, or the map read last while its file is unchanged."""
+    try:
+        if _LAST.get("state") == _file_state(path):
+            return _LAST["rmap"], None
+    except OSError:
+        pass
+    return _load_entry(path)
+
+
+def _remember(path, rmap):
+    try:
+        _LAST.update(state=_file_state(path), rmap=rmap)
+    except OSError:
+        _LAST.clear()
+
+
 def cached(scene, args, cache_dir, make, valid=None):
     """The map keyed by :func:`capture_key` of ``args`` from ``cache_dir``, else ``make()``'s,
     stored there (and checked by ``valid(rmap)`` when read back, if given).
@@ -421,7 +448,7 @@ def cached(scene, args, cache_dir, make, valid=None):
     path = os.path.join(folder, _entry_name(frame, key))
     unreadable = None
     if os.path.isfile(path):
-        rmap, unreadable = _load_entry(path)
+        rmap, unreadable = _load(path)
         stored = rmap.info["attributes"].get("starbow/extra/cache_key") if rmap else None
         if rmap is not None and (stored == key or _ALIASES.get(path) == key) \
                 and (valid is None or valid(rmap)):
@@ -429,9 +456,11 @@ def cached(scene, args, cache_dir, make, valid=None):
                 os.utime(path)  # most recently used
             except OSError:
                 pass
+            _remember(path, rmap)
             rmap.info["cache"] = {"hit": True, "path": path, "key": key, "args": args,
                                   "folder": folder}
             return rmap
+    _LAST.clear()  # not held while another map is made
     check_writable_folder(folder, CACHE_WHAT)  # before the capture renders, not after
     rmap = make()
     if unreadable:
@@ -439,6 +468,8 @@ def cached(scene, args, cache_dir, make, valid=None):
     try:
         os.makedirs(folder, exist_ok=True)
         rmap.save(path, attributes={"starbow/extra/cache_key": key})
+        rmap.info.setdefault("attributes", {})["starbow/extra/cache_key"] = key
+        _remember(path, rmap)
         keep = {os.path.basename(path)}
         # The capture itself may leave traces in the saved state (Blender creates its
         # 'Render Result' image on the first render): file the map under the state after it
