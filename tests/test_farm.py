@@ -65,6 +65,29 @@ def assert_frames(out_dir, reference):
     assert not list(out_dir.glob(".starbow-*")), "temporary files left behind"
 
 
+def test_a_moving_object_renders_on_the_farm_as_at_home(farm_scenes, cluster, tmp_path):
+    # the object's own velocity travels with the .blend: a worker's frame is the local one
+    args = ["--frames", "1-2", "--face-size", "16", "--samples", "1", "--velocity", "0", "0.5",
+            "0", "--exposure", "-4"]
+    frames = {}
+    for where, extra in (("local", []), ("farm", ["--scheduler", cluster.address])):
+        blend = copy_scene(farm_scenes, "moving.blend", tmp_path / where / "scene")
+        out = tmp_path / where / "out"
+        p = starbow("render", blend, "--output", out / "f_####.png", *args, *extra)
+        assert p.returncode == 0, p.stderr + (cluster.log_tail() if extra else "")
+        frames[where] = [pixels(out / f"f_{i:04d}.png") for i in (1, 2)]
+        assert not list(out.glob(".starbow-*")), "temporary files left behind"
+    assert "2 frames sent to" in p.stderr
+    for a, b in zip(frames["local"], frames["farm"]):
+        assert np.abs(a - b).max() <= 1
+    # and the box's own motion shows: the same frames at rest differ
+    rest = tmp_path / "rest"
+    blend = copy_scene(farm_scenes, "anim.blend", rest / "scene")
+    p = starbow("render", blend, "--output", rest / "out" / "f_####.png", *args)
+    assert p.returncode == 0, p.stderr
+    assert np.abs(pixels(rest / "out" / "f_0001.png") - frames["local"][0]).max() > 16
+
+
 def workers_of(stderr):
     """{frame: worker address} from the progress lines ("… (0.3 s on tcp://…)")."""
     out = {}
