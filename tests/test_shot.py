@@ -6,6 +6,7 @@ The planner itself is pure and tested in ``tests/test_shot_plan.py``; here the s
 """
 
 import math
+import shutil
 
 import pytest
 
@@ -169,14 +170,17 @@ def plan_line(stderr):
 
 
 def test_capture_full_reuses_its_map_over_a_velocity_animation(keyed_blend, tmp_path):
-    p = starbow("render", keyed_blend, "--output", tmp_path / "f_####.png", "--frames", "1-3",
+    blend = tmp_path / "scene" / keyed_blend.name  # a cache of its own: other tests' maps of
+    blend.parent.mkdir()  # the shared file would be counted below (random order)
+    shutil.copy2(keyed_blend, blend)
+    p = starbow("render", blend, "--output", tmp_path / "f_####.png", "--frames", "1-3",
                 "--capture", "full", "--samples", "1")
     assert p.returncode == 0, p.stderr
     assert "one full map" in plan_line(p.stderr)
     done = [ln for ln in p.stderr.splitlines() if "→" in ln]
     assert len(done) == 3 and not any("cached map" in ln for ln in done[:1]), done
     assert all("cached map" in ln for ln in done[1:]), done  # one capture for the range
-    maps = list((keyed_blend.parent / "starbow_cache").rglob("frame_*.exr"))
+    maps = list((blend.parent / "starbow_cache").rglob("frame_*.exr"))
     assert len(maps) == 1, maps
 
 
