@@ -61,6 +61,25 @@ def test_stitch_is_seamless_against_the_analytic_field(margin):
     assert err[:2].max() < 3e-3 and err[-2:].max() < 3e-3
 
 
+def test_stitch_reads_each_face_at_its_own_size():
+    """Faces of different sizes (a shot's per-face densities): each is read at its own scale,
+    so the map matches the analytic field everywhere, within each face's bilinear error."""
+    sizes = dict(zip([f.name for f in sphere.CUBE_FACES], (96, 16, 40, 64, 24, 80)))
+    faces = {f.name: smooth_field(sphere.face_directions(f, sizes[f.name], 1)).astype(np.float32)
+             for f in sphere.CUBE_FACES}
+    n = max(sizes.values())
+    m = sphere.stitch_cube_to_equirect(faces, n, 1)
+    assert m.shape == (2 * n, 4 * n, 3)
+    d = sphere.equirect_directions(4 * n, 2 * n)
+    err = np.abs(m - smooth_field(d)).max(axis=-1)
+    axis = np.argmax(np.abs(d), axis=-1)
+    for f in sphere.CUBE_FACES:
+        k = int(np.flatnonzero(f.forward)[0])
+        sel = (axis == k) & (np.sign(d[..., k]) == f.forward[k])
+        # Bilinear error scales as 1/N²: 16-px faces ≈ 36× the 96-px face's.
+        assert err[sel].max() < 3e-3 * (64 / sizes[f.name]) ** 2, f.name
+
+
 def test_stitch_needs_a_margin():
     faces = {f.name: np.zeros((4, 4, 3), np.float32) for f in sphere.CUBE_FACES}
     with pytest.raises(ValueError, match="margin"):

@@ -8,11 +8,13 @@ The planner itself is pure and tested in ``tests/test_shot_plan.py``; here the s
 import math
 import shutil
 
+import numpy as np
 import pytest
 
 import bpy
 import scene_kit
-from starbow.addon.blender import cache, shot
+from starbow.addon.blender import cache, capture, frame, pipeline, shot
+from starbow.addon.core import shot_plan, sphere
 from starbow.addon.core.errors import StarbowError
 from starbow.addon.core.settings import FrameSettings
 from support.run import starbow
@@ -66,16 +68,20 @@ def test_a_still_camera_with_a_keyed_velocity_can_share_one_map():
     assert list(facts.auto_faces) == sorted(facts.auto_faces, reverse=True)
     assert facts.auto_faces[0] > facts.auto_faces[-1]
     full = shot.plan_shot(sc, FRAMES, FrameSettings(capture="full"))
-    assert full.shared_map and full.face_size == max(facts.auto_faces)
+    # one map, each face at the largest need any frame has of it
+    assert len(facts.face_needs) == len(FRAMES)
+    assert full.shared_map and full.face_sizes == shot_plan.range_face_sizes(facts.face_needs)
+    assert full.face_size == max(full.face_sizes) <= max(facts.auto_faces)
     assert sc.frame_current == 1  # the scene is left on its frame
 
 
 def test_a_single_cycles_frame_and_a_few_still_frames_render_direct():
     sc, _, _ = still_scene()
     assert shot.plan_shot(sc, (3,)).method == "direct"
-    # At 64 samples six 128-px faces cost more than four direct frames of 32×24 pixels; at
-    # one sample the direct method's fixed cost per frame makes the one map cheaper.
-    p = shot.plan_shot(sc, FRAMES, FrameSettings(samples=64))
+    # At 512 samples the map's faces (80 px ahead, 64 on the sides, 16 behind: 25 000 pixels)
+    # cost more than four direct frames of 32×24 pixels; at one sample the direct method's
+    # fixed cost per frame makes the one map cheaper.
+    p = shot.plan_shot(sc, FRAMES, FrameSettings(samples=512))
     assert p.method == "direct" and p.engine == "CYCLES", p.reason
     q = shot.plan_shot(sc, FRAMES, FrameSettings(samples=1))
     assert q.shared_map and q.estimates["one map"] < q.estimates["direct"], q.reason
@@ -116,6 +122,48 @@ def test_a_mover_changes_the_cache_key():
     key_b, _ = cache.capture_key(sc, **args)
     assert len({key_rest, key_a, key_b}) == 3
     assert '"movers"' in text
+
+
+def test_a_shared_map_renders_each_face_at_its_own_size(tmp_path):
+    """The plan's per-face sizes reach the capture: each face is rendered at its own size and
+    field of view and read at its own scale, so the map agrees with a map of uniform faces
+    (identical where a face has the same size, close where it is coarser), and its cache key
+    is its own."""
+    sc, cam, _ = still_scene()
+    bpy.ops.mesh.primitive_cube_add(size=2, location=(6, 0, 0))  # a second box on +X
+    side = bpy.context.active_object
+    side.data.materials.append(scene_kit.emission_material("Side 9000K", 9000.0, strength=3.0))
+    plan = shot.plan_shot(sc, FRAMES, FrameSettings(capture="full"))
+    sizes, n = plan.face_sizes, plan.face_size
+    face = {f.name: k for k, f in enumerate(sphere.CUBE_FACES)}
+    assert sizes[face["py"]] == n > sizes[face["px"]] > sizes[face["ny"]]  # ahead, side, behind
+    each = capture.capture_radiance_map(sc, frame=1, face_size=n, face_sizes=sizes, samples=1)
+    same = capture.capture_radiance_map(sc, frame=1, face_size=n, samples=1)
+    assert each.info["face_sizes"] == sizes and same.info["face_sizes"] == (n,) * 6
+    assert each.combined.shape == same.combined.shape == (2 * n, 4 * n, 3)
+    d = sphere.equirect_directions(4 * n, 2 * n)
+    a, b = each.combined[..., :3], same.combined[..., :3]
+    ahead = (d[..., 1] > np.abs(d[..., 0]) + 0.05) & (d[..., 1] > np.abs(d[..., 2]) + 0.05)
+    assert np.allclose(a[ahead], b[ahead], atol=1e-6)  # the same render of the +Y face
+    on_side = (d[..., 0] > np.abs(d[..., 1]) + 0.05) & (d[..., 0] > np.abs(d[..., 2]) + 0.05)
+    box = b[on_side].sum(axis=-1) > 2 * np.median(b[on_side].sum(axis=-1))  # the side box
+    assert 50 < box.sum() and np.abs(a[on_side] - b[on_side]).mean() < \
+        0.2 * np.abs(b[on_side] - np.median(b[on_side], axis=0)).mean()  # (edges: 0.11)
+    args = dict(frame=1, face_size=n, margin=1, engine="CYCLES", samples=1, method="cube",
+                default_temperature=6504.0)
+    assert cache.capture_key(sc, **args)[0] != cache.capture_key(sc, face_sizes=sizes,
+                                                                 **args)[0]
+    assert cache.capture_key(sc, **args)[0] == cache.capture_key(sc, face_sizes=(n,) * 6,
+                                                                 **args)[0]
+    # the shot's frames capture their map by the plan: at its per-face sizes
+    settings = FrameSettings(capture="full", samples=1, cache_dir=str(tmp_path))
+    ctx = frame.frame_context(sc, 1, settings, plan)
+    rmap, _ = pipeline.capture_map(ctx, settings)
+    assert rmap.info["face_sizes"] == sizes and rmap.face_size == n
+    with pytest.raises(ValueError, match="largest of face_sizes"):
+        capture.capture_radiance_map(sc, frame=1, face_size=n + 8, face_sizes=sizes)
+    with pytest.raises(ValueError, match="six integers"):
+        capture.capture_radiance_map(sc, frame=1, face_size=n, face_sizes=sizes[:5])
 
 
 def test_eevee_keeps_a_map_shared_over_a_still_camera():

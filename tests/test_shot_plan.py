@@ -167,3 +167,90 @@ def test_auto_face_size_follows_the_doppler_factor():
     assert sp.auto_face_size(cam, (0, -0.9, 0)) == 512  # D > 1: capped
     eq = CameraModel(1024, 512, projection="EQUIRECT", rotation=rot)
     assert sp.auto_face_size(eq, (0, 0.9, 0)) == 256
+
+
+ALONG_Y = np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0.0]])  # a camera looking along +Y
+FACE = {f.name: k for k, f in enumerate(sp.sphere.CUBE_FACES)}
+
+
+def test_face_needs_follow_the_doppler_factor_where_each_face_is_read():
+    """Each face's need is the rest density times min(1, D) at the finest pixel the view sends
+    there (D = γ(1 − β·d)), checked against a dense reckoning of every pixel."""
+    cam = CameraModel(256, 144, lens=50.0, rotation=ALONG_Y)
+    n_rest = 256 * 90 / np.degrees(2 * np.arctan(18 / 50))
+    rest = sp.face_needs(cam, (0, 0, 0))
+    assert rest[FACE["py"]] == int(np.ceil(n_rest)) == 582
+    assert sum(rest) == 582  # the view lies inside the +Y face
+    for beta in ((0, 0.9, 0), (0.6, 0.3, 0.2), (0, -0.9, 0), (0.0, 0.0, 0.99)):
+        got = sp.face_needs(cam, beta)
+        d_obs = cam.world_directions().reshape(-1, 3)
+        d_rest, dop = sp.optics.observer_to_rest(d_obs, beta)
+        axis = np.argmax(np.abs(d_rest), axis=-1)
+        for name, k in FACE.items():
+            f = sp.sphere.CUBE_FACES[k]
+            j = int(np.flatnonzero(f.forward)[0])
+            sel = (axis == j) & (np.sign(d_rest[:, j]) == f.forward[j])
+            if not sel.any():
+                assert got[k] == 0 or got[k] <= n_rest, (beta, name)
+                continue
+            want = n_rest * min(1.0, dop[sel].max())
+            # the subsample may miss the finest pixel by a sample's spacing, never more
+            assert 0.97 * want <= got[k] <= max(1.03 * want, want + 2), (beta, name, got[k], want)
+    # forward at β = 0.9: five faces, the back one unread; each coarser than at rest
+    fwd = sp.face_needs(cam, (0, 0.9, 0))
+    assert fwd[FACE["ny"]] == 0 and all(0 < fwd[k] < 582 for k in range(6) if k != FACE["ny"])
+    # looking backward (D > 1) the need is capped at the rest density, as auto_face_size's
+    assert sp.face_needs(cam, (0, -0.9, 0))[FACE["py"]] <= 583
+
+
+def test_a_face_that_only_pokes_into_the_view_still_gets_its_density():
+    """A cube corner just inside the view's top edge, between two sampled pixel columns: the
+    +Z face reaches into the view as a triangle a few pixels wide, which no sampled pixel
+    reads.  It must still be rendered at the view's density, not as an unseen face."""
+    w, h, lens = 960, 540, 35.0
+    half_v = np.degrees(np.arctan(18 * h / w / lens))
+    el = np.radians(np.degrees(np.arcsin(1 / np.sqrt(3))) - half_v + 0.1)
+    az = np.radians(45)  # the view's centre column is under the corner (1, 1, 1)
+    f = np.array([np.cos(el) * np.sin(az), np.cos(el) * np.cos(az), np.sin(el)])
+    u = np.array([-np.sin(el) * np.sin(az), -np.sin(el) * np.cos(az), np.cos(el)])
+    cam = CameraModel(w, h, lens=lens, rotation=np.stack([np.cross(f, u), u, -f], axis=1))
+    d = cam.world_directions()
+    reads_pz = (d[..., 2] >= np.abs(d[..., 0])) & (d[..., 2] >= np.abs(d[..., 1]))
+    cols = np.flatnonzero(reads_pz.any(axis=0))
+    assert 0 < reads_pz.sum() < 10 and len(cols) < w / sp.NEED_SAMPLES  # between two samples
+    got = sp.face_needs(cam, (0, 0, 0))
+    assert got[FACE["pz"]] == got[FACE["px"]] == got[FACE["py"]] > 0
+
+
+def test_range_face_sizes_take_each_faces_largest_need():
+    needs = [(0, 0, 582, 0, 0, 0), (224, 224, 171, 0, 183, 183), (10, 0, 0, 0, 3000, 0)]
+    got = sp.range_face_sizes(needs)
+    assert got == (224, 224, 584, sp.UNSEEN_FACE, sp.AUTO_FACE_MAX, 184)
+    assert all(g % sp.FACE_STEP == 0 for g in got)
+    assert sp.range_face_sizes([(1, 0, 0, 0, 0, 0)])[0] == sp.AUTO_FACE_MIN
+
+
+def test_a_shared_map_has_each_face_at_the_density_the_frames_need():
+    """Eevee, a camera at rest, β keyed 0 → 0.9: one map whose +Y face has frame 1's density
+    and whose other faces have only what frame 4 needs: fewer pixels than six faces at the
+    range's one face size, and the plan says so."""
+    cam = CameraModel(256, 144, lens=50.0, rotation=ALONG_Y)
+    betas = [(0, b, 0) for b in (0.0, 0.3, 0.6, 0.9)]
+    needs = tuple(sp.face_needs(cam, b) for b in betas)
+    auto = tuple(sp.auto_face_size(cam, b) for b in betas)
+    p = sp.plan_shot(facts(4, engine=sp.EEVEE, samples=4, auto_faces=auto, face_needs=needs))
+    assert p.shared_map and p.face_sizes == sp.range_face_sizes(needs)
+    assert p.face_size == max(p.face_sizes) == 584 and p.face_sizes[FACE["py"]] == 584
+    assert p.face_sizes[FACE["ny"]] == sp.UNSEEN_FACE
+    assert "as the frames need them" in p.describe()
+    uniform = sp.plan_shot(facts(4, engine=sp.EEVEE, samples=4, auto_faces=auto))
+    assert uniform.face_sizes is None and uniform.face_size == 1024
+    assert sum((f + 2) ** 2 for f in p.face_sizes) < 0.1 * 6 * (1024 + 2) ** 2
+    assert p.estimates["one map"] < uniform.estimates["one map"]
+    # an asked face size, a map that is the point, or frames that share no map: one size
+    for kw in (dict(face_size=256), dict(purpose="map"), dict(camera_still=False)):
+        q = sp.plan_shot(facts(4, engine=sp.EEVEE, samples=4, auto_faces=auto,
+                               face_needs=needs, **kw))
+        assert q.face_sizes is None, kw
+    with pytest.raises(ValueError, match="face needs per frame"):
+        sp.plan_shot(facts(4, engine=sp.EEVEE, auto_faces=auto, face_needs=needs[:2]))

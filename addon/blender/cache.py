@@ -262,7 +262,7 @@ def _moves(ob):
 
 def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
                 default_temperature, view_layer=None, state=None, extra=None,
-                beta=(0.0, 0.0, 0.0)):
+                beta=(0.0, 0.0, 0.0), face_sizes=None):
     """The cache key (hex SHA-256) of a capture, and the JSON it hashes.
 
     It covers the scene state (:func:`scene_state_fingerprint`), the files the scene reads, the
@@ -271,10 +271,12 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
     version, and ``extra`` (JSON-able: whatever else a capture depends on, e.g. the adaptive
     capture's plan); with moving objects (:func:`.moving.moving_objects`) also every one's
     name and β and the pixel angle their refinement follows (``beta``: the observer's
-    velocity, which sets it).  ``(None, None)`` when the state cannot be fingerprinted.
+    velocity, which sets it), and each face's size where the faces differ (``face_sizes``).
+    ``(None, None)`` when the state cannot be fingerprinted.
     """
     engine = capture.check_arguments(scene, face_size, margin, engine, method,
                                      default_temperature, samples)
+    sizes = capture.check_face_sizes(face_size, face_sizes, method)
     vl = scene_state.pick_view_layer(scene, view_layer)
     old_frame, old_sub = scene.frame_current, scene.frame_subframe
     try:
@@ -315,6 +317,8 @@ def capture_key(scene, *, frame, face_size, margin, engine, samples, method,
         desc["movers"] = [[m.name, [round(b, 9) for b in m.beta]] for m in movers]
         angle = view_pixel_angle(camera_bridge.camera_model(scene, scene.camera), beta)
         desc["motion_pixel_angle"] = float(f"{angle:.6g}")
+    if sizes is not None and len(set(sizes)) > 1:  # (one size: the key of face_size alone)
+        desc["face_sizes"] = list(sizes)
     if extra is not None:
         desc["extra"] = extra
     text = json.dumps(desc, sort_keys=True)
@@ -366,7 +370,7 @@ _ALIASES = {}
 
 def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
                    method="cube", default_temperature=DEFAULT_TEMPERATURE, view_layer=None,
-                   cache_dir=None, progress=None, beta=(0.0, 0.0, 0.0)):
+                   cache_dir=None, progress=None, beta=(0.0, 0.0, 0.0), face_sizes=None):
     """:func:`.capture.capture_radiance_map`, reusing a map cached on disk when nothing changed.
 
     Maps are kept per frame in ``cache_dir`` (default :func:`cache_dir_for`), one file per
@@ -385,7 +389,8 @@ def cached_capture(scene, *, frame=None, face_size, margin=1, engine=None, sampl
     frame = int(scene.frame_current if frame is None else frame)
     args = dict(frame=frame, face_size=face_size, margin=margin, engine=engine,
                 samples=samples, method=method, default_temperature=default_temperature,
-                view_layer=view_layer, beta=tuple(float(b) for b in beta))
+                view_layer=view_layer, beta=tuple(float(b) for b in beta),
+                face_sizes=None if face_sizes is None else tuple(face_sizes))
     return cached(scene, args, cache_dir,
                   lambda: capture.capture_radiance_map(scene, progress=progress, **args))
 

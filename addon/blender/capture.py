@@ -65,6 +65,7 @@ __all__ = [
     "capture_steps",
     "CaptureSession",
     "check_arguments",
+    "check_face_sizes",
     "effective_samples",
     "observer_position",
     "render_still",
@@ -130,6 +131,34 @@ def check_arguments(scene, face_size, margin, engine, method, default_temperatur
     return engine
 
 
+def check_face_sizes(face_size, face_sizes, method):
+    """Check a capture's per-face sizes (None: every face at ``face_size``); returns them as
+    a tuple of six ints, or None.
+
+    Raises
+    ------
+    ValueError
+        Not six integers ≥ 2 whose largest is ``face_size``, or not a cube capture.
+    """
+    if face_sizes is None:
+        return None
+    try:
+        sizes = tuple(int(f) for f in face_sizes)
+        ok = len(sizes) == len(sphere.CUBE_FACES) and all(
+            f == g and f >= 2 for f, g in zip(sizes, face_sizes))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ValueError(f"face_sizes must be six integers >= 2 (one per cube face), got "
+                         f"{face_sizes!r}")
+    if method != "cube":
+        raise ValueError("per-face sizes need the cube capture (method='cube')")
+    if max(sizes) != face_size:
+        raise ValueError(f"face_size must be the largest of face_sizes ({max(sizes)}), got "
+                         f"{face_size}")
+    return sizes
+
+
 def effective_samples(scene, engine, samples):
     """The samples a capture renders with: ``samples``, else the scene's for ``engine``."""
     if samples is not None:
@@ -175,7 +204,8 @@ def read_passes(path, vl, names):
 
 def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None, samples=None,
                          method="cube", default_temperature=DEFAULT_TEMPERATURE,
-                         view_layer=None, progress=None, beta=(0.0, 0.0, 0.0)):
+                         view_layer=None, progress=None, beta=(0.0, 0.0, 0.0),
+                         face_sizes=None):
     """Render the radiance map seen from the scene camera's position at ``frame``.
 
     Parameters
@@ -202,11 +232,15 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     beta : sequence of float
         The observer's velocity the map is for; it only sets how finely moving objects are
         refined (:func:`.moving.view_pixel_angle`).
+    face_sizes : sequence of int, optional
+        Each cube face's own size, in :data:`..core.sphere.CUBE_FACES` order (a shot's map at
+        the density its frames need on each face, :func:`..core.shot_plan.range_face_sizes`);
+        ``face_size`` must be their largest, the map's.  Default: every face ``face_size``.
 
     Returns
     -------
     RadianceMap
-        ``info`` holds ``'timings'`` (seconds: setup, render, read, stitch, split, total),
+        ``info`` holds ``'face_sizes'`` (each face's size), ``'timings'`` (seconds: setup, render, read, stitch, split, total),
         ``'warnings'``, ``'plan'`` (the :class:`.BasisPlan`) and ``'samples'``.
 
     Raises
@@ -218,11 +252,13 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     """
     engine = check_arguments(scene, face_size, margin, engine, method, default_temperature,
                               samples)
+    sizes = check_face_sizes(face_size, face_sizes, method)
     vl = scene_state.pick_view_layer(scene, view_layer)
     t_start = time.perf_counter()
     frame = int(scene.frame_current if frame is None else frame)
     n = int(face_size)
     m = int(margin) if method == "cube" else 0
+    sizes = sizes or (n,) * len(sphere.CUBE_FACES)
 
     def configure(session):
         cam_data = session.cam_data
@@ -243,7 +279,14 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
         if method == "cube":
             faces = {}
             for k, face in enumerate(sphere.CUBE_FACES):
+                nf = sizes[k]
+                if nf != n:  # this face at its own density (the 90° face and its margins)
+                    session.set_resolution(nf + 2 * m, nf + 2 * m)
+                    session.cam_data.angle = 2.0 * math.atan((nf + 2 * m) / nf)
                 faces[face.name] = session.render_view(face.rotation_matrix(), face.name)
+                if nf != n:
+                    session.set_resolution(n + 2 * m, n + 2 * m)
+                    session.cam_data.angle = 2.0 * math.atan((n + 2 * m) / n)
                 if progress is not None:
                     progress((k + 1) / 6.0, f"capture {k + 1}/6 cube faces")
             t0 = time.perf_counter()
@@ -265,6 +308,7 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
                        face_size=n, frame=frame, engine=engine, method=method,
                        residual=residual,
                        info=dict(timings=timings, warnings=session.warnings, plan=session.plan,
+                                 face_sizes=sizes if method == "cube" else None,
                                  samples=effective_samples(scene, engine, samples),
                                  margin=m))
 

@@ -55,16 +55,17 @@ def bake_frame(scene, frame, settings=FrameSettings(), progress=None, beta=None,
 
 
 def _capture_full(scene, frame_number, face_size, engine, samples, default_t, settings,
-                  progress, beta):
+                  progress, beta, face_sizes=None):
     """The full map of ``frame_number`` from the cache, else captured (``beta``: the
-    observer's velocity, which sets the moving objects' refinement, :func:`.cache.capture_key`)."""
+    observer's velocity, which sets the moving objects' refinement, :func:`.cache.capture_key`;
+    ``face_sizes``: each face's own, a shot's plan's)."""
     try:
         with quiet_blender():
             rmap = cache.cached_capture(
                 scene, frame=frame_number, face_size=int(face_size), engine=engine,
                 samples=samples, method=settings.capture_method,
                 default_temperature=default_t, cache_dir=settings.cache_dir,
-                progress=progress, beta=beta)
+                progress=progress, beta=beta, face_sizes=face_sizes)
     except ValueError as e:
         raise StarbowError(str(e)) from None
     except RuntimeError as e:
@@ -145,9 +146,11 @@ def capture_map(ctx, settings, progress=None):
         plan = shot.plan_shot(ctx.scene, [ctx.frame], replace(settings, method="cubemap"))
     if plan.capture != "adaptive":
         n = plan.face_size or frame.auto_face_size(ctx.camera, ctx.velocity.beta)
+        # A shared map at each face's density (cube capture only: a panorama has no faces).
+        each = plan.face_sizes if settings.capture_method == "cube" else None
         return _capture_full(ctx.scene, ctx.frame, n, ctx.engine, ctx.samples,
                              ctx.default_temperature, settings, progress,
-                             ctx.velocity.beta), {}
+                             ctx.velocity.beta, each), {}
     plan_a, faces = adaptive.plan_frame(ctx, ctx.engine)
     if faces is None:
         return adaptive.capture_frame(ctx, settings, plan_a, progress)

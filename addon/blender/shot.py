@@ -11,7 +11,8 @@ farm job, one frame).  :func:`plan_shot` evaluates what the pure planner
   (:func:`.cache.scene_is_static`: then the cache key leaves the frame out), the camera's
   world position is the same at every frame, and no object moves
   (:func:`.moving.moving_objects` at each frame);
-* the output's size and each frame's automatic face size (from the frame's camera and β).
+* the output's size, each frame's automatic face size and what each cube face needs (from
+  the frame's camera and β: a shared map has each face at the density the frames need).
 
 The scene is left on the frame it was on.  The command line, the farm (once, before
 submitting), the render operators, Set Up Relativistic Compositor and Bake call it;
@@ -70,7 +71,7 @@ def shot_facts(scene, frames, settings=FrameSettings(), purpose="render"):
     _, samples = capture_defaults(cam, settings)
     vl = scene_state.pick_view_layer(scene)
     old = (scene.frame_current, scene.frame_subframe)
-    positions, auto_faces, movers = set(), [], False
+    positions, auto_faces, needs, movers = set(), [], [], False
     width = height = None
     try:
         for f in frames:
@@ -81,6 +82,7 @@ def shot_facts(scene, frames, settings=FrameSettings(), purpose="render"):
                                 for x in cam.matrix_world.translation))
             beta = resolve_velocity(scene, cam, settings, f).beta
             auto_faces.append(shot_plan.auto_face_size(model, beta))
+            needs.append(shot_plan.face_needs(model, beta))
             found, _ = moving.moving_objects(scene, vl, f)  # warnings: the capture's
             movers = movers or bool(found)
     finally:
@@ -91,7 +93,7 @@ def shot_facts(scene, frames, settings=FrameSettings(), purpose="render"):
         method=method if purpose == "render" else "cubemap", capture=capture_asked,
         face_size=face, static=cache.scene_is_static(scene),
         camera_still=len(positions) == 1, movers=movers, auto_faces=tuple(auto_faces),
-        purpose=purpose)
+        face_needs=tuple(needs), purpose=purpose)
 
 
 def plan_shot(scene, frames, settings=FrameSettings(), purpose="render"):

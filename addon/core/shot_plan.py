@@ -42,18 +42,30 @@ Examples
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
-from . import optics
+import numpy as np
+
+from . import optics, sphere
 
 __all__ = ["ShotFacts", "ShotPlan", "CostModel", "COSTS", "plan_shot", "auto_face_size",
-           "range_face_size", "AUTO_FACE_MIN", "AUTO_FACE_MAX", "WARN_RATIO", "CYCLES",
-           "EEVEE"]
+           "range_face_size", "face_needs", "range_face_sizes", "AUTO_FACE_MIN",
+           "AUTO_FACE_MAX", "UNSEEN_FACE", "FACE_STEP", "NEED_SAMPLES", "WARN_RATIO", "CYCLES", "EEVEE"]
 
 CYCLES, EEVEE = "CYCLES", "BLENDER_EEVEE"
 
 #: Bounds of the automatic face size.
 AUTO_FACE_MIN, AUTO_FACE_MAX = 64, 2048
+
+#: The size of a cube face no frame of a shot looks at (rendered all the same, small: the map
+#: has no hole).
+UNSEEN_FACE = 16
+
+#: A shared map's per-face sizes are rounded up to a multiple of this many pixels.
+FACE_STEP = 8
+
+#: Output pixels per axis :func:`face_needs` looks at (at most; every pixel of smaller views).
+NEED_SAMPLES = 96
 
 #: A full capture costing more than this many renders of the view per frame it serves is named
 #: in a warning with its cost.
@@ -81,18 +93,107 @@ def auto_face_size(camera, beta):
     -------
     int
     """
-    if camera.projection == "EQUIRECT":
-        n_rest = camera.width / 4.0
-        d_centre = 1.0
-    else:
-        sx, _, ox, _ = camera.plane_params()
-        half = max(abs(ox), abs(camera.width * sx + ox))
-        fov_x = 2.0 * math.atan(half)
-        n_rest = camera.width * (math.pi / 2) / fov_x
-        d_centre = float(optics.doppler_factor(camera.view_direction, beta))
+    n_rest = _rest_density(camera)
+    d_centre = 1.0 if camera.projection == "EQUIRECT" else \
+        float(optics.doppler_factor(camera.view_direction, beta))
     # A power of two: at most 2× the texels needed, and nearby velocities share one map.
     n = 2 ** math.ceil(math.log2(max(1.0, n_rest * min(1.0, d_centre))))
     return int(min(AUTO_FACE_MAX, max(AUTO_FACE_MIN, n)))
+
+
+def _rest_density(camera):
+    """Texels per 90° that match the output's pixels at rest (:func:`auto_face_size`)."""
+    if camera.projection == "EQUIRECT":
+        return camera.width / 4.0
+    sx, _, ox, _ = camera.plane_params()
+    half = max(abs(ox), abs(camera.width * sx + ox))
+    return camera.width * (math.pi / 2) / (2.0 * math.atan(half))
+
+
+def face_needs(camera, beta):
+    r"""Each cube face's size that matches the output's pixels where this view reads it.
+
+    :func:`auto_face_size` sizes all six faces for the view's centre.  A view reads only some
+    faces, and each at its own density: an output pixel looking along :math:`d_{obs}` spans
+    :math:`1/D(d_{obs})` times its angle in the rest frame (the aberration map's local scale
+    factor, :math:`D = \gamma(1 - eta\cdot d_{obs})`, Weiskopf [1]_ eq. (2);
+    docs/how-it-works.md, "What `auto` chooses").  A face's need is the rest density
+    ``N₀`` (:func:`auto_face_size`'s, texels per 90° at rest) times ``min(1, D)`` at the
+    finest pixel the view sends into that face, as :func:`auto_face_size` does at the centre;
+    0 for a face no pixel reads.  Pixels on a regular subsample of the view
+    (the same view at most :data:`NEED_SAMPLES` pixels across) are counted for every face
+    within 1.5 sample spacings of them, so a face that only a sliver of the view reaches
+    still gets its density.
+
+    Parameters
+    ----------
+    camera : CameraModel
+    beta : sequence of float
+        The frame's world-frame β.
+
+    Returns
+    -------
+    tuple of int
+        One need per face of :data:`.sphere.CUBE_FACES` (in its order), unrounded.
+
+    References
+    ----------
+    .. [1] D. Weiskopf, "Fast Visualization of Special Relativistic Effects on Geometry and
+       Illumination", Data Visualization 2000 (Proc. VisSym).
+
+    Examples
+    --------
+    A 50 mm view along +Y at rest reads only the +Y face, at :func:`auto_face_size`'s density
+    before its power-of-two rounding; at β = 0.9 along the view it reads five faces, all
+    coarsely: D = 0.23 at the centre, 0.39 in the corners, which reach
+    about 80° off the motion in the rest frame, on the side faces.
+
+    >>> from starbow.addon.core.camera import CameraModel
+    >>> cam = CameraModel(width=256, height=144, lens=50.0, rotation=np.array(
+    ...     [[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]))
+    >>> face_needs(cam, (0, 0, 0))
+    (0, 0, 582, 0, 0, 0)
+    >>> face_needs(cam, (0, 0.9, 0))
+    (223, 223, 170, 0, 182, 182)
+    """
+    n_rest = _rest_density(camera)
+    k = min(1.0, NEED_SAMPLES / max(camera.width, camera.height))
+    small = replace(camera, width=max(2, round(camera.width * k)),
+                    height=max(2, round(camera.height * k)))
+    d_obs = small.world_directions()
+    d_rest, dop = optics.observer_to_rest(d_obs, beta)
+    # One sample spacing, in direction components: every face within it of a sample counts it.
+    steps = [np.linalg.norm(np.diff(d_rest, axis=a), axis=-1).max(initial=0.0) for a in (0, 1)]
+    slack = 1.5 * max(steps)
+    need = (n_rest * np.minimum(1.0, dop)).ravel()
+    d_rest = d_rest.reshape(-1, 3)
+    top = np.abs(d_rest).max(axis=-1)
+    out = []
+    for face in sphere.CUBE_FACES:
+        along = d_rest @ np.asarray(face.forward, float)
+        near = along >= top - slack
+        out.append(int(math.ceil(need[near].max() - 1e-9)) if near.any() else 0)
+    return tuple(out)
+
+
+def range_face_sizes(needs):
+    """The per-face sizes of one map serving every frame: each face at the largest need any
+    frame has of it (:func:`face_needs`), rounded up to :data:`FACE_STEP` and kept in
+    [:data:`AUTO_FACE_MIN`, :data:`AUTO_FACE_MAX`]; a face no frame reads at
+    :data:`UNSEEN_FACE`.
+
+    >>> range_face_sizes([(0, 0, 582, 0, 0, 0), (223, 223, 170, 0, 182, 182)])
+    (224, 224, 584, 16, 184, 184)
+    """
+    top = np.max(np.asarray(needs, dtype=float).reshape(-1, len(sphere.CUBE_FACES)), axis=0)
+    out = []
+    for n in top:
+        if n <= 0:
+            out.append(UNSEEN_FACE)
+        else:
+            n = FACE_STEP * math.ceil(n / FACE_STEP)
+            out.append(int(min(AUTO_FACE_MAX, max(AUTO_FACE_MIN, n))))
+    return tuple(out)
 
 
 def range_face_size(auto_faces):
@@ -139,9 +240,12 @@ class CostModel:
                 + pixels * samples * self.eevee_pixel_sample
         return calls * self.call + pixels * samples * self.pixel_sample
 
-    def full_capture(self, engine, face, samples):
-        """Six cube faces of ``face`` pixels (one-pixel margins) and their map."""
-        return self.render(engine, 6 * (face + 2) ** 2, samples, calls=6) \
+    def full_capture(self, engine, face, samples, faces=None):
+        """Six cube faces of ``face`` pixels (one-pixel margins) and their map; ``faces``:
+        each face's own size instead (the map's is their largest)."""
+        faces = tuple(faces) if faces else (face,) * 6
+        face = max(faces)
+        return self.render(engine, sum((f + 2) ** 2 for f in faces), samples, calls=6) \
             + 8 * face * face * self.map_texel
 
     def map_frame(self, width, height, face):
@@ -192,6 +296,9 @@ class ShotFacts:
         Some object moves (a Starbow velocity): no map serves another frame or position.
     auto_faces : tuple of int
         Each frame's automatic face size (:func:`auto_face_size`), in ``frames`` order.
+    face_needs : tuple of tuple of int
+        Each frame's per-face needs (:func:`face_needs`), in ``frames`` order; empty where
+        not known (then a shared map has one face size).
     purpose : {'render', 'map'}
         ``'map'``: a radiance map is the point (Set Up, Bake, Live), whatever the method.
     """
@@ -208,6 +315,7 @@ class ShotFacts:
     camera_still: bool = True
     movers: bool = False
     auto_faces: tuple = ()
+    face_needs: tuple = ()
     purpose: str = "render"
 
     @property
@@ -242,7 +350,12 @@ class ShotPlan:
         None with the direct method.
     face_size : int or None
         A full capture's faces: the one size of every frame's map, or None for each frame's
-        own automatic size (:func:`auto_face_size`).
+        own automatic size (:func:`auto_face_size`).  With ``face_sizes`` the largest of them
+        (the map's size).
+    face_sizes : tuple of int or None
+        A shared map's faces, each at the density the frames need there
+        (:func:`range_face_sizes`, in :data:`.sphere.CUBE_FACES` order); None: all at
+        ``face_size``.
     shared_map : bool
         One map serves every frame (captured by the first, re-composited by the others).
     frames : tuple of int
@@ -263,6 +376,7 @@ class ShotPlan:
     reason: str
     warnings: tuple = ()
     estimates: dict = field(default_factory=dict, compare=False)
+    face_sizes: tuple | None = None
 
     def describe(self):
         """The progress line's text: what the frames do and why.
@@ -274,6 +388,9 @@ class ShotPlan:
             what = "direct method"
         elif self.capture == "adaptive":
             what = "adaptive capture per frame"
+        elif self.shared_map and self.face_sizes:
+            what = (f"one full map, faces of {min(self.face_sizes)}–{max(self.face_sizes)} px "
+                    f"as the frames need them, for every frame")
         elif self.shared_map:
             what = f"one full map, {self.face_size}-px faces, for every frame"
         elif self.face_size:
@@ -291,21 +408,24 @@ def _engine_name(engine):
     return "Cycles" if engine == CYCLES else "Eevee"
 
 
-def _cost_warning(facts, face, frames_served, costs):
-    """A warning when a full capture at ``face`` costs many renders of the view per frame,
-    because of its face size: its pixels too, not only its six render calls, are many times
-    the view's (small faces for a small view cost six calls, not a dear face size)."""
+def _cost_warning(facts, face, frames_served, costs, faces=None):
+    """A warning when a full capture at ``face`` (``faces``: each face's) costs many renders
+    of the view per frame, because of its face size: its pixels too, not only its six render
+    calls, are many times the view's (small faces for a small view cost six calls, not a dear
+    face size)."""
     view = costs.render(facts.engine, facts.width * facts.height, facts.samples)
-    capture = costs.full_capture(facts.engine, face, facts.samples)
+    capture = costs.full_capture(facts.engine, face, facts.samples, faces)
     ratio = capture / (frames_served * view)
     if ratio < WARN_RATIO:
         return None
-    if 6 * (face + 2) ** 2 < WARN_RATIO * frames_served * facts.width * facts.height:
+    pixels = sum((f + 2) ** 2 for f in (faces or (face,) * 6))
+    if pixels < WARN_RATIO * frames_served * facts.width * facts.height:
         return None
     cheaper = ("--method direct costs about one render per frame" if facts.engine == CYCLES
                else "a smaller --face-size costs less")
     per = "per frame" if frames_served == 1 else f"per frame of the {frames_served} it serves"
-    return (f"{face}-px cube faces: {6 * (face + 2) ** 2 / 1e6:.1f} Mpx per map, ≈ {ratio:.0f}× "
+    size = f"{face}-px cube faces" if not faces else f"cube faces of up to {face} px"
+    return (f"{size}: {pixels / 1e6:.1f} Mpx per map, ≈ {ratio:.0f}× "
             f"a render of the {facts.width}×{facts.height} view {per}: {cheaper}")
 
 
@@ -338,12 +458,20 @@ def plan_shot(facts, costs=COSTS):
     one = facts.one_map
     why_not = facts.why_not_one_map()
     shared_face = int(facts.face_size or range_face_size(faces))
+    # A shared map at the density each face needs (not when a face size is asked, nor for a
+    # map that is the point: that one serves velocities not known now).
+    shared_faces = None
+    if one and not facts.face_size and facts.face_needs and facts.purpose == "render":
+        if len(facts.face_needs) != n:
+            raise ValueError("give one set of face needs per frame")
+        shared_faces = range_face_sizes(facts.face_needs)
+        shared_face = max(shared_faces)
     per_frame_faces = [int(facts.face_size or f) for f in faces]
     est = {}
     if engine == CYCLES:
         est["direct"] = n * costs.direct(w, h, spp)
     if one:
-        est["one map"] = costs.full_capture(engine, shared_face, spp) \
+        est["one map"] = costs.full_capture(engine, shared_face, spp, shared_faces) \
             + n * costs.map_frame(w, h, shared_face)
     est["full per frame"] = sum(costs.full_capture(engine, f, spp) + costs.map_frame(w, h, f)
                                 for f in per_frame_faces)
@@ -351,11 +479,13 @@ def plan_shot(facts, costs=COSTS):
 
     def plan(method, capture, reason, face=None, shared=False):
         warnings = ()
+        each = shared_faces if shared else None
         if capture == "full":
             sizes = [face] if face else sorted(set(per_frame_faces), reverse=True)
-            line = _cost_warning(facts, sizes[0], n if shared else 1, costs)
+            line = _cost_warning(facts, sizes[0], n if shared else 1, costs, each)
             warnings = (line,) if line else ()
-        return ShotPlan(engine, method, capture, face, shared, frames, reason, warnings, est)
+        return ShotPlan(engine, method, capture, face, shared, frames, reason, warnings, est,
+                        each)
 
     def full(reason):
         if one:

@@ -170,11 +170,15 @@ def stitch_cube_to_equirect(faces, size, margin, width=None, height=None, direct
     Parameters
     ----------
     faces : dict[str, numpy.ndarray]
-        Face name (see :data:`CUBE_FACES`) → image ``(N+2m, N+2m, C)``, top row first.
+        Face name (see :data:`CUBE_FACES`) → image ``(N_f+2m, N_f+2m, C)``, top row first.
+        The faces may differ in size (``N_f``: each face at the density a shot needs there,
+        :func:`.shot_plan.face_needs`); each is read at its own.
     size, margin : int
-        Inner face size ``N`` and margin ``m`` the faces were rendered with.
+        The map's face size ``N`` (the largest ``N_f``) and the margin ``m`` every face was
+        rendered with.
     width, height : int, optional
-        Map size; default ``4N × 2N`` (the equator keeps the faces' angular resolution).
+        Map size; default ``4N × 2N`` (the equator keeps the finest face's angular
+        resolution).
     directions : numpy.ndarray, optional
         Sample these world directions ``(..., 3)`` instead of a full map's pixel centres.
 
@@ -203,7 +207,6 @@ def stitch_cube_to_equirect(faces, size, margin, width=None, height=None, direct
         return out
     d = np.asarray(directions, dtype=np.float64)
     out = np.zeros(d.shape[:-1] + (first.shape[-1],), dtype=np.float32)
-    n = size + 2 * margin
     axis = np.argmax(np.abs(d), axis=-1)
     for face in CUBE_FACES:
         f = np.asarray(face.forward, float)
@@ -216,8 +219,10 @@ def stitch_cube_to_equirect(faces, size, margin, width=None, height=None, direct
         r = np.cross(f, face.up)
         x = (ds @ r) / depth  # tangent coordinates in [-1, 1]
         y = (ds @ np.asarray(face.up, float)) / depth
-        scale = size / 2.0
+        img = np.asarray(faces[face.name], np.float32)
+        n = img.shape[0]  # this face's render: its inner size + 2 margins
+        scale = (n - 2 * margin) / 2.0
         px = x * scale + n / 2.0
         py = -y * scale + n / 2.0
-        out[sel] = bilinear(np.asarray(faces[face.name], np.float32), px, py, wrap_x=False)
+        out[sel] = bilinear(img, px, py, wrap_x=False)
     return out
