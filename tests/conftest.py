@@ -83,6 +83,22 @@ def blender():
 
 
 @pytest.fixture(scope="module")
+def starbow_registered(bpy):
+    """Starbow's classes and property groups registered (``obj.starbow`` exists) while a
+    module's tests run, and unregistered after them if this fixture registered them (other
+    modules register the property groups themselves).  A module opts in with
+    ``pytestmark = pytest.mark.usefixtures("starbow_registered")``."""
+    from starbow.addon import registration  # Blender's layer: imported only once bpy is
+
+    fresh = not hasattr(bpy.types.Object, "starbow")
+    if fresh:
+        registration.register()
+    yield
+    if fresh:
+        registration.unregister()
+
+
+@pytest.fixture(scope="module")
 def scenes(tmp_path_factory):
     """The small test scenes of ``tests/helpers/make_scenes.py`` (``sky.blend``, ``nocam``,
     ``ortho``, ``workbench``), built once per module in a folder of its own."""

@@ -26,18 +26,8 @@ from support.moving_scenes import (DIST, H, LENS, R, SENSOR, T, W,  # noqa: E402
                                    camera_rotation_matrix, render, sphere_scene)
 from support.run import eevee_job, jobs_main  # noqa: E402
 
-@pytest.fixture(scope="module", autouse=True)
-def starbow_registered():
-    """``obj.starbow`` exists while these tests run (and not after: other modules register
-    the property group themselves)."""
-    from starbow.addon import registration
-
-    fresh = not hasattr(bpy.types.Object, "starbow")
-    if fresh:
-        registration.register()
-    yield
-    if fresh:
-        registration.unregister()
+#: ``obj.starbow`` exists while these tests run (and not after): ``tests/conftest.py``.
+pytestmark = pytest.mark.usefixtures("starbow_registered")
 
 
 def reference(cam, centre, beta_e, beta_obs, contraction=True, delay=True):

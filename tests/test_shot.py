@@ -20,17 +20,8 @@ from support.run import starbow
 FRAMES = (1, 2, 3, 4)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def starbow_registered():
-    """``obj.starbow`` exists while these tests run (and not after)."""
-    from starbow.addon import registration
-
-    fresh = not hasattr(bpy.types.Object, "starbow")
-    if fresh:
-        registration.register()
-    yield
-    if fresh:
-        registration.unregister()
+#: ``obj.starbow`` exists while these tests run (and not after): ``tests/conftest.py``.
+pytestmark = pytest.mark.usefixtures("starbow_registered")
 
 
 def still_scene(engine="CYCLES", frames=FRAMES):
