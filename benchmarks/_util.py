@@ -1,7 +1,14 @@
 """Small helpers shared by the benchmark scripts (not part of the extension)."""
 
+import argparse
+import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def median_time(fn, repeats=7, warmup=1):
@@ -47,3 +54,31 @@ def cpu_seconds():
 
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
+
+
+def shot_parser(description, size, samples, repeats=3):
+    """The options of a benchmark measured on one of ``benchmarks/bench_defaults.py``'s shots:
+    ``--size W H`` and ``--samples`` (the shot built), ``--repeats``, and the hidden
+    ``--blend`` and ``--tmp`` of its child run (:func:`run_on_shot`)."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--size", nargs=2, type=int, default=size)
+    ap.add_argument("--samples", type=int, default=samples)
+    ap.add_argument("--repeats", type=int, default=repeats)
+    ap.add_argument("--blend", help=argparse.SUPPRESS)
+    ap.add_argument("--tmp", help=argparse.SUPPRESS)
+    return ap
+
+
+def run_on_shot(script, shot, size, samples, *child_args, prefix="starbow-bench-"):
+    """Build ``bench_defaults.py``'s shot ``shot`` (``size``, ``samples``) into a temporary
+    folder and run ``python SCRIPT --blend SHOT.blend --tmp FOLDER CHILD_ARGS`` in a fresh
+    process (the script's child: one Blender, a cold cache).  Returns its exit status."""
+    sized = ("--single-size", "--single-samples") if shot == "single" else ("--size", "--samples")
+    with tempfile.TemporaryDirectory(prefix=prefix) as d:
+        bench = os.path.join(ROOT, "benchmarks", "bench_defaults.py")
+        subprocess.run([sys.executable, bench, "--build", d, "--shots", shot,
+                        sized[0], *map(str, size), sized[1], str(samples)], check=True,
+                       capture_output=True)
+        return subprocess.run([sys.executable, os.path.abspath(script), "--blend",
+                               os.path.join(d, f"{shot}.blend"), "--tmp", d,
+                               *child_args]).returncode

@@ -15,15 +15,12 @@ Run: ``.venv/bin/python benchmarks/bench_adaptive_breakdown.py [--size 480 270]
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from _util import run_on_shot, shot_parser
 
 
 def child(args):
@@ -102,25 +99,15 @@ def child(args):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--size", nargs=2, type=int, default=(480, 270))
-    ap.add_argument("--samples", type=int, default=32)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap = shot_parser(__doc__.splitlines()[0], size=(480, 270), samples=32)
     ap.add_argument("--beta", type=float, default=0.9)
-    ap.add_argument("--blend", help=argparse.SUPPRESS)
-    ap.add_argument("--tmp", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.blend:
         child(args)
         return 0
-    with tempfile.TemporaryDirectory(prefix="starbow-adaptive-breakdown-") as d:
-        bench = os.path.join(ROOT, "benchmarks", "bench_defaults.py")
-        subprocess.run([sys.executable, bench, "--build", d, "--shots", "single",
-                        "--single-size", *map(str, args.size), "--single-samples",
-                        str(args.samples)], check=True, capture_output=True)
-        return subprocess.run([sys.executable, os.path.abspath(__file__), "--blend",
-                               os.path.join(d, "single.blend"), "--tmp", d, "--repeats",
-                               str(args.repeats), "--beta", str(args.beta)]).returncode
+    return run_on_shot(__file__, "single", args.size, args.samples, "--repeats",
+                       str(args.repeats), "--beta", str(args.beta),
+                       prefix="starbow-adaptive-breakdown-")
 
 
 if __name__ == "__main__":

@@ -14,30 +14,21 @@ Run: ``.venv/bin/python benchmarks/calibrate_shot_plan.py [--size 256 144] [--sa
 
 from __future__ import annotations
 
-import argparse
 import os
-import resource
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
-
-def cpu():
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
+from _util import cpu_seconds, run_on_shot, shot_parser
 
 
 def measure(fn, repeats, cores):
     """Median over ``repeats`` of CPU seconds / cores (and the wall seconds)."""
     out, wall = [], []
     for _ in range(repeats):
-        c0, t0 = cpu(), time.perf_counter()
+        c0, t0 = cpu_seconds(), time.perf_counter()
         fn()
-        out.append((cpu() - c0) / cores)
+        out.append((cpu_seconds() - c0) / cores)
         wall.append(time.perf_counter() - t0)
     return statistics.median(out), statistics.median(wall)
 
@@ -109,24 +100,13 @@ def child(args):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--size", nargs=2, type=int, default=(256, 144))
-    ap.add_argument("--samples", type=int, default=16)
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--blend", help=argparse.SUPPRESS)
-    ap.add_argument("--tmp", help=argparse.SUPPRESS)
-    args = ap.parse_args(argv)
+    args = shot_parser(__doc__.splitlines()[0], size=(256, 144), samples=16).parse_args(argv)
     if args.blend:
         child(args)
         return 0
-    with tempfile.TemporaryDirectory(prefix="starbow-calibrate-") as d:
-        bench = os.path.join(ROOT, "benchmarks", "bench_defaults.py")
-        subprocess.run([sys.executable, bench, "--build", d, "--shots", "rest", "--size",
-                        *map(str, args.size), "--samples", str(args.samples)], check=True,
-                       capture_output=True)
-        return subprocess.run([sys.executable, os.path.abspath(__file__), "--blend",
-                               os.path.join(d, "rest.blend"), "--tmp", d, "--samples",
-                               str(args.samples), "--repeats", str(args.repeats)]).returncode
+    return run_on_shot(__file__, "rest", args.size, args.samples, "--samples",
+                       str(args.samples), "--repeats", str(args.repeats),
+                       prefix="starbow-calibrate-")
 
 
 if __name__ == "__main__":
