@@ -65,14 +65,6 @@ def shown():
                 cam=list(cam.matrix_world.translation), tree=tree.name,
                 map_prop=tree["starbow_map"])
 
-def run(session, limit=20):
-    out = []
-    for _ in range(limit):
-        out.append(session.tick())
-        if out[-1] in ("done", "cached"):
-            return out
-    return out
-
 r = {}
 before = snapshot()
 r["before"] = before
@@ -99,7 +91,7 @@ r["status"] = s.status
 # A frame change: the camera is elsewhere at frame 2.
 scene.frame_set(2)
 renders.clear()
-r["frame2_steps"] = run(s)
+r["frame2_steps"] = live_steps(s)
 r["frame2_renders"] = len(renders)
 r["frame2"] = shown()
 
@@ -107,7 +99,7 @@ r["frame2"] = shown()
 cam.location.x += 1.5
 cam.keyframe_insert("location", frame=2)
 bpy.context.view_layer.update()
-r["moved_steps"] = run(s)
+r["moved_steps"] = live_steps(s)
 r["moved"] = shown()
 
 # The newest request wins: start frame 3, move the camera half-way through.
@@ -119,7 +111,7 @@ dropped = s.dropped
 cam.location.z += 0.5
 cam.keyframe_insert("location", frame=3)
 bpy.context.view_layer.update()
-r["new_steps"] = run(s)
+r["new_steps"] = live_steps(s)
 r["dropped"] = s.dropped - dropped
 r["old_indexed"] = old_key in op_live._INDEX
 r["old_file"] = os.path.exists(old_file)
@@ -128,7 +120,7 @@ r["newest"] = shown()
 # Scrubbing back: frame 2's map again, no render.
 scene.frame_set(2)
 renders.clear()
-r["back_steps"] = run(s)
+r["back_steps"] = live_steps(s)
 r["back_renders"] = len(renders)
 r["back"] = shown()
 # ... and the frame-change handler alone shows it (playback: no tick needed).
@@ -142,7 +134,7 @@ box = bpy.data.objects["Cube"]
 box.location.x += 0.5
 bpy.context.view_layer.update()
 renders.clear()
-r["edited_steps"] = run(s)
+r["edited_steps"] = live_steps(s)
 r["edited_renders"] = len(renders)
 r["edited_path_differs"] = shown()["path"] != r["back"]["path"]
 
@@ -210,7 +202,7 @@ setup_img = tree.nodes["Starbow Map"].image.filepath
 setup_state = snapshot()
 cam.starbow.live = True
 s = op_live.session_for(scene)
-r["setup_live_steps"] = run(s)
+r["setup_live_steps"] = live_steps(s)
 r["setup_live_tree_same"] = compat.compositor_group(scene) == tree
 r["setup_live_img"] = tree.nodes["Starbow Map"].image.filepath != setup_img
 cam.starbow.live = False
@@ -225,7 +217,7 @@ scene.frame_set(1)
 bpy.ops.starbow.remove_compositor()
 cam.starbow.live = True
 s = op_live.session_for(scene)
-run(s)
+live_steps(s)
 saved = os.path.join(os.path.dirname(sys.argv[1]), "saved_live.blend")
 bpy.ops.wm.save_as_mainfile(filepath=saved, copy=True)
 r["tree_after_save"] = compat.compositor_group(scene) is not None and \

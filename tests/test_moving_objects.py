@@ -514,14 +514,6 @@ cam.starbow.live_samples = 1
 sc.frame_set(1)
 r = {}
 
-def run(session, limit=20):
-    out = []
-    for _ in range(limit):
-        out.append(session.tick())
-        if out[-1] in ("done", "cached"):
-            return out
-    return out
-
 def shown():
     tree = compat.compositor_group(sc)
     node = tree.nodes["Starbow Lens"]
@@ -531,13 +523,13 @@ def shown():
 
 cam.starbow.live = True
 s = op_live.session_for(sc)
-r["frame1"] = run(s)
+r["frame1"] = live_steps(s)
 r["shown1"] = shown()
 sc.frame_set(3)
-r["frame3"] = run(s)
+r["frame3"] = live_steps(s)
 r["shown3"] = shown()
 sc.frame_set(1)
-r["back"] = run(s)
+r["back"] = live_steps(s)
 cam.starbow.live = False
 report(**r)
 '''

@@ -54,8 +54,8 @@ def python(*argv, timeout=300, cwd=None):
 
 
 #: What every :func:`run_script` script starts with: ``report(**kw)`` prints the one line the
-#: test reads; ``read_rgb``, ``exr_output``, ``f12`` and ``op_error`` are the tests' common
-#: steps.  ``tests/`` goes on the script's ``sys.path`` (for ``support``).
+#: test reads; ``read_rgb``, ``exr_output``, ``f12``, ``op_error`` and ``live_steps`` are the
+#: tests' common steps.  ``tests/`` goes on the script's ``sys.path`` (for ``support``).
 PRELUDE = '''
 import json, math, os, sys
 import numpy as np
@@ -89,6 +89,16 @@ def op_error(fn):
         return "no error", sorted(fn())
     except RuntimeError as e:
         return str(e), "raised"
+
+def live_steps(session, limit=20):
+    """Drive a Live session as its timer does (background bpy has none): ``tick()`` until
+    it shows a map ("done", "cached"), ``limit`` ticks at most; returns what each said."""
+    out = []
+    for _ in range(limit):
+        out.append(session.tick())
+        if out[-1] in ("done", "cached"):
+            return out
+    return out
 '''
 
 
