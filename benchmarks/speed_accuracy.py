@@ -59,6 +59,7 @@ Run:  ``.venv/bin/python benchmarks/speed_accuracy.py [--quick] [--json docs/spe
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
 import math
@@ -286,11 +287,8 @@ class Bench:
             exposure=0.0, interpolation=interpolation,
             cache_dir=os.path.join(self.workdir, "cache"), overlay=False)
         saved_build = frame_mod.build_lut
-        if lut_size:
-            def sized_lut(temps, log_doppler=None):  # the scene has no moving object
-                return lut_mod.build_lut(
-                    temps, working_space=frame_mod.working_space(), size=int(lut_size))
-            frame_mod.build_lut = sized_lut
+        if lut_size:  # the pipeline builds its LUT itself: that call gets the size
+            frame_mod.build_lut = functools.partial(saved_build, size=int(lut_size))
         reset_peak()
         rss0 = _status_kb("VmRSS") / 1024.0
         try:

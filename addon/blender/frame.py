@@ -263,7 +263,7 @@ working_space = compat.working_space
 _LUTS = {}
 
 
-def build_lut(temperatures, log_doppler=None):
+def build_lut(temperatures, log_doppler=None, size=None):
     """The Doppler–searchlight LUT of the bases ``temperatures`` in the file's working space.
 
     With ``log_doppler`` (a map's or render's ``(…, 2)`` moving-object channel: ln D_e ×
@@ -271,27 +271,34 @@ def build_lut(temperatures, log_doppler=None):
     factor and the largest of those D_e, at the usual node density
     (:func:`..core.moving.lut_reach`).  A LUT depends on nothing else, so one built before for
     the same bases, working space and reach is returned again (the frames of a range share it).
+
+    ``size`` (None: the usual table, :data:`..core.lut.DEFAULT_SIZE` nodes over the observer's
+    range) sets that node count instead, for measuring what the table's size costs and gives
+    (``benchmarks/speed_accuracy.py``); the reach for moving objects keeps its density.  Such a
+    table is built afresh every time (kept by nothing), so that its build time is measured.
     """
-    reach = {}
+    nodes = lut_mod.DEFAULT_SIZE if size is None else size
+    reach = {} if size is None else dict(size=nodes)
     if log_doppler is not None:
         ld = np.asarray(log_doppler)
         cover = ld[..., 1]
         ok = cover > 1e-4
         top = float(np.max(np.abs(ld[..., 0][ok] / cover[ok]))) if ok.any() else 0.0
         speed = min(vel.BETA_LIMIT, math.tanh(top))  # the boost with that rapidity
-        beta_max, size = core_moving.lut_reach(speed)
-        reach = dict(beta_max=beta_max, size=size)
+        beta_max, n = core_moving.lut_reach(speed, base_size=nodes)
+        reach = dict(beta_max=beta_max, size=n)
     space = working_space()
     key = (tuple(float(t) for t in temperatures), space, tuple(sorted(reach.items())))
-    lut = _LUTS.get(key)
+    lut = _LUTS.get(key) if size is None else None
     if lut is None:
         try:
             lut = lut_mod.build_lut(temperatures, working_space=space, **reach)
         except ValueError as e:
             raise StarbowError(str(e)) from None
-        if len(_LUTS) >= 4:
-            _LUTS.clear()
-        _LUTS[key] = lut
+        if size is None:
+            if len(_LUTS) >= 4:
+                _LUTS.clear()
+            _LUTS[key] = lut
     return lut
 
 
