@@ -26,18 +26,8 @@ from support.moving_scenes import (DIST, H, LENS, R, SENSOR, T, W,  # noqa: E402
                                    camera_rotation_matrix, render, sphere_scene)
 from support.run import eevee_job, jobs_main  # noqa: E402
 
-@pytest.fixture(scope="module", autouse=True)
-def starbow_registered():
-    """``obj.starbow`` exists while these tests run (and not after: other modules register
-    the property group themselves)."""
-    from starbow.addon import registration
-
-    fresh = not hasattr(bpy.types.Object, "starbow")
-    if fresh:
-        registration.register()
-    yield
-    if fresh:
-        registration.unregister()
+#: ``obj.starbow`` exists while these tests run (and not after): ``tests/conftest.py``.
+pytestmark = pytest.mark.usefixtures("starbow_registered")
 
 
 def reference(cam, centre, beta_e, beta_obs, contraction=True, delay=True):
@@ -524,14 +514,6 @@ cam.starbow.live_samples = 1
 sc.frame_set(1)
 r = {}
 
-def run(session, limit=20):
-    out = []
-    for _ in range(limit):
-        out.append(session.tick())
-        if out[-1] in ("done", "cached"):
-            return out
-    return out
-
 def shown():
     tree = compat.compositor_group(sc)
     node = tree.nodes["Starbow Lens"]
@@ -541,13 +523,13 @@ def shown():
 
 cam.starbow.live = True
 s = op_live.session_for(sc)
-r["frame1"] = run(s)
+r["frame1"] = live_steps(s)
 r["shown1"] = shown()
 sc.frame_set(3)
-r["frame3"] = run(s)
+r["frame3"] = live_steps(s)
 r["shown3"] = shown()
 sc.frame_set(1)
-r["back"] = run(s)
+r["back"] = live_steps(s)
 cam.starbow.live = False
 report(**r)
 '''
