@@ -20,13 +20,18 @@ Shots (an artist's lit scene: a ground plane, lit objects under a sun and an are
 
 Variants: ``plain`` (Blender's own render), ``default`` (no option), ``direct``
 (``--method direct``; not with Eevee), ``full`` (``--capture full``, its automatic face size),
-``full-N`` (``--capture full --face-size N``, ``--fixed-face``), ``adaptive``
+``full-N`` (``--capture full --face-size N``, one run per ``--fixed-face`` size, labelled
+``full-256`` ...), ``adaptive``
 (``--capture adaptive``).  The runs named in ``--slow`` (per-frame captures at each frame's
 own face size, which take many minutes on 2 cores) are made in the first round only.  A run
-longer than ``--run-timeout`` is stopped and reported as such.
+longer than ``--run-timeout`` is stopped and reported as such.  ``--accuracy FACE`` also
+measures what each run's time buys on the shots at rest: the mean absolute difference of its
+first frame (β = 0, the finest any frame of the range needs) from a ``--face-size FACE``
+render of it.
 
 Run:  ``.venv/bin/python benchmarks/bench_defaults.py [--size 256 144] [--samples 16]
 [--frames 4] [--repeats 3] [--shots single rest moving eevee movers] [--variants ...]
+[--fixed-face 256 512] [--accuracy 1024]
 [--json docs/bench_defaults.json] [--chart docs/bench_defaults.png]``.
 """
 
@@ -158,14 +163,37 @@ def frames_of(args, shot):
     return 1 if shot == "single" else args.eevee_frames if shot == "eevee" else args.frames
 
 
-def variant_args(variant, fixed_face):
+def variant_args(variant):
+    """The command line of a run label: a variant, or ``full-<N>`` (``--face-size N``)."""
+    if variant.startswith("full-"):
+        return ["--capture", "full", "--face-size", variant.split("-", 1)[1]]
     return {"default": [], "direct": ["--method", "direct"], "full": ["--capture", "full"],
-            "full-N": ["--capture", "full", "--face-size", str(fixed_face)],
             "adaptive": ["--capture", "adaptive"]}[variant]
 
 
-def run_one(blend, shot, variant, frames, fixed_face, timeout):
-    """One whole process in a fresh folder; returns a dict (seconds, what its log says)."""
+def labels(variants, fixed_faces):
+    """The runs' labels: ``full-N`` once per ``--fixed-face`` size."""
+    out = []
+    for v in variants:
+        out += [f"full-{n}" for n in fixed_faces] if v == "full-N" else [v]
+    return out
+
+
+def frame_error(path, reference):
+    """Mean absolute difference of two 8-bit images, in [0, 1] (None without both)."""
+    if not (path and reference and os.path.exists(path) and os.path.exists(reference)):
+        return None
+    import numpy as np
+    from PIL import Image
+
+    a = np.asarray(Image.open(path).convert("RGB"), dtype=float) / 255.0
+    b = np.asarray(Image.open(reference).convert("RGB"), dtype=float) / 255.0
+    return float(np.abs(a - b).mean()) if a.shape == b.shape else None
+
+
+def run_one(blend, shot, variant, frames, timeout, keep=None):
+    """One whole process in a fresh folder; returns a dict (seconds, what its log says).
+    ``keep``: copy its first frame there (for :func:`frame_error`)."""
     with tempfile.TemporaryDirectory(prefix=f"starbow-bench-defaults-{shot}-") as d:
         copy = os.path.join(d, os.path.basename(blend))
         shutil.copy(blend, copy)
@@ -175,7 +203,7 @@ def run_one(blend, shot, variant, frames, fixed_face, timeout):
             cmd = [sys.executable, "-c", PLAIN, copy, out, "1", str(last)]
         else:
             cmd = [*CLI, "render", copy, "--output", out, "--frames", f"1-{last}",
-                   *variant_args(variant, fixed_face)]
+                   *variant_args(variant)]
         t0 = time.perf_counter()
         try:
             p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
@@ -186,6 +214,9 @@ def run_one(blend, shot, variant, frames, fixed_face, timeout):
             tail = p.stderr.strip().splitlines()[-1:] or ["?"]
             return {"status": "failed", "seconds": seconds, "error": tail[0]}
         log = p.stderr
+        if keep:
+            os.makedirs(os.path.dirname(keep), exist_ok=True)
+            shutil.copy(out.replace("####", "0001"), keep)
         plan = [ln[ln.index("plan: "):] for ln in log.splitlines() if re.search(r"\bplan: ", ln)]
         return {"status": "ok", "seconds": seconds, "cached_frames": log.count("cached map"),
                 "plan": plan[0] if plan else None,
@@ -228,7 +259,7 @@ def chart(table, path, title):
     import matplotlib.pyplot as plt
 
     shots = list(table)
-    variants = [v for v in VARIANTS if v != "plain" and any(v in table[s] for s in shots)]
+    variants = [v for v in dict.fromkeys(k for s in shots for k in table[s]) if v != "plain"]
     fig, ax = plt.subplots(figsize=(10, 4.8))
     width = 0.8 / max(1, len(variants))
     for k, v in enumerate(variants):
@@ -264,7 +295,12 @@ def main(argv=None):
     ap.add_argument("--single-samples", type=int, default=32)
     ap.add_argument("--frames", type=int, default=4, help="frames of the animated shots")
     ap.add_argument("--eevee-frames", type=int, default=3)
-    ap.add_argument("--fixed-face", type=int, default=256, help="the full-N variant's faces")
+    ap.add_argument("--fixed-face", type=int, nargs="+", default=[256],
+                    help="the full-N variant's faces (one run per size: full-256, ...)")
+    ap.add_argument("--accuracy", type=int, default=0, metavar="FACE",
+                    help="also the error of each run's first frame (mean |Δ| of the 8-bit "
+                         "image) against a --face-size FACE render of it (shots at rest: "
+                         "frame 1 is at β = 0, which every frame's map must serve)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--shots", nargs="+", choices=SHOTS, default=list(SHOTS))
     ap.add_argument("--variants", nargs="+", choices=VARIANTS, default=list(VARIANTS))
@@ -297,22 +333,41 @@ def main(argv=None):
                         "--shots", *args.shots], check=True,
                        capture_output=True)
         runs = []
+        kept = os.path.join(scenes, "first-frames")
         for rnd in range(args.repeats):
             for shot in args.shots:
-                for v in args.variants:
+                for v in labels(args.variants, args.fixed_face):
                     if v == "direct" and shot == "eevee":
                         continue
                     if rnd > 0 and f"{shot}:{v}" in args.slow:
                         continue
+                    keep = os.path.join(kept, shot, f"{v}.png") if rnd == 0 else None
                     r = run_one(os.path.join(scenes, f"{shot}.blend"), shot, v,
-                                frames_of(args, shot),
-                                args.fixed_face, args.run_timeout)
+                                frames_of(args, shot), args.run_timeout, keep)
                     r.update(shot=shot, variant=v, round=rnd)
                     runs.append(r)
                     secs = "—" if r["seconds"] is None else f"{r['seconds']:.1f} s"
                     print(f"round {rnd + 1} {shot:7s} {v:9s} {r['status']:7s} {secs}"
                           f"{'  ' + r['plan'] if r.get('plan') else ''}", flush=True)
-    table = summarise(runs, args.shots, args.variants)
+        errors = {}
+        if args.accuracy:
+            for shot in args.shots:
+                if shot not in ("rest", "eevee"):
+                    continue
+                ref = os.path.join(kept, shot, "reference.png")
+                run_one(os.path.join(scenes, f"{shot}.blend"), shot, f"full-{args.accuracy}",
+                        1, args.run_timeout * 4, ref)
+                errors[shot] = {v: frame_error(os.path.join(kept, shot, f"{v}.png"), ref)
+                                for v in labels(args.variants, args.fixed_face)
+                                if v != "plain"}
+                print(f"{shot}: frame 1's mean |Δ| against --face-size {args.accuracy}: "
+                      + ", ".join(f"{v} {e:.4f}" for v, e in errors[shot].items()
+                                  if e is not None), flush=True)
+    table = summarise(runs, args.shots, labels(args.variants, args.fixed_face))
+    for shot, errs in errors.items():
+        for v, e in errs.items():
+            if v in table.get(shot, {}):
+                table[shot][v]["frame1_error"] = e
     print(f"\nsingle: {args.single_size[0]}×{args.single_size[1]}, {args.single_samples} spp; "
           f"others: {args.size[0]}×{args.size[1]}, {args.samples} spp (Eevee "
           f"{args.eevee_samples}), {args.frames} frames; medians of {args.repeats}; "

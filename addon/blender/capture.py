@@ -278,15 +278,15 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     try:
         if method == "cube":
             faces = {}
+            current = n
             for k, face in enumerate(sphere.CUBE_FACES):
                 nf = sizes[k]
-                if nf != n:  # this face at its own density (the 90° face and its margins)
+                if nf != current:  # this face at its own density (the 90° face + margins);
+                    # changed only where the size changes (Eevee reallocates its buffers)
                     session.set_resolution(nf + 2 * m, nf + 2 * m)
                     session.cam_data.angle = 2.0 * math.atan((nf + 2 * m) / nf)
+                    current = nf
                 faces[face.name] = session.render_view(face.rotation_matrix(), face.name)
-                if nf != n:
-                    session.set_resolution(n + 2 * m, n + 2 * m)
-                    session.cam_data.angle = 2.0 * math.atan((n + 2 * m) / n)
                 if progress is not None:
                     progress((k + 1) / 6.0, f"capture {k + 1}/6 cube faces")
             t0 = time.perf_counter()

@@ -222,8 +222,12 @@ class CostModel:
 
     pixel_sample: float = 1.6e-6
     call: float = 0.25
-    eevee_pixel_sample: float = 3.6e-7
-    eevee_call: float = 0.63
+    # Eevee through software GL (llvmpipe): each render call costs seconds whatever its size
+    # (4–10 s for a 34-px face, docs/live-preview.md); the pixel-sample cost is the slope
+    # between six 256-px and six 512-px faces (bench_defaults.py --shots eevee --fixed-face
+    # 256 512; docs/accuracy-and-speed.md).
+    eevee_pixel_sample: float = 2.3e-6
+    eevee_call: float = 5.0
     eevee_call_sample: float = 0.49
     map_texel: float = 6.0e-7
     composite: float = 0.35
@@ -513,7 +517,8 @@ def plan_shot(facts, costs=COSTS):
     if capture == "full":
         asked = f"--face-size {facts.face_size}" if facts.face_size else "--capture full"
         if not facts.face_size and one:
-            tail = "; the camera stays put: one face size, one map"
+            tail = ("; the camera stays put: one map, each face at the range's density"
+                    if shared_faces else "; the camera stays put: one face size, one map")
         elif not facts.face_size and n > 1:
             tail = f"; {why_not}: each frame's own face size"
         return full(f"as asked: {asked}{tail}")
