@@ -40,6 +40,11 @@ def scene(tmp_path):
         # 5.3: 'Scene.compositing_node_group' is expected to be removed in Blender 6.0
         warnings.simplefilter("error", DeprecationWarning)
         yield sc
+        # No effect a test added (a grade after the lens) is left to composite the next
+        # module's frames (5.3: tests/test_rgb_wiring.py's groups rendered a flat grey).
+        if compat.has_compositor_stack():
+            while len(sc.compositor_effects):
+                sc.compositor_effects.remove(sc.compositor_effects[0])
 
 
 def flat_tree(name, rgb, with_input=False):

@@ -58,6 +58,10 @@ class Compositor:
         self.tree = bpy.data.node_groups.new("Starbow Test Compositor", "CompositorNodeTree")
         self.tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         self.out = self.tree.nodes.new("NodeGroupOutput")
+        if compat.has_compositor_stack():  # 5.3: the tree alone, whatever effects a test left
+            effects = self.scene.compositor_effects
+            while len(effects):
+                effects.remove(effects[0])
         compat.set_compositor_group(self.scene, self.tree)
         r = self.scene.render
         r.resolution_x, r.resolution_y, r.resolution_percentage = width, height, 100
