@@ -519,7 +519,8 @@ def shown():
     node = tree.nodes["Starbow Lens"]
     m = RadianceMap.load(bpy.path.abspath(tree.nodes["Starbow Map"].image.filepath))
     lnd = m.log_doppler[..., 0] / np.maximum(m.log_doppler[..., 1], 1e-4)
-    return dict(moving=node.inputs["Motion Log D"].is_linked, top=float(np.abs(lnd).max()))
+    return dict(moving=node.inputs["Motion Log D"].is_linked, top=float(np.abs(lnd).max()),
+                path=tree.nodes["Starbow Map"].image.filepath)
 
 cam.starbow.live = True
 s = op_live.session_for(sc)
@@ -528,8 +529,15 @@ r["shown1"] = shown()
 sc.frame_set(3)
 r["frame3"] = live_steps(s)
 r["shown3"] = shown()
+tree = compat.compositor_group(sc)
+tree.nodes["Starbow Lens"]["probe"] = 1  # gone if the compositor is built again
+r["passes"] = sorted(o.name for o in tree.nodes["Starbow Map"].outputs if o.is_linked)
 sc.frame_set(1)
 r["back"] = live_steps(s)
+tree = compat.compositor_group(sc)
+r["back_kept_tree"] = "probe" in tree.nodes["Starbow Lens"]
+r["back_path"] = tree.nodes["Starbow Map"].image.filepath
+r["path1"] = r["shown1"]["path"]
 cam.starbow.live = False
 report(**r)
 '''
@@ -537,7 +545,8 @@ report(**r)
 
 def test_live_follows_a_moving_object(tmp_path):
     """Live's maps are keyed by the moving objects' β: a frame with another velocity is
-    captured again, scrubbing back reuses the first map, and the preview reads ln D_e."""
+    captured again, scrubbing back reuses the first map (in the same compositor), and the
+    preview reads ln D_e."""
     from pathlib import Path
 
     from support.run import run_script
@@ -548,6 +557,11 @@ def test_live_follows_a_moving_object(tmp_path):
     assert r["frame1"][-1] == "done" and r["frame3"][-1] == "done"
     assert r["back"] == ["cached"]
     assert r["shown1"]["moving"] and r["shown3"]["moving"]
+    # Scrubbing back only points the map node at frame 1's map: the moving parts' passes
+    # (M<kelvin>) are among the passes Live expects, so the compositor is not built again.
+    assert any(p.startswith("M") and p != "MotionLogD" for p in r["passes"]), r["passes"]
+    assert r["back_kept_tree"]
+    assert r["back_path"] == r["path1"] != r["shown3"]["path"]
     # ln D_e seen: at most ln(γ(1 + β)) = artanh β of each frame's β
     assert 0 < r["shown1"]["top"] <= math.atanh(0.2) + 1e-3
     assert math.atanh(0.2) + 0.1 < r["shown3"]["top"] <= math.atanh(0.8) + 1e-3

@@ -239,9 +239,12 @@ def _map_image(tree):
 
 def shown_passes(rmap):
     """The passes of ``rmap`` the lens reads: the bases, and the driven-temperature and
-    moving-object passes where the map has them."""
+    moving-object passes (ln D_e and the bases' moving parts) where the map has them.
+
+    A frame's map is shown by switching the map node's image only when its linked passes are
+    these (:meth:`LiveSession.show`); otherwise the compositor is built again."""
     extra = (["Varying", "VaryingLogT"] if rmap.varying is not None else []) + (
-        ["MotionLogD"] if rmap.log_doppler is not None else [])
+        ["MotionLogD", *rmap.moving_names()] if rmap.log_doppler is not None else [])
     return rmap.names() + extra
 
 
