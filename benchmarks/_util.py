@@ -1,6 +1,7 @@
 """Small helpers shared by the benchmark scripts (not part of the extension)."""
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -82,3 +83,19 @@ def run_on_shot(script, shot, size, samples, *child_args, prefix="starbow-bench-
         return subprocess.run([sys.executable, os.path.abspath(script), "--blend",
                                os.path.join(d, f"{shot}.blend"), "--tmp", d,
                                *child_args]).returncode
+
+
+def script_args(argv=None):
+    """A script's own arguments: those after ``--`` (``blender -P script -- ...``), else all
+    but the script's name."""
+    argv = sys.argv if argv is None else argv
+    return argv[argv.index("--") + 1:] if "--" in argv else argv[1:]
+
+
+def emit_json(results, path=None):
+    """Print ``results`` as JSON on stdout and, with ``path``, write it there too."""
+    json.dump(results, sys.stdout, indent=2)
+    print()
+    if path:
+        with open(path, "w") as f:
+            json.dump(results, f, indent=2)

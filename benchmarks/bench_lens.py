@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import json
 import os
 import platform
 import statistics
@@ -38,7 +37,7 @@ import numpy as np
 import bpy  # noqa: E402  (after numpy: bpy pins it)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _util import cpu_seconds, import_revision  # noqa: E402
+from _util import cpu_seconds, emit_json, import_revision, script_args  # noqa: E402
 
 from starbow.addon.blender import compat, compositor  # noqa: E402
 from starbow.addon.core import lut as lut_mod  # noqa: E402
@@ -237,13 +236,9 @@ def main(argv=None):
         compat.set_compositor_group(bpy.context.scene, trees["geometry only"])
         _render(not args.no_tuning)
         results["write"] = time_writes(bpy.context.scene, 3, folder)
-    json.dump(results, sys.stdout, indent=2)
-    print()
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    emit_json(results, args.json)
     return results
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    main(script_args())

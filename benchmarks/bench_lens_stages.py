@@ -18,7 +18,6 @@ Run:  ``.venv/bin/python benchmarks/bench_lens_stages.py [--runs 9] [--json OUT]
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import sys
@@ -28,6 +27,7 @@ import numpy as np
 import bpy  # noqa: E402  (after numpy: bpy pins it)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _util import emit_json, script_args  # noqa: E402
 from bench_lens import build_scene, smooth_maps, time_interleaved  # noqa: E402
 
 from starbow.addon.core import lut as lut_mod  # noqa: E402
@@ -141,13 +141,9 @@ def main(argv=None):
         if key.startswith("+") and before is not None:
             row["adds_median_cpu_s"] = row["median_cpu_s"] - before["median_cpu_s"]
         results["stages"][key] = before = row
-    json.dump(results, sys.stdout, indent=2)
-    print()
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    emit_json(results, args.json)
     return results
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    main(script_args())

@@ -30,8 +30,8 @@ one session a ``render_frame`` never finds the map the previous one cached (the 
 which keys the cache, changes with every frame).
 
 Then the composite alone, A/B in one process: the same compositor set-up rendered
-``--composite-runs`` times with glibc's default malloc (A), after ``tune_malloc()`` from
-``bench_lens.py`` (B), and with the defaults put back (A').  Wall times on a shared machine
+``--composite-runs`` times without the allocator tuning every Starbow composite gets (A:
+``compositor.ALLOCATOR_TUNING`` off), with it (B), and without it again (A').  Wall times on a shared machine
 drift with its load; the CPU and system seconds of each composite are reported too.
 ``--ab-map-width 7680`` runs the A/B on synthetic maps (no capture needed).
 
@@ -63,7 +63,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, os.pardir)
 sys.path.insert(0, HERE)
 
-from bench_lens import tune_malloc  # noqa: E402
+from _util import script_args  # noqa: E402
 from starbow.addon.blender import cache, capture, compositor, frame, pipeline  # noqa: E402
 from starbow.node_groups import lens  # noqa: E402
 from starbow.addon.core import sphere  # noqa: E402
@@ -210,7 +210,8 @@ def _sys_s():
 
 
 def composite_ab(scene, face, runs, folder, map_width=None):
-    """The composite alone, repeated on one compositor set-up: A, after tune_malloc (B), A'.
+    """The composite alone, repeated on one compositor set-up: A without the allocator tuning,
+    B with it (:func:`compositor.tuned_allocator`), A' without again.
 
     The map is the one the frames captured at ``face`` (else a fresh capture), or, with
     ``map_width``, synthetic smooth maps of that width (``bench_lens.smooth_maps``)."""
@@ -220,12 +221,12 @@ def composite_ab(scene, face, runs, folder, map_width=None):
     n = pipeline.resolve_face_size(scene, ctx.camera_object, settings)
     rmap = None
     if map_width:
-        from types import SimpleNamespace
-
         from bench_lens import smooth_maps
 
-        rmap = SimpleNamespace(temperatures=(3500.0, 5900.0, 10000.0),
-                               basis=smooth_maps(map_width, map_width // 2, 3))
+        basis = tuple(smooth_maps(map_width, map_width // 2, 3))
+        rmap = RadianceMap(temperatures=(3500.0, 5900.0, 10000.0), basis=basis,
+                           combined=sum(basis), default_temperature=5900.0,
+                           observer=(0.0, 0.0, 0.0), face_size=map_width // 4)
         n = None
     cache = os.path.join(folder, "cache")
     entries = sorted((os.path.join(cache, e) for e in os.listdir(cache)), key=os.path.getmtime,
@@ -256,14 +257,16 @@ def composite_ab(scene, face, runs, folder, map_width=None):
                           statistics.median(cpu[1:]), "median_sys_s (with write)":
                           statistics.median(sys_[1:]), "runs": runs}
 
+        tuning = compositor.ALLOCATOR_TUNING
+        compositor.ALLOCATOR_TUNING = False
         series("A: glibc defaults")
-        res["tune_malloc applied"] = tune_malloc()
-        series("B: tune_malloc()")
-        # glibc's default limits again (not quite pristine: any mallopt call also turns off
-        # the dynamic mmap threshold), to see how much of A → B is drift in the machine's load.
-        tune_malloc(mmap_max=65536, trim_threshold=128 * 1024)
-        series("A': defaults restored")
+        compositor.ALLOCATOR_TUNING = True
+        series("B: tuned allocator")
+        # without it again, to see how much of A → B is drift in the machine's load
+        compositor.ALLOCATOR_TUNING = False
+        series("A': defaults again")
     finally:
+        compositor.ALLOCATOR_TUNING = tuning
         comp.remove()
     return res
 
@@ -358,4 +361,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:])
+    main(script_args())
