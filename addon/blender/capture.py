@@ -240,8 +240,8 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     Returns
     -------
     RadianceMap
-        ``info`` holds ``'face_sizes'`` (each face's size), ``'timings'`` (seconds: setup, render, read, stitch, split, total),
-        ``'warnings'``, ``'plan'`` (the :class:`.BasisPlan`) and ``'samples'``.
+        ``info`` holds ``'face_sizes'`` (each face's size), ``'timings'`` (seconds: setup,
+        render, read, stitch, split, total), ``'warnings'``, ``'plan'`` (the :class:`.BasisPlan`) and ``'samples'``.
 
     Raises
     ------
@@ -260,12 +260,16 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
     m = int(margin) if method == "cube" else 0
     sizes = sizes or (n,) * len(sphere.CUBE_FACES)
 
+    def face_view(cam_data, nf):
+        """A cube face of ``nf`` pixels and its margins: the camera's angle, the render's size."""
+        cam_data.angle = 2.0 * math.atan((nf + 2 * m) / nf)
+        return nf + 2 * m, nf + 2 * m
+
     def configure(session):
         cam_data = session.cam_data
         if method == "cube":
             cam_data.type = "PERSP"
-            cam_data.angle = 2.0 * math.atan((n + 2 * m) / n)
-            return n + 2 * m, n + 2 * m
+            return face_view(cam_data, n)
         cam_data.type = "PANO"
         cam_data.panorama_type = "EQUIRECTANGULAR"
         cam_data.latitude_min, cam_data.latitude_max = -math.pi / 2, math.pi / 2
@@ -281,10 +285,9 @@ def capture_radiance_map(scene, *, frame=None, face_size, margin=1, engine=None,
             current = n
             for k, face in enumerate(sphere.CUBE_FACES):
                 nf = sizes[k]
-                if nf != current:  # this face at its own density (the 90° face + margins);
-                    # changed only where the size changes (Eevee reallocates its buffers)
-                    session.set_resolution(nf + 2 * m, nf + 2 * m)
-                    session.cam_data.angle = 2.0 * math.atan((nf + 2 * m) / nf)
+                if nf != current:  # this face at its own density, set only where the size
+                    # changes (Eevee reallocates its buffers)
+                    session.set_resolution(*face_view(session.cam_data, nf))
                     current = nf
                 faces[face.name] = session.render_view(face.rotation_matrix(), face.name)
                 if progress is not None:
